@@ -1,0 +1,1 @@
+"""rosbag2 MCAP conversion, replay and recording with rosbags (no rclpy in the conversion code)."""

@@ -1,0 +1,1 @@
+"""Driving characteristics: IDM parameters by GA with eTS-guided bounds, MOBIL incentives."""

@@ -1,0 +1,1 @@
+"""LSTM lane-change predictor: features, dataset, training, evaluation, checkpoints (torch)."""

@@ -1,0 +1,1 @@
+"""rclpy shells: tracker adapter, estimator, predictor and the single-process pipeline."""

@@ -1,0 +1,1 @@
+"""Traffic data: trajectories, NGSIM/SUMO/CommonRoad input, neighbourhoods and labels (numpy)."""
