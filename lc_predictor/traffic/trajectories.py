@@ -14,6 +14,8 @@ FRAME_PERIOD_S = 0.1  # NGSIM, SUMO export and the method all step at 10 Hz
 
 UNKNOWN_LANE = 0  # lane 1 is the leftmost lane; 0 means unknown
 
+LANE_WIDTH_M = 3.66  # 12 ft, the I-80/US-101 lane width; lane k's centre is at d = (k - 0.5) * width
+
 
 @dataclass
 class Trajectories:
@@ -22,7 +24,8 @@ class Trajectories:
     ``s`` is the longitudinal position of the vehicle's front bumper along the road, ``d`` the
     lateral position of its centre measured from the left road edge, positive to the right.
     Lanes are numbered from the left, 1 = leftmost. ``v``/``a`` are the (smoothed) longitudinal
-    speed and acceleration; ``v_raw``/``a_raw`` keep what the source reported.
+    speed and acceleration, ``vd`` the lateral speed; ``v_raw``/``a_raw`` keep what the source
+    reported.
     """
 
     vehicle_id: np.ndarray  # int64
@@ -35,6 +38,7 @@ class Trajectories:
     length: np.ndarray  # float64, m
     width: np.ndarray  # float64, m
     lane: np.ndarray  # int64, 1 = leftmost, 0 = unknown
+    vd: np.ndarray = field(default=None)  # float64, m/s, lateral speed (rate of d); 0 if unknown
     v_raw: np.ndarray = field(default=None)  # float64, m/s, as reported by the source
     a_raw: np.ndarray = field(default=None)  # float64, m/s^2, as reported by the source
 
@@ -42,6 +46,8 @@ class Trajectories:
 
     def __post_init__(self) -> None:
         """Coerce dtypes, fill optional raw columns and check that all columns align."""
+        if self.vd is None:
+            self.vd = np.zeros_like(np.asarray(self.s, dtype=np.float64))
         if self.v_raw is None:
             self.v_raw = np.array(self.v, dtype=np.float64, copy=True)
         if self.a_raw is None:
