@@ -1,0 +1,184 @@
+"""Tracked objects of one time step, validated and turned into a one-frame Trajectories table.
+
+This is the tracker adapter's core (no ROS): a perception stack reports objects in a road-aligned
+frame (s along the road, d from the left road edge, SI units). Objects with non-finite or
+impossible states, duplicate ids or a lane that cannot be resolved are dropped here and counted,
+so that the node can log one throttled warning that says what was dropped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M, Trajectories
+
+MAX_SPEED_MPS = 90.0  # 324 km/h: anything faster is a tracker fault, not a car
+MAX_ACCELERATION_MPS2 = 15.0  # beyond any road vehicle's braking or traction limit
+MAX_ABS_POSITION_M = 1.0e7  # larger |s| or |d| are corrupt values
+
+
+@dataclass(frozen=True)
+class LaneGeometry:
+    """Uniform lanes across the road: lane k (1 = leftmost) spans d in [(k-1) w, k w).
+
+    ``ramp_lanes`` extra lanes to the right of the mainline (I-80's on-ramp is lane 7 beside six
+    mainline lanes) are valid lanes but not counted in ``lane_count``.
+    """
+
+    lane_count: int = 6
+    lane_width_m: float = LANE_WIDTH_M
+    ramp_lanes: int = 1
+
+    def __post_init__(self) -> None:
+        """Refuse geometry that cannot describe a road."""
+        if not 1 <= self.lane_count <= 20:
+            raise ValueError(f'lane_count must be in [1, 20], got {self.lane_count}')
+        if not 1.5 <= self.lane_width_m <= 6.0:
+            raise ValueError(f'lane_width_m must be in [1.5, 6.0] m, got {self.lane_width_m}')
+        if not 0 <= self.ramp_lanes <= 2:
+            raise ValueError(f'ramp_lanes must be in [0, 2], got {self.ramp_lanes}')
+
+    @property
+    def max_lane(self) -> int:
+        """Return the highest valid lane index (mainline plus ramp lanes)."""
+        return self.lane_count + self.ramp_lanes
+
+    def lane_of(self, d: np.ndarray) -> np.ndarray:
+        """Return the lane index of lateral positions d (0 where d lies off the road)."""
+        lane = np.floor(np.asarray(d, dtype=np.float64) / self.lane_width_m).astype(np.int64) + 1
+        return np.where((lane >= 1) & (lane <= self.max_lane), lane, 0)
+
+
+@dataclass
+class ObjectFrame:
+    """The objects of one tracker message as aligned arrays (one entry per object)."""
+
+    ids: np.ndarray
+    is_host: np.ndarray
+    s: np.ndarray
+    d: np.ndarray
+    v: np.ndarray
+    vd: np.ndarray
+    has_vd: np.ndarray
+    a: np.ndarray
+    has_a: np.ndarray
+    length: np.ndarray
+    width: np.ndarray
+    lane: np.ndarray
+
+    def __post_init__(self) -> None:
+        """Coerce dtypes and check that every column has one entry per object."""
+        kinds = {'ids': np.int64, 'lane': np.int64, 'is_host': bool, 'has_vd': bool,
+                 'has_a': bool}
+        n = None
+        for name in self.__dataclass_fields__:
+            column = np.asarray(getattr(self, name), dtype=kinds.get(name, np.float64)).reshape(-1)
+            setattr(self, name, column)
+            n = column.shape[0] if n is None else n
+            if column.shape[0] != n:
+                raise ValueError(f'column {name!r} has {column.shape[0]} entries, expected {n}')
+
+    def __len__(self) -> int:
+        """Return the number of objects."""
+        return int(self.ids.shape[0])
+
+    def select(self, index: np.ndarray) -> ObjectFrame:
+        """Return the objects picked by a mask or index array."""
+        return ObjectFrame(**{name: getattr(self, name)[index]
+                              for name in self.__dataclass_fields__})
+
+
+@dataclass
+class SanitizeReport:
+    """What sanitize_objects dropped or repaired, by reason."""
+
+    received: int = 0
+    kept: int = 0
+    dropped: dict[str, int] = field(default_factory=dict)
+    lane_derived: int = 0
+
+    def add(self, reason: str, count: int) -> None:
+        """Count objects dropped for one reason."""
+        if count:
+            self.dropped[reason] = self.dropped.get(reason, 0) + int(count)
+
+    @property
+    def total_dropped(self) -> int:
+        """Return the number of dropped objects."""
+        return sum(self.dropped.values())
+
+    def describe(self) -> str:
+        """Return a one-line summary, e.g. 'dropped 2 of 40 objects (non-finite state: 2)'."""
+        reasons = ', '.join(f'{k}: {v}' for k, v in sorted(self.dropped.items()))
+        return f'dropped {self.total_dropped} of {self.received} objects ({reasons})'
+
+
+def sanitize_objects(frame: ObjectFrame,
+                     geometry: LaneGeometry) -> tuple[ObjectFrame, SanitizeReport]:
+    """Drop objects that cannot be used and resolve unknown or invalid lanes from d.
+
+    Dropped: non-finite s, d or speed; |s| or |d| beyond MAX_ABS_POSITION_M; speeds outside
+    [-1, MAX_SPEED_MPS] m/s (small negative speeds are tracker noise and clipped to 0); a
+    repeated id (every copy but the first); objects whose lane is neither given in range nor
+    derivable from d. Non-finite or implausible optional values (lateral speed, acceleration,
+    size) are marked unknown rather than dropping the object.
+
+    :param frame: the objects of one message.
+    :param geometry: lane layout used to check and derive lane indices.
+    :return: the usable objects and a report of what was dropped.
+    """
+    report = SanitizeReport(received=len(frame))
+    keep = np.ones(len(frame), dtype=bool)
+
+    finite = np.isfinite(frame.s) & np.isfinite(frame.d) & np.isfinite(frame.v)
+    report.add('non-finite state', np.count_nonzero(keep & ~finite))
+    keep &= finite
+    with np.errstate(invalid='ignore'):
+        in_range = ((np.abs(frame.s) <= MAX_ABS_POSITION_M)
+                    & (np.abs(frame.d) <= MAX_ABS_POSITION_M))
+        report.add('position out of range', np.count_nonzero(keep & ~in_range))
+        keep &= in_range
+        speed_ok = (frame.v >= -1.0) & (frame.v <= MAX_SPEED_MPS)
+    report.add('speed out of range', np.count_nonzero(keep & ~speed_ok))
+    keep &= speed_ok
+
+    _, first = np.unique(frame.ids, return_index=True)
+    unique = np.zeros(len(frame), dtype=bool)
+    unique[first] = True
+    report.add('duplicate id', np.count_nonzero(keep & ~unique))
+    keep &= unique
+
+    out = frame.select(keep)
+    given_ok = (out.lane >= 1) & (out.lane <= geometry.max_lane)
+    derived = geometry.lane_of(out.d)
+    report.lane_derived = int(np.count_nonzero(~given_ok))
+    lane = np.where(given_ok, out.lane, derived)
+    resolvable = lane > 0
+    report.add('lane unknown and d off the road', np.count_nonzero(~resolvable))
+    out.lane = lane
+    out = out.select(resolvable)
+
+    out.v = np.maximum(out.v, 0.0)
+    with np.errstate(invalid='ignore'):
+        vd_ok = out.has_vd & np.isfinite(out.vd) & (np.abs(out.vd) <= 10.0)
+        a_ok = out.has_a & np.isfinite(out.a) & (np.abs(out.a) <= MAX_ACCELERATION_MPS2)
+        length_ok = np.isfinite(out.length) & (out.length > 0.5) & (out.length < 30.0)
+        width_ok = np.isfinite(out.width) & (out.width > 0.3) & (out.width < 5.0)
+    out.has_vd, out.vd = vd_ok, np.where(vd_ok, out.vd, 0.0)
+    out.has_a, out.a = a_ok, np.where(a_ok, out.a, 0.0)
+    out.length = np.where(length_ok, out.length, 4.5)  # a typical car when the size is unknown
+    out.width = np.where(width_ok, out.width, 1.8)
+    report.kept = len(out)
+    return out, report
+
+
+def to_trajectories(frame: ObjectFrame, time_s: float) -> Trajectories:
+    """Return the (sanitised) objects as a one-frame Trajectories table at time time_s."""
+    n = len(frame)
+    frame_index = int(round(time_s / FRAME_PERIOD_S))
+    return Trajectories(
+        vehicle_id=frame.ids, frame=np.full(n, frame_index), time_s=np.full(n, time_s),
+        s=frame.s, d=frame.d, v=frame.v, a=frame.a, length=frame.length, width=frame.width,
+        lane=frame.lane, vd=frame.vd)

@@ -1,0 +1,11 @@
+# Source this file (bash) to use the built workspace: venv, ROS 2 wheels, lc_predictor.
+# shellcheck shell=bash
+_lc_root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+export VIRTUAL_ENV=$_lc_root/.venv
+export PATH=$VIRTUAL_ENV/bin:$PATH
+export AMENT_PREFIX_PATH=$VIRTUAL_ENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}
+export CMAKE_PREFIX_PATH=$VIRTUAL_ENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}
+export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
+# shellcheck disable=SC1091
+source "$_lc_root/install/setup.bash"
+unset _lc_root
