@@ -1,0 +1,249 @@
+"""Labelled 30-step windows of per-step features, the vehicle split and the on-disk cache.
+
+A window is the run of ``steps`` consecutive frames (0.1 s apart, ``FRAME_PERIOD_S``) of one
+target vehicle that ends at one neighbourhood row; its label and time-to-lane-change are those of
+its last row (from ``labels.label_rows`` with horizon H). Windows labelled ``UNDEFINED`` are
+dropped. Lane keeping dominates, so LK windows are subsampled with a stride (every
+``lk_stride``-th end frame of a vehicle) while every LCL/LCR window is kept; the remaining
+imbalance is handled by inverse-frequency class weights in the loss (:func:`class_weights`).
+
+Windows are stored as row indices into one feature matrix, so a 15-min section costs the feature
+matrix plus ``steps`` integers per window. Datasets built from a file are cached in
+``cache_dir('model', 'datasets')`` under a hash of the file bytes and the build settings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+import hashlib
+import json
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from lc_predictor.maneuvers import LANE_CHANGE_LEFT, LANE_CHANGE_RIGHT, LANE_KEEP, NUM_CLASSES
+from lc_predictor.maneuvers import UNDEFINED
+from lc_predictor.model.features import row_features
+from lc_predictor.shared_data import cache_dir
+from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
+
+WINDOW_STEPS = 30  # 3 s at FRAME_PERIOD_S
+
+
+@dataclass
+class WindowDataset:
+    """Windows of per-step features with their labels, one window per (vehicle, end frame)."""
+
+    features: np.ndarray  # (R, F) float32, per row, not normalised (NaN = invalid)
+    feature_names: tuple[str, ...]
+    window_rows: np.ndarray  # (N, steps) int64 indices into the rows, oldest first
+    label: np.ndarray  # (N,) int64, LCL / LCR / LK
+    time_to_lane_change: np.ndarray  # (N,) float64 s, -1 where no change follows
+    vehicle_id: np.ndarray  # (N,) int64
+    end_frame: np.ndarray  # (N,) int64
+    row_lateral_offset: np.ndarray  # (R,) float64 target offset from lane centre, + right (m)
+    row_vd: np.ndarray  # (R,) float64 target lateral speed, + right (m/s)
+    row_left_lane_exists: np.ndarray  # (R,) bool
+    row_right_lane_exists: np.ndarray  # (R,) bool
+    horizon_s: float = 3.0
+    lk_stride: int = 1
+    description: dict = field(default_factory=dict)
+
+    _WINDOW_COLUMNS = ('window_rows', 'label', 'time_to_lane_change', 'vehicle_id', 'end_frame')
+
+    def __len__(self) -> int:
+        """Return the number of windows."""
+        return int(self.label.shape[0])
+
+    @property
+    def steps(self) -> int:
+        """Return the window length in steps."""
+        return int(self.window_rows.shape[1])
+
+    def windows(self, index: np.ndarray | slice | None = None) -> np.ndarray:
+        """Return the raw features of the picked windows as (n, steps, F), oldest step first."""
+        rows = self.window_rows if index is None else self.window_rows[index]
+        return self.features[rows]
+
+    def end_rows(self) -> np.ndarray:
+        """Return the row index of each window's last step."""
+        return self.window_rows[:, -1]
+
+    def select(self, index: np.ndarray) -> WindowDataset:
+        """Return the windows picked by a mask or index array (rows are shared)."""
+        parts = {f.name: getattr(self, f.name) for f in fields(self)}
+        for name in self._WINDOW_COLUMNS:
+            parts[name] = parts[name][index]
+        return WindowDataset(**parts)
+
+    def class_counts(self) -> np.ndarray:
+        """Return the number of windows per class (LCL, LCR, LK)."""
+        return np.bincount(self.label, minlength=NUM_CLASSES)[:NUM_CLASSES]
+
+    def save(self, path: Path) -> None:
+        """Write the dataset to an ``.npz`` file."""
+        arrays = {f.name: getattr(self, f.name) for f in fields(self)
+                  if f.name not in ('feature_names', 'horizon_s', 'lk_stride', 'description')}
+        meta = {'feature_names': list(self.feature_names), 'horizon_s': self.horizon_s,
+                'lk_stride': self.lk_stride, 'description': self.description}
+        np.savez_compressed(path, meta=np.array(json.dumps(meta)), **arrays)
+
+    @classmethod
+    def load(cls, path: Path) -> WindowDataset:
+        """Read a dataset written by :meth:`save`."""
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data['meta']))
+            arrays = {name: data[name] for name in data.files if name != 'meta'}
+        return cls(feature_names=tuple(meta['feature_names']), horizon_s=meta['horizon_s'],
+                   lk_stride=meta['lk_stride'], description=meta['description'], **arrays)
+
+    @staticmethod
+    def concatenate(parts: list[WindowDataset]) -> WindowDataset:
+        """Stack datasets of the same layout (vehicle ids must already be distinct)."""
+        if not parts:
+            raise ValueError('cannot concatenate an empty list of datasets')
+        names = parts[0].feature_names
+        if any(p.feature_names != names for p in parts):
+            raise ValueError('cannot concatenate datasets of different feature layouts')
+        offsets = np.cumsum([0] + [p.features.shape[0] for p in parts[:-1]])
+        merged = {f.name: getattr(parts[0], f.name) for f in fields(WindowDataset)}
+        for name in ('features', 'row_lateral_offset', 'row_vd', 'row_left_lane_exists',
+                     'row_right_lane_exists', 'label', 'time_to_lane_change', 'vehicle_id',
+                     'end_frame'):
+            merged[name] = np.concatenate([getattr(p, name) for p in parts])
+        merged['window_rows'] = np.concatenate(
+            [p.window_rows + off for p, off in zip(parts, offsets)])
+        merged['description'] = {'parts': [p.description for p in parts]}
+        return WindowDataset(**merged)
+
+
+def contiguous_windows(vehicle_id: np.ndarray, frame: np.ndarray,
+                       steps: int = WINDOW_STEPS) -> np.ndarray:
+    """Return the row indices of every window of ``steps`` consecutive frames of one vehicle.
+
+    :param vehicle_id: (R,) vehicle of each row.
+    :param frame: (R,) frame of each row; (vehicle, frame) pairs must be unique.
+    :param steps: window length.
+    :return: int64 array (N, steps), oldest row first, windows ordered by (vehicle, end frame).
+    """
+    vehicle_id = np.asarray(vehicle_id, dtype=np.int64)
+    frame = np.asarray(frame, dtype=np.int64)
+    order = np.lexsort((frame, vehicle_id))
+    v, f = vehicle_id[order], frame[order]
+    # run_start[i]: length of the run of consecutive frames of one vehicle ending at sorted row i
+    step_ok = np.zeros(len(order), dtype=bool)
+    step_ok[1:] = (v[1:] == v[:-1]) & (f[1:] == f[:-1] + 1)
+    breaks = np.flatnonzero(~step_ok)
+    run_start = np.repeat(breaks, np.diff(np.append(breaks, len(order))))
+    run_length = np.arange(len(order)) - run_start + 1
+    ends = np.flatnonzero(run_length >= steps)
+    if ends.size == 0:
+        return np.zeros((0, steps), dtype=np.int64)
+    return order[ends[:, None] + np.arange(-steps + 1, 1)[None, :]]
+
+
+def build_windows(nbh: Any, characteristics: Mapping[str, np.ndarray] | None,
+                  label: np.ndarray, time_to_lane_change: np.ndarray,
+                  feature_names: tuple[str, ...] | list[str], *, steps: int = WINDOW_STEPS,
+                  lk_stride: int = 10, horizon_s: float = 3.0,
+                  description: dict | None = None) -> WindowDataset:
+    """Cut labelled windows out of a neighbourhood table.
+
+    :param nbh: ``Neighbourhoods`` (rows of (frame, target)).
+    :param characteristics: the estimator's per-row arrays, or ``None`` for sensing-only layouts.
+    :param label: (N,) per-row label (LCL / LCR / LK / UNDEFINED) from ``labels.label_rows``.
+    :param time_to_lane_change: (N,) per-row seconds to the change, -1 when none follows.
+    :param feature_names: the layout's feature names.
+    :param steps: window length.
+    :param lk_stride: keep the LK windows whose end frame is a multiple of this stride.
+    :param horizon_s: label horizon, recorded with the data.
+    :param description: free-form provenance, recorded with the data.
+    :return: the windows (UNDEFINED ones dropped).
+    """
+    vehicle = np.asarray(nbh.ids[:, 0], dtype=np.int64)
+    frame = np.asarray(nbh.frame, dtype=np.int64)
+    rows = contiguous_windows(vehicle, frame, steps)
+    end = rows[:, -1] if len(rows) else np.zeros(0, dtype=np.int64)
+    lab = np.asarray(label, dtype=np.int64)[end]
+    keep = (lab != UNDEFINED) & (
+        (lab == LANE_CHANGE_LEFT) | (lab == LANE_CHANGE_RIGHT)
+        | ((lab == LANE_KEEP) & (frame[end] % max(int(lk_stride), 1) == 0)))
+    rows, end = rows[keep], end[keep]
+    return WindowDataset(
+        features=row_features(nbh, characteristics, tuple(feature_names)),
+        feature_names=tuple(feature_names),
+        window_rows=rows,
+        label=np.asarray(label, dtype=np.int64)[end],
+        time_to_lane_change=np.asarray(time_to_lane_change, dtype=np.float64)[end],
+        vehicle_id=vehicle[end],
+        end_frame=frame[end],
+        row_lateral_offset=np.asarray(nbh.lateral_offset[:, 0], dtype=np.float64),
+        row_vd=np.asarray(nbh.vd[:, 0], dtype=np.float64),
+        row_left_lane_exists=np.asarray(nbh.left_lane_exists, dtype=bool),
+        row_right_lane_exists=np.asarray(nbh.right_lane_exists, dtype=bool),
+        horizon_s=float(horizon_s),
+        lk_stride=int(lk_stride),
+        description=dict(description or {}, frame_period_s=FRAME_PERIOD_S),
+    )
+
+
+def split_vehicles(vehicle_id: np.ndarray, fraction: float = 0.75,
+                   seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Split the windows by vehicle: no vehicle has windows on both sides.
+
+    :param vehicle_id: (N,) vehicle of each window.
+    :param fraction: share of vehicles on the first side (rounded, at least one each side when
+        there are two vehicles or more).
+    :param seed: seed of the permutation of the sorted vehicle ids.
+    :return: boolean masks (first, second) over the windows.
+    """
+    ids = np.unique(vehicle_id)
+    rng = np.random.default_rng(seed)
+    shuffled = ids[rng.permutation(len(ids))]
+    n_first = int(round(fraction * len(ids)))
+    if len(ids) >= 2:
+        n_first = min(max(n_first, 1), len(ids) - 1)
+    first = np.isin(vehicle_id, shuffled[:n_first])
+    return first, ~first
+
+
+def class_weights(label: np.ndarray) -> np.ndarray:
+    """Return inverse-frequency class weights, normalised to a count-weighted mean of 1.
+
+    :param label: (N,) class of each training window.
+    :return: float32 (3,) weights; a class without windows gets weight 0.
+    """
+    counts = np.bincount(np.asarray(label, dtype=np.int64), minlength=NUM_CLASSES)[:NUM_CLASSES]
+    present = counts > 0
+    weights = np.zeros(NUM_CLASSES)
+    weights[present] = counts.sum() / (present.sum() * counts[present])
+    return weights.astype(np.float32)
+
+
+def dataset_key(path: Path | None, settings: Mapping[str, Any]) -> str:
+    """Return a hash of an input file's bytes and the build settings."""
+    digest = hashlib.sha256()
+    if path is not None:
+        with open(path, 'rb') as stream:
+            for chunk in iter(lambda: stream.read(1 << 20), b''):
+                digest.update(chunk)
+    digest.update(json.dumps(dict(settings), sort_keys=True, default=str).encode())
+    return digest.hexdigest()[:20]
+
+
+def cached_dataset(path: Path | None, settings: Mapping[str, Any],
+                   build: Callable[[], WindowDataset]) -> WindowDataset:
+    """Load a dataset from the cache, or build and cache it.
+
+    :param path: the input file (its bytes are part of the key), or ``None``.
+    :param settings: every build setting (layout, horizon, stride, estimator config...).
+    :param build: builds the dataset on a cache miss.
+    :return: the dataset.
+    """
+    target = cache_dir('model', 'datasets') / f'{dataset_key(path, settings)}.npz'
+    if target.exists():
+        return WindowDataset.load(target)
+    data = build()
+    data.save(target)
+    return data

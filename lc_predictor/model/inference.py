@@ -1,0 +1,150 @@
+"""Inference for the node: N windows -> N x 3 probabilities, batched or streaming per vehicle.
+
+Batch form (:class:`Predictor`): raw feature windows (N, T, F) with T <= the model's 30 steps,
+right-aligned (newest step last); ``history_length[i]`` says how many of the last rows of window
+``i`` are real, the rows before them are padding and ignored (:func:`pad_histories` builds such
+an array from per-vehicle histories). Features are normalised with the checkpoint's
+normalisation, invalid (NaN) characteristics become the training mean.
+
+Streaming form (:class:`StreamingPredictor`): keeps each vehicle's LSTM state and advances it by
+one step per cycle. From the start of a vehicle's history up to 30 steps it gives the same result
+as the batch form on that history. Beyond 30 steps it does not: its state keeps (decaying)
+memory of all steps since the start, whereas the model was trained on, and the node runs,
+30-step sliding windows from a zero state. The node therefore re-runs the batch form on each
+vehicle's last 30 steps every cycle; the streaming form is for the start-up phase and for
+cheap approximations.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from lc_predictor.maneuvers import NUM_CLASSES
+from lc_predictor.model.checkpoint import load_checkpoint, LoadedModel, ModelError
+
+
+def pad_histories(histories: Sequence[np.ndarray], steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Right-align per-vehicle histories into one zero-padded window array.
+
+    :param histories: one (h_i, F) array per vehicle, oldest step first (h_i >= 1).
+    :param steps: window length; longer histories keep their last ``steps`` rows.
+    :return: windows (N, steps, F) float32 and history_length (N,) int64.
+    """
+    n_features = histories[0].shape[1] if histories else 0
+    windows = np.zeros((len(histories), steps, n_features), dtype=np.float32)
+    length = np.zeros(len(histories), dtype=np.int64)
+    for i, history in enumerate(histories):
+        tail = np.asarray(history, dtype=np.float32)[-steps:]
+        if tail.shape[0] == 0:
+            raise ValueError(f'history {i} is empty')
+        windows[i, steps - tail.shape[0]:] = tail
+        length[i] = tail.shape[0]
+    return windows, length
+
+
+class Predictor:
+    """Batch inference of a loaded checkpoint."""
+
+    def __init__(self, loaded: LoadedModel) -> None:
+        """Wrap a loaded model."""
+        self.loaded = loaded
+        self.model = loaded.model.eval()
+
+    @classmethod
+    def from_checkpoint(cls, path: Path,
+                        feature_names: Sequence[str] | None = None) -> Predictor:
+        """Load a checkpoint (see :func:`load_checkpoint` for the layout check)."""
+        return cls(load_checkpoint(path, feature_names))
+
+    @property
+    def steps(self) -> int:
+        """Return the window length the model was trained on."""
+        return self.loaded.steps
+
+    @property
+    def feature_names(self) -> tuple[str, ...]:
+        """Return the feature layout the model expects."""
+        return self.loaded.feature_names
+
+    def _check(self, n_features: int) -> None:
+        if n_features != len(self.feature_names):
+            raise ModelError(f'input has {n_features} features, the model expects '
+                             f'{len(self.feature_names)} ({self.loaded.layout})')
+
+    def predict(self, windows: np.ndarray,
+                history_length: np.ndarray | None = None) -> np.ndarray:
+        """Return P(LCL), P(LCR), P(LK) of each window.
+
+        :param windows: raw features (N, T, F), T <= steps, newest step last.
+        :param history_length: (N,) valid trailing steps per window; ``None`` means all T.
+        :return: float64 (N, 3), finite, rows sum to 1.
+        """
+        windows = np.asarray(windows, dtype=np.float32)
+        if windows.ndim != 3:
+            raise ValueError(f'windows must be (N, T, F), got shape {windows.shape}')
+        self._check(windows.shape[2])
+        if windows.shape[1] > self.steps:
+            raise ValueError(f'windows have {windows.shape[1]} steps, at most {self.steps}')
+        if windows.shape[0] == 0:
+            return np.zeros((0, NUM_CLASSES))
+        x = torch.from_numpy(self.loaded.normalisation.apply(windows))
+        lengths = None
+        if history_length is not None:
+            lengths = torch.as_tensor(np.asarray(history_length), dtype=torch.int64)
+            if bool((lengths < 1).any()) or bool((lengths > windows.shape[1]).any()):
+                raise ValueError('history_length must be within 1..T')
+        with torch.no_grad():
+            logits = self.model(x, lengths)
+        return torch.softmax(logits.double(), dim=1).numpy()
+
+
+class StreamingPredictor:
+    """Per-vehicle LSTM state advanced by one step per cycle (see the module docstring)."""
+
+    def __init__(self, predictor: Predictor) -> None:
+        """Start with no vehicles."""
+        self.predictor = predictor
+        self._state: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
+        self._length: dict[int, int] = {}
+
+    def step(self, vehicle_ids: Sequence[int],
+             features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Advance the given vehicles by one step.
+
+        :param vehicle_ids: (M,) distinct vehicle ids; unknown ids start from the zero state.
+        :param features: (M, F) raw features of this step.
+        :return: probabilities (M, 3) and the history length (M,) of each vehicle.
+        """
+        features = np.asarray(features, dtype=np.float32)
+        self.predictor._check(features.shape[1])
+        ids = [int(i) for i in vehicle_ids]
+        if len(set(ids)) != len(ids):
+            raise ValueError('vehicle ids of one step must be distinct')
+        if not ids:
+            return np.zeros((0, NUM_CLASSES)), np.zeros(0, dtype=np.int64)
+        hidden = self.predictor.model.hidden_size
+        zero = torch.zeros(1, 1, hidden)
+        h = torch.cat([self._state.get(i, (zero, zero))[0] for i in ids], dim=1)
+        c = torch.cat([self._state.get(i, (zero, zero))[1] for i in ids], dim=1)
+        x = torch.from_numpy(self.predictor.loaded.normalisation.apply(features))
+        with torch.no_grad():
+            logits, (h, c) = self.predictor.model.step(x, (h, c))
+        for k, i in enumerate(ids):
+            self._state[i] = (h[:, k:k + 1].clone(), c[:, k:k + 1].clone())
+            self._length[i] = self._length.get(i, 0) + 1
+        length = np.array([self._length[i] for i in ids], dtype=np.int64)
+        return torch.softmax(logits.double(), dim=1).numpy(), length
+
+    def forget(self, vehicle_ids: Sequence[int]) -> None:
+        """Drop the state of vehicles that left the scene."""
+        for i in vehicle_ids:
+            self._state.pop(int(i), None)
+            self._length.pop(int(i), None)
+
+    def vehicles(self) -> list[int]:
+        """Return the ids of the vehicles with a state."""
+        return sorted(self._state)

@@ -1,0 +1,78 @@
+"""The LSTM classifier: LSTM (hidden 150) -> fully connected -> softmax over [LCL, LCR, LK].
+
+Training minimises the cross-entropy of the logits; :func:`set_deterministic` seeds torch and
+switches it to deterministic CPU kernels so that a seeded training run is repeatable.
+
+Windows shorter than the model's 30 steps are *right-aligned*: row ``steps - 1`` is the newest
+step and only the last ``history_length`` rows are valid (earlier rows are ignored, whatever
+they hold). They are run as packed sequences from a zero state, so a window of ``h`` valid steps
+gives exactly what the LSTM gives after its first ``h`` steps (:meth:`LaneChangeLSTM.step`).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torch.nn.utils.rnn import pack_padded_sequence
+
+from lc_predictor.maneuvers import NUM_CLASSES
+
+HIDDEN_SIZE = 150
+
+
+def set_deterministic(seed: int, threads: int = 1) -> None:
+    """Seed torch and make its CPU kernels deterministic.
+
+    :param seed: the seed of torch's generator.
+    :param threads: intra-op threads (other developers share the machine's two cores).
+    """
+    torch.manual_seed(seed)
+    torch.set_num_threads(max(int(threads), 1))
+    torch.use_deterministic_algorithms(True)
+
+
+class LaneChangeLSTM(nn.Module):
+    """One LSTM layer over per-step feature vectors, then a linear layer to three logits."""
+
+    def __init__(self, n_features: int, hidden_size: int = HIDDEN_SIZE) -> None:
+        """Create the layers.
+
+        :param n_features: length of each step's feature vector.
+        :param hidden_size: LSTM hidden and cell state size.
+        """
+        super().__init__()
+        self.n_features = int(n_features)
+        self.hidden_size = int(hidden_size)
+        self.lstm = nn.LSTM(self.n_features, self.hidden_size, batch_first=True)
+        self.fc = nn.Linear(self.hidden_size, NUM_CLASSES)
+
+    def forward(self, x: torch.Tensor, history_length: torch.Tensor | None = None) -> torch.Tensor:
+        """Return the logits (N, 3) of right-aligned windows.
+
+        :param x: (N, T, F) normalised windows, newest step last.
+        :param history_length: (N,) valid steps per window (1..T), ``None`` for all T.
+        :return: (N, 3) logits over [LCL, LCR, LK].
+        """
+        if history_length is None:
+            _, (h, _) = self.lstm(x)
+            return self.fc(h[-1])
+        steps = x.shape[1]
+        lengths = torch.as_tensor(history_length, dtype=torch.int64).clamp(1, steps)
+        # move the valid (last) steps of each window to the front for packing
+        shift = (torch.arange(steps)[None, :] + (steps - lengths)[:, None]) % steps
+        front = torch.gather(x, 1, shift[:, :, None].expand(-1, -1, x.shape[2]))
+        packed = pack_padded_sequence(front, lengths, batch_first=True, enforce_sorted=False)
+        _, (h, _) = self.lstm(packed)
+        return self.fc(h[-1])
+
+    def step(self, x_t: torch.Tensor,
+             state: tuple[torch.Tensor, torch.Tensor] | None = None,
+             ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+        """Advance the LSTM by one step.
+
+        :param x_t: (N, F) normalised feature vectors of one step.
+        :param state: (h, c), each (1, N, hidden), or ``None`` for the zero state.
+        :return: the logits (N, 3) after this step and the new state.
+        """
+        out, new_state = self.lstm(x_t[:, None, :], state)
+        return self.fc(out[:, -1]), new_state
