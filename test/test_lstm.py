@@ -1,0 +1,88 @@
+"""Tests of the LSTM: padding, streaming versus batch, determinism, a tiny end-to-end run."""
+
+import numpy as np
+import pytest
+import torch
+
+from lc_predictor.model.checkpoint import LoadedModel
+from lc_predictor.model.dataset import split_vehicles
+from lc_predictor.model.features import layout_features, Normalisation
+from lc_predictor.model.inference import pad_histories, Predictor, StreamingPredictor
+from lc_predictor.model.lstm import LaneChangeLSTM, set_deterministic
+from lc_predictor.model.train import synthetic_dataset, train_model, TrainConfig
+
+
+def _predictor(n_features=5, seed=0):
+    set_deterministic(seed)
+    model = LaneChangeLSTM(n_features).eval()
+    norm = Normalisation(np.zeros(n_features, np.float32), np.full(n_features, 2.0, np.float32))
+    names = tuple(f'f{i}' for i in range(n_features))
+    return Predictor(LoadedModel(model, norm, names, 'test', 3.0, 30, {}, {}))
+
+
+def test_probabilities_are_finite_and_sum_to_one():
+    predictor = _predictor()
+    rng = np.random.default_rng(0)
+    p = predictor.predict(rng.normal(0, 50, (8, 30, 5)))
+    assert p.shape == (8, 3)
+    assert np.isfinite(p).all() and (p >= 0).all()
+    np.testing.assert_allclose(p.sum(axis=1), 1.0, atol=1e-12)
+    assert predictor.predict(np.zeros((0, 30, 5))).shape == (0, 3)
+
+
+def test_padding_is_ignored_and_equals_the_short_window():
+    predictor = _predictor()
+    rng = np.random.default_rng(1)
+    history = rng.normal(size=(7, 5))
+    windows, length = pad_histories([history, rng.normal(size=(40, 5))], 30)
+    assert length.tolist() == [7, 30]
+    garbage = windows.copy()
+    garbage[0, :23] = 1e3
+    p_pad = predictor.predict(windows, length)
+    np.testing.assert_allclose(predictor.predict(garbage, length), p_pad, atol=1e-12)
+    np.testing.assert_allclose(predictor.predict(history[None]), p_pad[:1], atol=1e-6)
+    with pytest.raises(ValueError):
+        predictor.predict(windows, np.array([0, 30]))
+
+
+def test_streaming_equals_batch_up_to_30_steps_then_differs():
+    predictor = _predictor()
+    hidden = predictor.model.hidden_size
+    with torch.no_grad():  # a long memory (forget gate near 1) makes the difference visible
+        predictor.model.lstm.bias_hh_l0[hidden:2 * hidden] = 4.0
+    stream = StreamingPredictor(predictor)
+    rng = np.random.default_rng(2)
+    histories = {11: rng.normal(size=(45, 5)), 12: rng.normal(size=(45, 5))}
+    for t in range(45):
+        ids = [11, 12] if t >= 3 else [11]  # vehicle 12 appears three steps late
+        features = np.stack([histories[i][t - (3 if i == 12 else 0)] for i in ids])
+        p_stream, length = stream.step(ids, features)
+        windows, batch_length = pad_histories(
+            [histories[i][:t + 1 - (3 if i == 12 else 0)] for i in ids], 30)
+        np.testing.assert_array_equal(np.minimum(length, 30), batch_length)
+        p_batch = predictor.predict(windows, batch_length)
+        for k, vid in enumerate(ids):
+            if length[k] <= 30:
+                np.testing.assert_allclose(p_stream[k], p_batch[k], atol=1e-6)
+    # beyond 30 steps the stream remembers more than the 30-step window
+    assert np.abs(p_stream - p_batch).max() > 1e-6
+    stream.forget([11])
+    assert stream.vehicles() == [12]
+
+
+def test_seeded_training_is_deterministic_and_beats_chance():
+    data = synthetic_dataset(140, 'P_A', seed=7, frames=90, lk_stride=3)
+    train_mask, test_mask = split_vehicles(data.vehicle_id, 0.75, seed=0)
+    config = TrainConfig(seed=3, epochs=6, patience=3)
+    loaded, log = train_model(data.select(train_mask), 'P_A', config, progress=False)
+    again, log_again = train_model(data.select(train_mask), 'P_A', config, progress=False)
+    assert log == log_again
+    for a, b in zip(loaded.model.state_dict().values(), again.model.state_dict().values()):
+        assert torch.equal(a, b)
+    test = data.select(test_mask)
+    p = Predictor(loaded).predict(test.windows())
+    predicted = p.argmax(axis=1)
+    recall = np.array([np.mean(predicted[test.label == c] == c) for c in range(3)])
+    assert loaded.feature_names == layout_features('P_A')
+    # chance is 1/3 per class; LC windows far from the change carry almost no cue yet
+    assert recall.mean() > 0.65 and recall.min() > 0.45, recall
