@@ -1,4 +1,5 @@
-"""Where the real data sets (``../shared`` beside the project) and the derived cache live.
+"""
+Where the real data sets (``../shared`` beside the project) and the derived cache live.
 
 Real NGSIM and CommonRoad data are never committed. Tools read them from the folder named by
 ``LC_PREDICTOR_SHARED`` (default: ``shared`` next to the project root) and write anything

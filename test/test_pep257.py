@@ -7,5 +7,6 @@ from ament_pep257.main import main
 @pytest.mark.linter
 @pytest.mark.pep257
 def test_pep257():
-    rc = main(argv=['.', 'test'])
+    rc = main(argv=['--exclude', '.venv', 'build', 'install', 'log', '.cache', 'reports', '--',
+                   '.'])
     assert rc == 0, 'Found code style errors / warnings'

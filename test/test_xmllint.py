@@ -1,4 +1,5 @@
-"""Check the package manifests: ament_xmllint plus catkin_pkg's format-3 validation.
+"""
+Check the package manifests: ament_xmllint plus catkin_pkg's format-3 validation.
 
 ament_xmllint validates against the schema named in each manifest's ``xml-model`` line, which it
 fetches from download.ros.org. These machines have no network, so where that URL cannot be read

@@ -1,4 +1,5 @@
-"""Point the ROS wheels' exported CMake targets at this interpreter's include folders.
+"""
+Point the ROS wheels' exported CMake targets at this interpreter's include folders.
 
 The ros-jazzy-* wheels are built in a manylinux container, and their exported CMake files
 (``<venv>/share/*/cmake/*.cmake``) name that container's paths, for example

@@ -1,4 +1,5 @@
-"""Convert traffic tables to rosbag2 MCAP bags of tracker input and ground truth, and back.
+"""
+Convert traffic tables to rosbag2 MCAP bags of tracker input and ground truth, and back.
 
 One ``TrackedObjectArray`` per 0.1 s frame on the adapter's input topic, header stamps from the
 data's own time (seconds since the start of the recording unless an offset is given), plus a
@@ -58,7 +59,8 @@ def write_traffic_bag(path: Path | str, traj: Trajectories, labels: RowLabelArra
                       *, host_id: int | None = None, start_time_ns: int = 0,
                       objects_topic: str = OBJECTS_TOPIC,
                       labels_topic: str = LABELS_TOPIC) -> int:
-    """Write traffic (and optionally its labels) as an MCAP rosbag2 bag; return frames written.
+    """
+    Write traffic (and optionally its labels) as an MCAP rosbag2 bag; return frames written.
 
     :param path: bag folder to create (must not exist).
     :param traj: the traffic, SI units; lane indices 1 = leftmost.
@@ -120,7 +122,8 @@ def write_traffic_bag(path: Path | str, traj: Trajectories, labels: RowLabelArra
 
 def read_bag(path: Path | str, topics: list[str] | None = None
              ) -> Iterator[tuple[str, int, object]]:
-    """Yield (topic, log time ns, deserialised message) from a bag, in time order.
+    """
+    Yield (topic, log time ns, deserialised message) from a bag, in time order.
 
     :raises BagError: for a missing, unreadable or truncated bag, or an unknown message type.
     """

@@ -1,4 +1,5 @@
-"""A rosbags typestore that knows lc_predictor_msgs, built from the package's own .msg files.
+"""
+A rosbags typestore that knows lc_predictor_msgs, built from the package's own .msg files.
 
 Registering the types from the same .msg files colcon builds keeps bag and ROS definitions from
 ever diverging. The files are found in the source tree, or in the ``share/lc_predictor_msgs/msg``
@@ -45,6 +46,6 @@ def typestore() -> Typestore:
 
 
 def msgtype(name: str) -> type:
-    """Return the rosbags class of a message, e.g. msgtype('TrackedObjectArray')."""
+    """Return the rosbags class of a message type name such as 'TrackedObjectArray'."""
     full = name if '/' in name else f'{PACKAGE}/msg/{name}'
     return typestore().types[full]

@@ -1,4 +1,5 @@
-"""Tracked objects of one time step, validated and turned into a one-frame Trajectories table.
+"""
+Tracked objects of one time step, validated and turned into a one-frame Trajectories table.
 
 This is the tracker adapter's core (no ROS): a perception stack reports objects in a road-aligned
 frame (s along the road, d from the left road edge, SI units). Objects with non-finite or
@@ -21,7 +22,8 @@ MAX_ABS_POSITION_M = 1.0e7  # larger |s| or |d| are corrupt values
 
 @dataclass(frozen=True)
 class LaneGeometry:
-    """Uniform lanes across the road: lane k (1 = leftmost) spans d in [(k-1) w, k w).
+    """
+    Uniform lanes across the road: lane k (1 = leftmost) spans d in [(k-1) w, k w).
 
     ``ramp_lanes`` extra lanes to the right of the mainline (I-80's on-ramp is lane 7 beside six
     mainline lanes) are valid lanes but not counted in ``lane_count``.
@@ -117,7 +119,8 @@ class SanitizeReport:
 
 def sanitize_objects(frame: ObjectFrame,
                      geometry: LaneGeometry) -> tuple[ObjectFrame, SanitizeReport]:
-    """Drop objects that cannot be used and resolve unknown or invalid lanes from d.
+    """
+    Drop objects that cannot be used and resolve unknown or invalid lanes from d.
 
     Dropped: non-finite s, d or speed; |s| or |d| beyond MAX_ABS_POSITION_M; speeds outside
     [-1, MAX_SPEED_MPS] m/s (small negative speeds are tracker noise and clipped to 0); a

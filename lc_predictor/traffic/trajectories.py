@@ -1,4 +1,5 @@
-"""Column table of vehicle states that every data source is converted into.
+"""
+Column table of vehicle states that every data source is converted into.
 
 One row per vehicle and frame, SI units throughout (metres, seconds). NGSIM feet and
 CommonRoad global coordinates are converted by their readers, never here.
@@ -14,12 +15,13 @@ FRAME_PERIOD_S = 0.1  # NGSIM, SUMO export and the method all step at 10 Hz
 
 UNKNOWN_LANE = 0  # lane 1 is the leftmost lane; 0 means unknown
 
-LANE_WIDTH_M = 3.66  # 12 ft, the I-80/US-101 lane width; lane k's centre is at d = (k - 0.5) * width
+LANE_WIDTH_M = 3.66  # 12 ft, the I-80/US-101 lane width; lane k's centre: d = (k - 0.5) * width
 
 
 @dataclass
 class Trajectories:
-    """Vehicle states on a road-aligned frame, one row per (vehicle, frame).
+    """
+    Vehicle states on a road-aligned frame, one row per (vehicle, frame).
 
     ``s`` is the longitudinal position of the vehicle's front bumper along the road, ``d`` the
     lateral position of its centre measured from the left road edge, positive to the right.

@@ -1,0 +1,90 @@
+"""What the three nodes share: QoS profiles, parameter descriptors, stamp conversion, main()."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+import sys
+
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+# Tracker input: the newest frame matters most, so best effort like qos_profile_sensor_data, but
+# with a deeper queue so a short CPU stall does not lose frames. Override from YAML.
+SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                        reliability=ReliabilityPolicy.BEST_EFFORT)
+# Outputs a planner (or the next node) must not miss.
+RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                          reliability=ReliabilityPolicy.RELIABLE)
+
+
+def float_param(node: Node, name: str, default: float, low: float, high: float,
+                description: str) -> float:
+    """Declare a floating-point parameter with a range rclpy enforces, and return its value."""
+    descriptor = ParameterDescriptor(
+        description=f'{description} [{low}, {high}]',
+        floating_point_range=[FloatingPointRange(from_value=low, to_value=high)])
+    return float(node.declare_parameter(name, float(default), descriptor).value)
+
+
+def int_param(node: Node, name: str, default: int, low: int, high: int,
+              description: str) -> int:
+    """Declare an integer parameter with a range rclpy enforces, and return its value."""
+    descriptor = ParameterDescriptor(
+        description=f'{description} [{low}, {high}]',
+        integer_range=[IntegerRange(from_value=low, to_value=high, step=1)])
+    return int(node.declare_parameter(name, int(default), descriptor).value)
+
+
+def choice_param(node: Node, name: str, default: str, choices: tuple[str, ...],
+                 description: str) -> str:
+    """Declare a string parameter restricted to choices; raise ValueError for anything else."""
+    descriptor = ParameterDescriptor(description=f'{description} (one of {", ".join(choices)})')
+    value = str(node.declare_parameter(name, default, descriptor).value)
+    if value not in choices:
+        raise ValueError(f'parameter {name}={value!r} is not one of {", ".join(choices)}')
+    return value
+
+
+def string_param(node: Node, name: str, default: str, description: str) -> str:
+    """Declare a free string parameter and return its value."""
+    descriptor = ParameterDescriptor(description=description)
+    return str(node.declare_parameter(name, default, descriptor).value)
+
+
+def stamp_to_ns(stamp: Time) -> int:
+    """Return a header stamp in integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns: int) -> Time:
+    """Return integer nanoseconds as a header stamp."""
+    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+
+
+def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """
+    Init rclpy, build the node, spin until Ctrl-C or shutdown, and clean up (Jazzy pattern).
+
+    A ValueError from the node's constructor (a parameter outside its valid range) is reported
+    as one line on stderr and exit code 2, without a traceback.
+    """
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, ParameterException) as err:
+        print(f'error: {err}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
