@@ -64,7 +64,7 @@ class FeatureHistory:
         return np.array([self._length.get(int(v), 0) for v in vehicle_ids], dtype=np.int64)
 
     def windows(self, vehicle_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Return right-aligned, zero-padded windows (M, steps, F) and history lengths (M,)."""
+        """Return each vehicle's right-aligned, zero-padded window and its history length."""
         ids = np.asarray(vehicle_ids, dtype=np.int64).tolist()
         empty = np.zeros((self.steps, self.n_features), dtype=np.float32)
         windows = np.stack([self._rows.get(v, empty) for v in ids]) if ids else \
