@@ -1,0 +1,245 @@
+"""Run a generated SUMO highway scenario with libsumo and record it as NGSIM-like trajectories.
+
+Every 0.1 s step, each vehicle inside the observed area is recorded from its SUMO lane and its
+positions on it (not from x/y and the heading: SUMO turns a car that moves sideways at low speed
+almost across the road, so the heading is no measure of the body's axis): ``s`` = x of the lane
+start + position of the front bumper along the lane - x of the start of the observed area (all
+lanes are straight along +x), ``d`` = -y of the lane centre - the lateral offset in the lane
+(lanes are spread to the right of y = 0, so d is the distance of the vehicle centre from the
+left road edge, positive right), ``v``/``a`` = SUMO's speed and acceleration, and the lane in
+NGSIM numbering (1 = leftmost, 7 = the on-ramp lane) from the lane's centre line (SUMO switches
+the lane id half-way through a continuous lane change, so it agrees with ``d``). ``vd`` is the
+central difference of ``d``. Everything is SI; the NGSIM
+writer converts to feet at the edge. Vehicles on the ramp edge itself (outside the road's
+lateral extent) are not recorded; they appear when they reach the auxiliary lane 7.
+
+CLI: ``python -m lc_predictor.traffic.sumo_sim --minutes 10 --seed 1 --out DIR`` writes
+DIR/trajectories.txt (NGSIM), DIR/ground_truth.csv and DIR/summary.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, field
+import json
+import math
+from pathlib import Path
+import sys
+import tempfile
+import time
+from typing import Callable
+
+import libsumo
+import numpy as np
+from traci import constants as tc
+
+from lc_predictor.traffic import ngsim
+from lc_predictor.traffic.sumo_scenario import (
+    build_scenario, find_sumo_binary, RAMP_EDGE, RAMP_LANE, ScenarioConfig,
+    write_ground_truth_csv)
+from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, Trajectories
+
+_SUBSCRIBED = (tc.VAR_LANE_ID, tc.VAR_LANEPOSITION, tc.VAR_LANEPOSITION_LAT, tc.VAR_SPEED,
+               tc.VAR_ACCELERATION)
+
+
+@dataclass
+class SimulationResult:
+    """Recorded trajectories, the drivers' ground truth and run figures."""
+
+    trajectories: Trajectories
+    ground_truth: dict[str, np.ndarray]
+    config: ScenarioConfig
+    wall_time_s: float
+    n_departed: int
+    extra: dict[str, float] = field(default_factory=dict)
+
+
+def _lane_geometry(config: ScenarioConfig) -> dict[str, tuple[float, float, int]]:
+    """Map every SUMO lane id to (x of its start, d of its centre, NGSIM lane number)."""
+    geometry = {}
+    for lane_id in libsumo.lane.getIDList():
+        shape = libsumo.lane.getShape(lane_id)
+        d = -float(np.mean([p[1] for p in shape]))
+        geometry[lane_id] = (float(shape[0][0]), d,
+                             int(math.floor(d / config.lane_width_m)) + 1)
+    return geometry
+
+
+def _lateral_speed(vehicle_id: np.ndarray, time_s: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Return the rate of ``d`` per vehicle (rows sorted by vehicle, then time)."""
+    vd = np.zeros_like(d)
+    for start, stop in _runs(vehicle_id):
+        if stop - start >= 2:
+            vd[start:stop] = np.gradient(d[start:stop], time_s[start:stop])
+    return vd
+
+
+def _runs(keys: np.ndarray) -> list[tuple[int, int]]:
+    """Return (start, stop) of the runs of equal consecutive values."""
+    if keys.size == 0:
+        return []
+    cut = np.flatnonzero(np.diff(keys)) + 1
+    starts = np.concatenate([[0], cut])
+    stops = np.concatenate([cut, [keys.size]])
+    return list(zip(starts.tolist(), stops.tolist()))
+
+
+def simulate(config: ScenarioConfig, work_dir: Path | None = None,
+             progress: Callable[[float, int], None] | None = None) -> SimulationResult:
+    """Generate the scenario, run it to the end and record the observed area.
+
+    :param config: scenario (its seed seeds both SUMO and the driver draws)
+    :param work_dir: folder for the SUMO files (a temporary folder if None)
+    :param progress: called about every simulated minute with (simulated s, vehicles in net)
+    :return: the recorded result; rows sorted by (vehicle_id, frame)
+    """
+    with tempfile.TemporaryDirectory(prefix='lc_sumo_') as tmp:
+        folder = Path(work_dir) if work_dir is not None else Path(tmp)
+        files = build_scenario(config, folder)
+        started = time.perf_counter()
+        libsumo.start([find_sumo_binary('sumo'), '-c', str(files.sumocfg)])
+        try:
+            columns, n_departed = _record(config, progress)
+        finally:
+            libsumo.close()
+        wall = time.perf_counter() - started
+    lengths = dict(zip(files.ground_truth['vehicle_id'].tolist(),
+                       files.ground_truth['length_m'].tolist()))
+    widths = dict(zip(files.ground_truth['vehicle_id'].tolist(),
+                      files.ground_truth['width_m'].tolist()))
+    vid, frame, x, d, v, a, lane = columns
+    length = np.array([lengths[i] for i in vid.tolist()], dtype=np.float64)
+    width = np.array([widths[i] for i in vid.tolist()], dtype=np.float64)
+    s = x - config.observed_start_x
+    order = np.lexsort((frame, vid))
+    vid, frame, s, d, v, a, lane, length, width = (
+        c[order] for c in (vid, frame, s, d, v, a, lane, length, width))
+    t = frame * FRAME_PERIOD_S
+    traj = Trajectories(vehicle_id=vid, frame=frame, time_s=t, s=s, d=d, v=v, a=a, length=length,
+                        width=width, lane=lane, vd=_lateral_speed(vid, t, d))
+    return SimulationResult(trajectories=traj, ground_truth=files.ground_truth, config=config,
+                            wall_time_s=wall, n_departed=n_departed)
+
+
+def _record(config: ScenarioConfig, progress: Callable[[float, int], None] | None
+            ) -> tuple[tuple[np.ndarray, ...], int]:
+    """Step the running simulation to its end and collect the observed rows."""
+    geometry = _lane_geometry(config)
+    x_lo = config.observed_start_x
+    x_hi = x_lo + config.observed_m
+    rows: list[tuple] = []
+    n_departed = 0
+    next_report = 60.0
+    end = libsumo.simulation.getEndTime()
+    while True:
+        libsumo.simulationStep()
+        now = libsumo.simulation.getTime()
+        frame = int(round(now / FRAME_PERIOD_S))
+        for vehicle in libsumo.simulation.getDepartedIDList():
+            libsumo.vehicle.subscribe(vehicle, _SUBSCRIBED)
+            n_departed += 1
+        for vehicle, values in libsumo.vehicle.getAllSubscriptionResults().items():
+            lane_id = values[tc.VAR_LANE_ID]
+            x_start, d_centre, lane = geometry[lane_id]
+            x = x_start + values[tc.VAR_LANEPOSITION]
+            if x < x_lo or x > x_hi or lane_id.startswith(RAMP_EDGE):
+                continue
+            rows.append((int(vehicle), frame, x, d_centre - values[tc.VAR_LANEPOSITION_LAT],
+                         values[tc.VAR_SPEED], values[tc.VAR_ACCELERATION], lane))
+        if progress is not None and now >= next_report:
+            progress(now, libsumo.vehicle.getIDCount())
+            next_report += 60.0
+        if now >= end - 0.5 * FRAME_PERIOD_S or (
+                libsumo.simulation.getMinExpectedNumber() == 0 and now > 1.0):
+            break
+    if rows:
+        cols = list(zip(*rows))
+    else:
+        cols = [()] * 7
+    dtypes = (np.int64, np.int64) + (np.float64,) * 4 + (np.int64,)
+    return tuple(np.asarray(c, dtype=dt) for c, dt in zip(cols, dtypes)), n_departed
+
+
+def lane_change_counts(traj: Trajectories) -> dict[str, int]:
+    """Count lane changes in recorded trajectories, NGSIM style.
+
+    A change is a step where a vehicle's lane number differs from its previous recorded frame.
+    7 -> 6 is an on-ramp merge and counted apart; otherwise a lower lane number is a change to the
+    left, a higher one a change to the right (6 -> 7 included, as in the real event list).
+
+    :param traj: trajectories sorted by (vehicle_id, frame)
+    :return: counts ``left``, ``right``, ``merge`` and ``vehicles``
+    """
+    same = np.diff(traj.vehicle_id) == 0
+    prev = traj.lane[:-1][same]
+    new = traj.lane[1:][same]
+    changed = (prev != new) & (prev > 0) & (new > 0)
+    prev, new = prev[changed], new[changed]
+    merge = (prev == RAMP_LANE) & (new == RAMP_LANE - 1)
+    return {'left': int(np.sum((new < prev) & ~merge)), 'right': int(np.sum(new > prev)),
+            'merge': int(np.sum(merge)), 'vehicles': int(np.unique(traj.vehicle_id).size)}
+
+
+def summarize(result: SimulationResult) -> dict:
+    """Return counts and lane-change rates of a run (what summary.json holds)."""
+    counts = lane_change_counts(result.trajectories)
+    vehicles = max(counts['vehicles'], 1)
+    return {
+        'seed': result.config.seed, 'minutes': result.config.minutes,
+        'wall_time_s': round(result.wall_time_s, 3), 'vehicles_departed': result.n_departed,
+        'vehicles_recorded': counts['vehicles'], 'rows': len(result.trajectories),
+        'lane_changes_left': counts['left'], 'lane_changes_right': counts['right'],
+        'merges': counts['merge'],
+        'left_per_vehicle': round(counts['left'] / vehicles, 4),
+        'right_per_vehicle': round(counts['right'] / vehicles, 4),
+        'left_right_ratio': round(counts['left'] / max(counts['right'], 1), 3),
+        'mean_speed_mps': round(float(np.mean(result.trajectories.v)), 3)
+        if len(result.trajectories) else 0.0,
+    }
+
+
+def export(result: SimulationResult, out_dir: Path) -> dict[str, Path]:
+    """Write trajectories.txt (NGSIM), ground_truth.csv and summary.json into ``out_dir``.
+
+    The summary leaves out the wall time so that the same seed gives byte-identical files.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {'trajectories': out_dir / 'trajectories.txt',
+             'ground_truth': out_dir / 'ground_truth.csv', 'summary': out_dir / 'summary.json'}
+    ngsim.write_txt(result.trajectories, paths['trajectories'])
+    write_ground_truth_csv(result.ground_truth, paths['ground_truth'],
+                           np.unique(result.trajectories.vehicle_id))
+    summary = summarize(result)
+    summary.pop('wall_time_s')
+    paths['summary'].write_text(json.dumps(summary, indent=2, sort_keys=True) + '\n')
+    return paths
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the simulation and export it (CLI)."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--minutes', type=float, default=10.0, help='demand duration')
+    parser.add_argument('--seed', type=int, default=1)
+    parser.add_argument('--out', type=Path, required=True, help='output folder')
+    parser.add_argument('--work-dir', type=Path, default=None,
+                        help='keep the generated SUMO files here (default: a temp folder)')
+    args = parser.parse_args(argv)
+    config = ScenarioConfig(minutes=args.minutes, seed=args.seed)
+
+    def report(now: float, count: int) -> None:
+        print(f'  simulated {now / 60.0:5.1f} min, {count} vehicles in the network', flush=True)
+
+    print(f'SUMO run: {args.minutes:g} min, seed {args.seed}', flush=True)
+    result = simulate(config, args.work_dir, report)
+    paths = export(result, args.out)
+    summary = summarize(result)
+    print(json.dumps(summary, indent=2))
+    for name, path in paths.items():
+        print(f'{name}: {path}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,155 @@
+"""Tests of the SUMO highway generator: files, netconvert, recording, export, reproducibility."""
+
+from __future__ import annotations
+
+import csv
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+from lc_predictor.traffic.sumo_scenario import (
+    build_scenario, draw_drivers, lane_flow_vph, ScenarioConfig, write_network)
+from lc_predictor.traffic.sumo_sim import export, lane_change_counts, simulate
+from lc_predictor.traffic.trajectories import LANE_WIDTH_M, Trajectories
+
+
+@pytest.fixture(scope='module')
+def three_minutes():
+    """Run 3 minutes of demand once for the range and lane-change tests."""
+    return simulate(ScenarioConfig(minutes=3.0, seed=1))
+
+
+def _table(vehicle_id, lane):
+    """Build a table with the given ids and lanes, one frame per row."""
+    n = len(vehicle_id)
+    zeros = np.zeros(n)
+    return Trajectories(vehicle_id=vehicle_id, frame=np.arange(n), time_s=zeros, s=zeros,
+                        d=zeros, v=zeros, a=zeros, length=zeros, width=zeros, lane=lane)
+
+
+def test_network_generates_and_netconvert_accepts_it(tmp_path):
+    """Convert the network and find 7 lanes at the merge, each at its NGSIM lateral place."""
+    config = ScenarioConfig()
+    net = write_network(config, tmp_path)
+    root = ET.parse(net).getroot()
+    edges = {e.get('id'): e for e in root.iter('edge') if e.get('function') != 'internal'}
+    assert set(edges) == {'warmup', 'observed_up', 'merge', 'observed_down', 'exit', 'ramp'}
+    assert len(edges['merge'].findall('lane')) == 7
+    assert len(edges['warmup'].findall('lane')) == 6
+    for lane in edges['merge'].findall('lane'):
+        index = int(lane.get('index'))
+        ys = [float(p.split(',')[1]) for p in lane.get('shape').split()]
+        # NGSIM lane 7 - index, centre at d = (lane - 0.5) * width, d = -y
+        assert -ys[0] == pytest.approx((7 - index - 0.5) * LANE_WIDTH_M, abs=0.01)
+        assert float(lane.get('width')) == pytest.approx(LANE_WIDTH_M)
+    length = sum(float(edges[e].find('lane').get('length'))
+                 for e in ('observed_up', 'merge', 'observed_down'))
+    assert 480.0 < length <= 500.0  # the rest of the 500 m lies inside the junctions
+
+
+def test_demand_is_a_raised_cosine_from_high_to_low():
+    """Give the high flow at t = 0, the low one at half the period, the mean between."""
+    config = ScenarioConfig(lane_flow_high_vph=2000.0, lane_flow_low_vph=600.0,
+                            demand_period_min=20.0)
+    flow = lane_flow_vph(config, np.array([0.0, 300.0, 600.0, 1200.0]))
+    np.testing.assert_allclose(flow, [2000.0, 1300.0, 600.0, 2000.0])
+
+
+def test_driver_draws_are_seeded_and_in_range():
+    """Draw the same drivers from the same seed, within bounds, trucks longer and slower."""
+    a = draw_drivers(np.random.default_rng(5), 2000, 0.1)
+    b = draw_drivers(np.random.default_rng(5), 2000, 0.1)
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key])
+    assert np.all((a['T_s'] >= 0.6) & (a['T_s'] <= 3.0))
+    assert np.all((a['delta'] >= 2.0) & (a['delta'] <= 6.0))
+    trucks = a['vtype'] == 'truck'
+    assert 0.05 < trucks.mean() < 0.15
+    assert np.all(a['length_m'][trucks] >= 10.0) and np.all(a['length_m'][~trucks] <= 6.0)
+    assert np.median(a['v0_mps'][trucks]) < np.median(a['v0_mps'][~trucks])
+
+
+def test_route_file_carries_the_ground_truth(tmp_path):
+    """Write one IDM/LC2013 vType per vehicle with exactly the ground-truth parameters."""
+    files = build_scenario(ScenarioConfig(minutes=1.0, seed=3), tmp_path)
+    root = ET.parse(files.routes).getroot()
+    vtypes = {t.get('id'): t for t in root.iter('vType')}
+    vehicles = list(root.iter('vehicle'))
+    gt = files.ground_truth
+    assert len(vehicles) == gt['vehicle_id'].size == len(vtypes)
+    departs = [float(v.get('depart')) for v in vehicles]
+    assert departs == sorted(departs)
+    for i in (0, len(vehicles) // 2, len(vehicles) - 1):
+        vtype = vtypes[vehicles[i].get('type')]
+        assert int(vehicles[i].get('id')) == gt['vehicle_id'][i]
+        assert vtype.get('carFollowModel') == 'IDM'
+        assert vtype.get('laneChangeModel') == 'LC2013'
+        assert float(vtype.get('tau')) == pytest.approx(gt['T_s'][i], abs=1e-4)
+        assert float(vtype.get('delta')) == pytest.approx(gt['delta'][i], abs=1e-4)
+        assert float(vtype.get('maxSpeed')) == pytest.approx(gt['v0_mps'][i], abs=1e-4)
+        assert float(vtype.get('minGap')) == pytest.approx(gt['s0_m'][i], abs=1e-4)
+
+
+def test_lane_change_counts_by_hand():
+    """Count left, right and merge changes of a hand-made table."""
+    # vehicle 1: 3 -> 2 (left) -> 3 (right); vehicle 2: 7 -> 6 (merge) -> 5 (left);
+    # the jump between vehicles 1 and 2 is not a change
+    traj = _table(np.array([1, 1, 1, 2, 2, 2]), np.array([3, 2, 3, 7, 6, 5]))
+    assert lane_change_counts(traj) == {'left': 2, 'right': 1, 'merge': 1, 'vehicles': 2}
+
+
+def test_recorded_lanes_units_and_ranges_are_sane(three_minutes):
+    """Record lanes 1..7, s in the 500 m, d inside its lane, v within [0, v0], 0.1 s frames."""
+    traj = three_minutes.trajectories
+    assert len(traj) > 10000
+    assert set(np.unique(traj.lane)) <= set(range(1, 8))
+    assert np.all(traj.v >= 0.0)
+    assert np.all((traj.s >= 0.0) & (traj.s <= 500.0))
+    centre = (traj.lane - 0.5) * LANE_WIDTH_M
+    assert np.max(np.abs(traj.d - centre)) <= 0.5 * LANE_WIDTH_M + 0.05
+    # the ramp lane exists only beside the merge area
+    ramp = traj.lane == 7
+    assert ramp.any() and traj.s[ramp].max() < 270.0
+    # IDM with speedFactor 1: nobody exceeds their drawn v0
+    gt = three_minutes.ground_truth
+    v0 = dict(zip(gt['vehicle_id'].tolist(), gt['v0_mps'].tolist()))
+    assert np.all(traj.v <= np.array([v0[i] for i in traj.vehicle_id.tolist()]) + 1e-6)
+    # frames are consecutive per vehicle and 0.1 s apart
+    same = np.diff(traj.vehicle_id) == 0
+    assert np.all(np.diff(traj.frame)[same] == 1)
+    np.testing.assert_allclose(np.diff(traj.time_s)[same], 0.1, atol=1e-9)
+    # lateral motion during a change is continuous (at most about 1.2 m/s)
+    assert np.max(np.abs(np.diff(traj.d)[same])) < 0.2
+    assert 0.5 < np.max(np.abs(traj.vd)) < 2.0
+
+
+def test_lane_changes_occur_in_both_directions(three_minutes):
+    """Change lanes left, right and merge within 3 minutes, more to the left."""
+    counts = lane_change_counts(three_minutes.trajectories)
+    assert counts['left'] > 20
+    assert counts['right'] > 5
+    assert counts['merge'] > 5
+    assert counts['left'] > counts['right']
+
+
+def test_export_is_reproducible_and_seed_dependent(tmp_path):
+    """Export byte-identical files for one seed, different ones for another."""
+    outputs = []
+    for run, seed in enumerate((7, 7, 8)):
+        result = simulate(ScenarioConfig(minutes=1.0, seed=seed))
+        outputs.append(export(result, tmp_path / f'run{run}'))
+    for name in ('trajectories', 'ground_truth', 'summary'):
+        assert outputs[0][name].read_bytes() == outputs[1][name].read_bytes()
+        assert outputs[0][name].read_bytes() != outputs[2][name].read_bytes()
+    with open(outputs[0]['ground_truth']) as stream:
+        rows = list(csv.DictReader(stream))
+    ids = [int(r['vehicle_id']) for r in rows]
+    assert len(ids) == len(set(ids))
+    lines = outputs[0]['trajectories'].read_text().splitlines()
+    recorded = {int(line.split()[0]) for line in lines}
+    assert set(ids) == recorded
+    first = lines[0].split()
+    assert len(first) == 18
+    # Local_Y in feet: within the 500 m observed area
+    assert all(0.0 <= float(line.split()[5]) <= 500.0 / 0.3048 + 1e-3 for line in lines[:500])
