@@ -1,4 +1,5 @@
-"""Rule baseline in the manner of Autoware's map_based_prediction ``time_to_change_lane`` check.
+"""
+Rule baseline in the manner of Autoware's map_based_prediction ``time_to_change_lane`` check.
 
 Autoware low-pass filters an object's lateral velocity (cutoff 0.1 Hz), computes the distance
 from the object's centre to its lane's left and right boundaries and the time to reach each one
@@ -62,7 +63,8 @@ def baseline_probabilities(lateral_offset: np.ndarray, lateral_speed: np.ndarray
                            left_lane_exists: np.ndarray, right_lane_exists: np.ndarray,
                            params: BaselineParams | None = None
                            ) -> tuple[np.ndarray, np.ndarray]:
-    """Apply the rule to windows of the target's lateral state.
+    """
+    Apply the rule to windows of the target's lateral state.
 
     :param lateral_offset: (N, T) offset from the lane centre, + right (m); the last column is
         the current step.

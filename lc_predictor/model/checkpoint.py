@@ -1,4 +1,5 @@
-"""Model checkpoints: one ``torch.save`` of a plain dict, loadable with ``weights_only=True``.
+"""
+Model checkpoints: one ``torch.save`` of a plain dict, loadable with ``weights_only=True``.
 
 The dict holds the weights, the feature layout (names, in order), the normalisation fitted on
 the training split, the label horizon, the window length and, as JSON strings, the training
@@ -42,7 +43,8 @@ class LoadedModel:
 
 
 def save_checkpoint(path: Path, loaded: LoadedModel) -> Path:
-    """Write the checkpoint and a JSON description beside it.
+    """
+    Write the checkpoint and a JSON description beside it.
 
     :param path: the ``.pt`` file to write.
     :param loaded: model and metadata.
@@ -78,7 +80,8 @@ def save_checkpoint(path: Path, loaded: LoadedModel) -> Path:
 
 def load_checkpoint(path: Path,
                     feature_names: tuple[str, ...] | list[str] | None = None) -> LoadedModel:
-    """Read a checkpoint, refusing one of another format or feature layout.
+    """
+    Read a checkpoint, refusing one of another format or feature layout.
 
     :param path: the ``.pt`` file.
     :param feature_names: the layout the caller will feed; ``None`` accepts the stored one.

@@ -1,4 +1,5 @@
-"""Labelled 30-step windows of per-step features, the vehicle split and the on-disk cache.
+"""
+Labelled 30-step windows of per-step features, the vehicle split and the on-disk cache.
 
 A window is the run of ``steps`` consecutive frames (0.1 s apart, ``FRAME_PERIOD_S``) of one
 target vehicle that ends at one neighbourhood row; its label and time-to-lane-change are those of
@@ -120,7 +121,8 @@ class WindowDataset:
 
 def contiguous_windows(vehicle_id: np.ndarray, frame: np.ndarray,
                        steps: int = WINDOW_STEPS) -> np.ndarray:
-    """Return the row indices of every window of ``steps`` consecutive frames of one vehicle.
+    """
+    Return the row indices of every window of ``steps`` consecutive frames of one vehicle.
 
     :param vehicle_id: (R,) vehicle of each row.
     :param frame: (R,) frame of each row; (vehicle, frame) pairs must be unique.
@@ -148,7 +150,8 @@ def build_windows(nbh: Any, characteristics: Mapping[str, np.ndarray] | None,
                   feature_names: tuple[str, ...] | list[str], *, steps: int = WINDOW_STEPS,
                   lk_stride: int = 10, horizon_s: float = 3.0,
                   description: dict | None = None) -> WindowDataset:
-    """Cut labelled windows out of a neighbourhood table.
+    """
+    Cut labelled windows out of a neighbourhood table.
 
     :param nbh: ``Neighbourhoods`` (rows of (frame, target)).
     :param characteristics: the estimator's per-row arrays, or ``None`` for sensing-only layouts.
@@ -190,7 +193,8 @@ def build_windows(nbh: Any, characteristics: Mapping[str, np.ndarray] | None,
 
 def split_vehicles(vehicle_id: np.ndarray, fraction: float = 0.75,
                    seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Split the windows by vehicle: no vehicle has windows on both sides.
+    """
+    Split the windows by vehicle: no vehicle has windows on both sides.
 
     :param vehicle_id: (N,) vehicle of each window.
     :param fraction: share of vehicles on the first side (rounded, at least one each side when
@@ -209,7 +213,8 @@ def split_vehicles(vehicle_id: np.ndarray, fraction: float = 0.75,
 
 
 def class_weights(label: np.ndarray) -> np.ndarray:
-    """Return inverse-frequency class weights, normalised to a count-weighted mean of 1.
+    """
+    Return inverse-frequency class weights, normalised to a count-weighted mean of 1.
 
     :param label: (N,) class of each training window.
     :return: float32 (3,) weights; a class without windows gets weight 0.
@@ -234,7 +239,8 @@ def dataset_key(path: Path | None, settings: Mapping[str, Any]) -> str:
 
 def cached_dataset(path: Path | None, settings: Mapping[str, Any],
                    build: Callable[[], WindowDataset]) -> WindowDataset:
-    """Load a dataset from the cache, or build and cache it.
+    """
+    Load a dataset from the cache, or build and cache it.
 
     :param path: the input file (its bytes are part of the key), or ``None``.
     :param settings: every build setting (layout, horizon, stride, estimator config...).

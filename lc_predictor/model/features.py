@@ -1,4 +1,5 @@
-"""Per-step feature vectors of the LSTM input and their normalisation.
+"""
+Per-step feature vectors of the LSTM input and their normalisation.
 
 The paper feeds, per 0.1 s step, the sensing vector Z (seven vehicles x [position, velocity,
 lane] = 21 values) and the characteristics Z^ (T, a, I_lcl, I_lcr = 4 values). Its text says
@@ -56,7 +57,8 @@ LAYOUTS: dict[str, tuple[str, ...]] = {
 
 
 def layout_features(layout: str) -> tuple[str, ...]:
-    """Return the feature names of a named layout.
+    """
+    Return the feature names of a named layout.
 
     :param layout: one of :data:`LAYOUTS`.
     :return: the ordered feature names.
@@ -109,7 +111,8 @@ def _feature_column(nbh: Any, characteristics: Mapping[str, np.ndarray] | None,
 
 def row_features(nbh: Any, characteristics: Mapping[str, np.ndarray] | None,
                  features: tuple[str, ...] | list[str]) -> np.ndarray:
-    """Compute the feature matrix of all neighbourhood rows.
+    """
+    Compute the feature matrix of all neighbourhood rows.
 
     :param nbh: a ``Neighbourhoods`` table (or any object with its columns).
     :param characteristics: the estimator's per-row arrays (``time_headway``,
@@ -131,7 +134,8 @@ class Normalisation:
 
     @classmethod
     def fit(cls, x: np.ndarray) -> Normalisation:
-        """Fit mean and standard deviation per feature, ignoring NaN.
+        """
+        Fit mean and standard deviation per feature, ignoring NaN.
 
         :param x: array (..., F) of training feature vectors.
         :return: the fitted normalisation (std 1 for constant or all-NaN features).
@@ -148,7 +152,8 @@ class Normalisation:
         return cls(mean.astype(np.float32), std.astype(np.float32))
 
     def apply(self, x: np.ndarray) -> np.ndarray:
-        """Normalise feature vectors; NaN (invalid) entries become 0, the training mean.
+        """
+        Normalise feature vectors; NaN (invalid) entries become 0, the training mean.
 
         :param x: array (..., F).
         :return: float32 array of the same shape.

@@ -1,4 +1,5 @@
-"""Inference for the node: N windows -> N x 3 probabilities, batched or streaming per vehicle.
+"""
+Inference for the node: N windows -> N x 3 probabilities, batched or streaming per vehicle.
 
 Batch form (:class:`Predictor`): raw feature windows (N, T, F) with T <= the model's 30 steps,
 right-aligned (newest step last); ``history_length[i]`` says how many of the last rows of window
@@ -28,7 +29,8 @@ from lc_predictor.model.checkpoint import load_checkpoint, LoadedModel, ModelErr
 
 
 def pad_histories(histories: Sequence[np.ndarray], steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """Right-align per-vehicle histories into one zero-padded window array.
+    """
+    Right-align per-vehicle histories into one zero-padded window array.
 
     :param histories: one (h_i, F) array per vehicle, oldest step first (h_i >= 1).
     :param steps: window length; longer histories keep their last ``steps`` rows.
@@ -77,7 +79,8 @@ class Predictor:
 
     def predict(self, windows: np.ndarray,
                 history_length: np.ndarray | None = None) -> np.ndarray:
-        """Return P(LCL), P(LCR), P(LK) of each window.
+        """
+        Return P(LCL), P(LCR), P(LK) of each window.
 
         :param windows: raw features (N, T, F), T <= steps, newest step last.
         :param history_length: (N,) valid trailing steps per window; ``None`` means all T.
@@ -113,7 +116,8 @@ class StreamingPredictor:
 
     def step(self, vehicle_ids: Sequence[int],
              features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Advance the given vehicles by one step.
+        """
+        Advance the given vehicles by one step.
 
         :param vehicle_ids: (M,) distinct vehicle ids; unknown ids start from the zero state.
         :param features: (M, F) raw features of this step.

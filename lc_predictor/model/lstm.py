@@ -1,4 +1,5 @@
-"""The LSTM classifier: LSTM (hidden 150) -> fully connected -> softmax over [LCL, LCR, LK].
+"""
+The LSTM classifier: LSTM (hidden 150) -> fully connected -> softmax over [LCL, LCR, LK].
 
 Training minimises the cross-entropy of the logits; :func:`set_deterministic` seeds torch and
 switches it to deterministic CPU kernels so that a seeded training run is repeatable.
@@ -21,7 +22,8 @@ HIDDEN_SIZE = 150
 
 
 def set_deterministic(seed: int, threads: int = 1) -> None:
-    """Seed torch and make its CPU kernels deterministic.
+    """
+    Seed torch and make its CPU kernels deterministic.
 
     :param seed: the seed of torch's generator.
     :param threads: intra-op threads (other developers share the machine's two cores).
@@ -35,7 +37,8 @@ class LaneChangeLSTM(nn.Module):
     """One LSTM layer over per-step feature vectors, then a linear layer to three logits."""
 
     def __init__(self, n_features: int, hidden_size: int = HIDDEN_SIZE) -> None:
-        """Create the layers.
+        """
+        Create the layers.
 
         :param n_features: length of each step's feature vector.
         :param hidden_size: LSTM hidden and cell state size.
@@ -47,7 +50,8 @@ class LaneChangeLSTM(nn.Module):
         self.fc = nn.Linear(self.hidden_size, NUM_CLASSES)
 
     def forward(self, x: torch.Tensor, history_length: torch.Tensor | None = None) -> torch.Tensor:
-        """Return the logits (N, 3) of right-aligned windows.
+        """
+        Return the logits (N, 3) of right-aligned windows.
 
         :param x: (N, T, F) normalised windows, newest step last.
         :param history_length: (N,) valid steps per window (1..T), ``None`` for all T.
@@ -68,7 +72,8 @@ class LaneChangeLSTM(nn.Module):
     def step(self, x_t: torch.Tensor,
              state: tuple[torch.Tensor, torch.Tensor] | None = None,
              ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
-        """Advance the LSTM by one step.
+        """
+        Advance the LSTM by one step.
 
         :param x_t: (N, F) normalised feature vectors of one step.
         :param state: (h, c), each (1, N, hidden), or ``None`` for the zero state.

@@ -1,4 +1,5 @@
-"""Classification metrics of lane-change predictions, in numpy (sklearn is not installed).
+"""
+Classification metrics of lane-change predictions, in numpy (sklearn is not installed).
 
 Per class c (one-vs-rest): precision = TP / (TP + FP), recall = TP / (TP + FN),
 F1 = 2 P R / (P + R) (0 when undefined); macro-F1 is their unweighted mean. ROC curves sweep a
@@ -38,7 +39,8 @@ def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
 
 def classification_scores(y_true: np.ndarray, y_pred: np.ndarray,
                           n_classes: int = NUM_CLASSES) -> dict:
-    """Return accuracy, per-class precision / recall / F1 / support and macro-F1.
+    """
+    Return accuracy, per-class precision / recall / F1 / support and macro-F1.
 
     :param y_true: (N,) true classes.
     :param y_pred: (N,) predicted classes.
@@ -63,7 +65,8 @@ def classification_scores(y_true: np.ndarray, y_pred: np.ndarray,
 
 def roc_curve(score: np.ndarray, positive: np.ndarray
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return the ROC curve (fpr, tpr, thresholds) of scores against binary truth.
+    """
+    Return the ROC curve (fpr, tpr, thresholds) of scores against binary truth.
 
     Thresholds are the distinct scores in decreasing order after a leading +inf; point k
     classifies ``score >= thresholds[k]`` as positive.
@@ -103,7 +106,8 @@ def brier_score(probabilities: np.ndarray, y_true: np.ndarray) -> float:
 
 def reliability(probability: np.ndarray, positive: np.ndarray,
                 bins: int = 10) -> dict:
-    """Return the reliability diagram data of one class's probabilities.
+    """
+    Return the reliability diagram data of one class's probabilities.
 
     :param probability: (N,) predicted probability of the class.
     :param positive: (N,) whether the class is true.
@@ -128,7 +132,8 @@ def reliability(probability: np.ndarray, positive: np.ndarray,
 def bootstrap_interval(metric: Callable[[np.ndarray], float], cluster: np.ndarray, *,
                        n_resamples: int = 500, level: float = 0.95,
                        seed: int = 0) -> tuple[float, float]:
-    """Return a percentile confidence interval of a metric by resampling clusters.
+    """
+    Return a percentile confidence interval of a metric by resampling clusters.
 
     :param metric: maps an index array of windows to the metric value.
     :param cluster: (N,) cluster (vehicle) of each window; whole clusters are resampled.
@@ -157,7 +162,8 @@ def bootstrap_interval(metric: Callable[[np.ndarray], float], cluster: np.ndarra
 def false_alarm_rate(vehicle_id: np.ndarray, end_frame: np.ndarray, y_true: np.ndarray,
                      y_pred: np.ndarray, *, stride_frames: int,
                      frame_period_s: float) -> dict:
-    """Return alarm onsets per vehicle-hour of lane keeping.
+    """
+    Return alarm onsets per vehicle-hour of lane keeping.
 
     :param vehicle_id: (N,) vehicle of each window.
     :param end_frame: (N,) last frame of each window.
@@ -187,7 +193,8 @@ def false_alarm_rate(vehicle_id: np.ndarray, end_frame: np.ndarray, y_true: np.n
 def recall_by_time_to_lane_change(time_to_lane_change: np.ndarray, y_true: np.ndarray,
                                   y_pred: np.ndarray,
                                   edges: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0)) -> list[dict]:
-    """Return, per time-to-lane-change bin, the lane-change windows and their recall.
+    """
+    Return, per time-to-lane-change bin, the lane-change windows and their recall.
 
     :param time_to_lane_change: (N,) seconds to the change (-1 for LK).
     :param y_true: (N,) true classes.

@@ -1,4 +1,5 @@
-"""Synthetic neighbourhoods with planted lane-change cues, for tests and smoke runs of training.
+"""
+Synthetic neighbourhoods with planted lane-change cues, for tests and smoke runs of training.
 
 Each vehicle drives alone on a three-lane road for ``frames`` steps (0.1 s). A lane-changing
 vehicle changes at a random frame; in the ``approach_s`` before it the gap to its old-lane
@@ -50,7 +51,8 @@ class SyntheticScene:
 
 def synthetic_scene(n_vehicles: int = 60, frames: int = 70, *, horizon_s: float = 3.0,
                     approach_s: float = 3.0, seed: int = 0) -> SyntheticScene:
-    """Generate independent vehicles with planted lane-change cues.
+    """
+    Generate independent vehicles with planted lane-change cues.
 
     :param n_vehicles: number of target vehicles.
     :param frames: frames per vehicle.

@@ -1,4 +1,5 @@
-"""Train the LSTM lane-change predictor and write a checkpoint (library function and CLI).
+"""
+Train the LSTM lane-change predictor and write a checkpoint (library function and CLI).
 
 Training uses the training vehicles of a :class:`WindowDataset` only: a seeded share of those
 vehicles (``val_fraction``) is held out for early stopping on the class-weighted cross-entropy,
@@ -68,7 +69,8 @@ def _loss(model: LaneChangeLSTM, rows: torch.Tensor, windows: torch.Tensor,
 
 def train_model(data: WindowDataset, layout: str, config: TrainConfig | None = None, *,
                 progress: bool = True) -> tuple[LoadedModel, list[dict]]:
-    """Fit an LSTM on the training windows.
+    """
+    Fit an LSTM on the training windows.
 
     :param data: the training split (every window of it may be used).
     :param layout: name of the feature layout of ``data`` (checked against its features).
@@ -164,7 +166,7 @@ def load_training_data(args: argparse.Namespace) -> WindowDataset:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Train on the training vehicles of a dataset and write the checkpoint."""
-    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().split('\n')[0])
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument('--dataset', help='WindowDataset .npz file')
     source.add_argument('--synthetic', type=int, metavar='N', help='N synthetic vehicles')
