@@ -1,0 +1,117 @@
+"""MOBIL lane-change incentives and safety criterion from IDM accelerations, batched.
+
+Kesting, Treiber & Helbing, "General lane-changing model MOBIL for car-following models",
+Transp. Res. Record 1999 (2007), eqs. (1)-(2), for a change of the target T to direction d::
+
+    I_d = (a~_T - a_T) + p ((a~_N - a_N) + (a~_O - a_O))         incentive (m/s^2)
+    a~_N >= -b_safe                                               safety criterion
+
+``N`` is the new follower (``d``-lane following), ``O`` the old follower, a tilde the
+acceleration after the change. All accelerations are IDM
+(:func:`lc_predictor.estimation.idm.idm_acceleration`) with each vehicle's own parameters:
+
+- ``a_T``: behind the old preceding vehicle; ``a~_T``: behind the ``d``-lane preceding vehicle.
+- ``a_N``: behind the ``d``-lane preceding vehicle; ``a~_N``: behind the target.
+- ``a_O``: behind the target; ``a~_O``: behind the old preceding vehicle.
+
+Defined values: a missing preceding vehicle means free road (interaction term 0); a missing
+follower contributes 0 to its bracket and is always safe; a missing lane gives incentive 0,
+``valid`` False and ``safe`` False, never a fake incentive. Gaps <= 0 (overlap) make the change
+unsafe. Accelerations are limited below by ``-b_max`` (9 m/s^2, the physical limit of
+Kesting et al.) so that tiny gaps give large but finite values.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from lc_predictor.estimation.idm import idm_acceleration, IdmFixedParameters
+
+# Slot order of the Neighbourhoods contract (lc_predictor.traffic.neighbourhood.SLOTS).
+_TARGET, _OLD_PRECEDING, _OLD_FOLLOWING = 0, 1, 2
+_SIDES = {'left': (3, 4), 'right': (5, 6)}  # (preceding, following)
+
+B_MAX_MPS2 = 9.0  # physically possible deceleration (Kesting et al. 2007)
+
+
+@dataclass
+class MobilIncentives:
+    """Incentives (m/s^2) and flags per row; all (N,), finite."""
+
+    left: np.ndarray
+    right: np.ndarray
+    left_valid: np.ndarray
+    right_valid: np.ndarray
+    safe_left: np.ndarray
+    safe_right: np.ndarray
+
+
+def _acceleration(s: np.ndarray, v: np.ndarray, length: np.ndarray, present: np.ndarray,
+                  params: np.ndarray, fixed: IdmFixedParameters, follower: int | np.ndarray,
+                  leader: int | None, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Return the IDM acceleration of slot ``follower`` behind slot ``leader`` and the gap."""
+    p = params[rows, follower]
+    if leader is None:
+        gap = np.full(rows.shape, np.inf)
+        v_lead = v[rows, follower]
+    else:
+        has = present[:, leader]
+        gap = np.where(has, s[:, leader] - length[:, leader] - s[rows, follower], np.inf)
+        v_lead = np.where(has, v[:, leader], 0.0)
+    acc = idm_acceleration(v[rows, follower], gap, v_lead, p[:, 0], p[:, 1], p[:, 2], fixed)
+    return np.maximum(acc, -B_MAX_MPS2), gap
+
+
+def mobil_incentives(s: np.ndarray, v: np.ndarray, length: np.ndarray, present: np.ndarray,
+                     left_lane_exists: np.ndarray, right_lane_exists: np.ndarray,
+                     params: np.ndarray, politeness: float = 0.35, b_safe: float = 4.0,
+                     fixed: IdmFixedParameters = IdmFixedParameters()) -> MobilIncentives:
+    """Return the MOBIL incentives to the left and right for every neighbourhood row.
+
+    :param s: (N, 7) front-bumper positions (m) in the Neighbourhoods slot order.
+    :param v: (N, 7) speeds (m/s).
+    :param length: (N, 7) vehicle lengths (m).
+    :param present: (N, 7) bool, slot occupied.
+    :param left_lane_exists: (N,) bool.
+    :param right_lane_exists: (N,) bool.
+    :param params: (N, 7, 3) [T, a, delta] per slot (each vehicle's estimate or the defaults).
+    :param politeness: MOBIL politeness factor p.
+    :param b_safe: safe deceleration limit (m/s^2, positive).
+    :param fixed: fixed IDM parameters.
+    :return: incentives, validity and safety flags.
+    """
+    s, v, length = (np.asarray(x, dtype=np.float64) for x in (s, v, length))
+    present = np.asarray(present, dtype=bool)
+    finite = np.isfinite(s) & np.isfinite(v) & np.isfinite(length)
+    finite &= np.isfinite(params).all(axis=2)
+    present = present & finite
+    s, v, length = (np.where(present, x, 0.0) for x in (s, v, length))
+    params = np.where(present[..., None], params, 1.0)
+    rows = np.arange(s.shape[0])
+    target_ok = present[:, _TARGET]
+    a_t, _ = _acceleration(s, v, length, present, params, fixed, _TARGET,
+                           _OLD_PRECEDING, rows)
+    has_old_f = present[:, _OLD_FOLLOWING]
+    a_o, _ = _acceleration(s, v, length, present, params, fixed, _OLD_FOLLOWING, _TARGET, rows)
+    a_o_new, _ = _acceleration(s, v, length, present, params, fixed, _OLD_FOLLOWING,
+                               _OLD_PRECEDING, rows)
+    old_term = np.where(has_old_f, a_o_new - a_o, 0.0)
+    out = {}
+    for side, lane_exists in (('left', left_lane_exists), ('right', right_lane_exists)):
+        preceding, following = _SIDES[side]
+        a_t_new, gap_front = _acceleration(s, v, length, present, params, fixed, _TARGET,
+                                           preceding, rows)
+        has_new_f = present[:, following]
+        a_n, _ = _acceleration(s, v, length, present, params, fixed, following, preceding, rows)
+        a_n_new, gap_back = _acceleration(s, v, length, present, params, fixed, following,
+                                          _TARGET, rows)
+        new_term = np.where(has_new_f, a_n_new - a_n, 0.0)
+        valid = np.asarray(lane_exists, dtype=bool) & target_ok
+        incentive = a_t_new - a_t + politeness * (new_term + old_term)
+        safe = (~has_new_f | ((a_n_new >= -b_safe) & (gap_back > 0.0))) & (gap_front > 0.0)
+        out[side] = np.where(valid, incentive, 0.0)
+        out[side + '_valid'] = valid
+        out['safe_' + side] = valid & safe
+    return MobilIncentives(**out)
