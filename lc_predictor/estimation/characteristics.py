@@ -1,4 +1,5 @@
-"""Offline driving characteristics for a Neighbourhoods table, replayed as the node does it.
+"""
+Offline driving characteristics for a Neighbourhoods table, replayed as the node does it.
 
 Frames are processed in order. Per frame, every target's car-following step (own speed, gap
 ``s[p] - length[p] - s[target]`` and speed of the old-lane preceding vehicle ``p``) is pushed into
@@ -60,7 +61,8 @@ def car_following_step(nbh: Neighbourhoods) -> tuple[np.ndarray, np.ndarray, np.
 def estimate_characteristics(nbh: Neighbourhoods, config: EstimatorConfig = EstimatorConfig(),
                              politeness: float = 0.35, b_safe: float = 4.0,
                              stale_after_s: float = 1.0) -> Characteristics:
-    """Replay the table frame by frame through history, estimator and MOBIL.
+    """
+    Replay the table frame by frame through history, estimator and MOBIL.
 
     :param nbh: neighbourhood rows sorted by (frame, target id).
     :param config: estimator settings.

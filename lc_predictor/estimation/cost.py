@@ -1,4 +1,5 @@
-"""Fitting error of IDM parameters over a window of car-following data, batched over vehicles.
+"""
+Fitting error of IDM parameters over a window of car-following data, batched over vehicles.
 
 The paper's cost: the error between the IDM acceleration (:mod:`lc_predictor.estimation.idm`)
 and the measured acceleration (forward difference of speed) over the moving window. Here the
@@ -27,7 +28,8 @@ class IdmWindows:
 
     def __init__(self, v: np.ndarray, a: np.ndarray, gap: np.ndarray, v_lead: np.ndarray,
                  mask: np.ndarray, fixed: IdmFixedParameters) -> None:
-        """Precompute the parameter-free terms.
+        """
+        Precompute the parameter-free terms.
 
         :param v: own speed (N, W), m/s.
         :param a: measured acceleration (N, W), m/s^2.

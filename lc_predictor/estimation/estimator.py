@@ -1,4 +1,5 @@
-"""Online IDM parameter estimation for many vehicles: batched GA with eTS-guided bounds.
+"""
+Online IDM parameter estimation for many vehicles: batched GA with eTS-guided bounds.
 
 One :meth:`OnlineIdmEstimator.update` call is one 0.1 s cycle for all vehicles. Each vehicle's
 window of the last W steps (:mod:`lc_predictor.estimation.history`) is scored by the fitting error
@@ -35,7 +36,8 @@ from lc_predictor.estimation.slots import grow_rows, SlotMap
 
 @dataclass(frozen=True)
 class EstimatorConfig:
-    """Settings of the online estimators (GA and least squares share them).
+    """
+    Settings of the online estimators (GA and least squares share them).
 
     :param window_steps: W, steps per window (30 = 3 s at 10 Hz, as in the paper).
     :param population: GA individuals per vehicle.
@@ -185,7 +187,8 @@ class EstimatorBase:
         self._reset(self._slots.release(vehicle_ids))
 
     def parameters(self, vehicle_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Return the current [T, a, delta] (N, 3) and whether each vehicle has an estimate.
+        """
+        Return the current [T, a, delta] (N, 3) and whether each vehicle has an estimate.
 
         Vehicles without an estimate get :data:`~lc_predictor.estimation.idm.DEFAULT_PARAMETERS`.
         """
@@ -218,7 +221,8 @@ class OnlineIdmEstimator(EstimatorBase):
     """Batched online GA estimation of [T, a, delta] with eTS-clustering-guided bounds."""
 
     def __init__(self, config: EstimatorConfig) -> None:
-        """Create an estimator with no vehicles.
+        """
+        Create an estimator with no vehicles.
 
         :param config: estimator settings; validated here (ValueError).
         """
@@ -281,7 +285,8 @@ class OnlineIdmEstimator(EstimatorBase):
 
     def update(self, vehicle_ids: np.ndarray, v: np.ndarray, a: np.ndarray, gap: np.ndarray,
                v_lead: np.ndarray, valid: np.ndarray) -> IdmEstimate:
-        """Run one estimation cycle for the given vehicles.
+        """
+        Run one estimation cycle for the given vehicles.
 
         :param vehicle_ids: (N,) distinct ids.
         :param v: (N, W) own speed (m/s), oldest step first.

@@ -1,4 +1,5 @@
-"""Evolving Takagi-Sugeno (eTS) online clustering of IDM estimates, batched over vehicles.
+"""
+Evolving Takagi-Sugeno (eTS) online clustering of IDM estimates, batched over vehicles.
 
 Angelov & Filev, "An approach to online identification of Takagi-Sugeno fuzzy models",
 IEEE Trans. SMC-B 34(1), 2004, eqs. (18)-(21), applied as in the lane-change paper to the
@@ -58,7 +59,8 @@ class EtsClusters:
     """eTS clustering state of many vehicles, stored in slots of fixed-shape arrays."""
 
     def __init__(self, capacity: int, max_centres: int = 7, epsilon: float = 0.45) -> None:
-        """Allocate state for ``capacity`` vehicle slots.
+        """
+        Allocate state for ``capacity`` vehicle slots.
 
         :param capacity: initial number of slots (grows with :meth:`resize`).
         :param max_centres: centres per vehicle (the paper's ``q``).
@@ -107,7 +109,8 @@ class EtsClusters:
         return unscale_parameters(self.centres[slots, np.maximum(index, 0)])
 
     def update(self, slots: np.ndarray, theta: np.ndarray) -> np.ndarray:
-        """Feed one new estimate per slot and return the chosen centre index per slot.
+        """
+        Feed one new estimate per slot and return the chosen centre index per slot.
 
         :param slots: (N,) distinct slot indices.
         :param theta: (N, 3) new [T, a, delta] estimates (finite, inside the hard bounds).

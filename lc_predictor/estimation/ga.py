@@ -1,4 +1,5 @@
-"""Real-coded genetic algorithm, batched: one array holds the populations of all vehicles.
+"""
+Real-coded genetic algorithm, batched: one array holds the populations of all vehicles.
 
 Populations are (N, P, D) arrays (N problems, P individuals, D genes) with per-problem box
 bounds (N, D). One generation is: elitism (the ``elite`` best survive unchanged), tournament
@@ -18,7 +19,8 @@ import numpy as np
 
 @dataclass(frozen=True)
 class GaSettings:
-    """Operators and sizes of the genetic algorithm.
+    """
+    Operators and sizes of the genetic algorithm.
 
     :param population: individuals per problem.
     :param generations: generations per call of :func:`evolve`.
@@ -57,7 +59,8 @@ def _sorted(population: np.ndarray, costs: np.ndarray) -> tuple[np.ndarray, np.n
 def evolve(cost: Callable[[np.ndarray], np.ndarray], population: np.ndarray,
            lower: np.ndarray, upper: np.ndarray, settings: GaSettings,
            rng: np.random.Generator) -> GaResult:
-    """Run ``settings.generations`` generations on N problems at once.
+    """
+    Run ``settings.generations`` generations on N problems at once.
 
     :param cost: maps an (N, P, D) population to (N, P) costs (lower is better, finite).
     :param population: initial (N, P, D) population; clipped to the bounds.

@@ -1,4 +1,5 @@
-"""Per-vehicle ring buffers of the last W car-following steps, keyed by vehicle id.
+"""
+Per-vehicle ring buffers of the last W car-following steps, keyed by vehicle id.
 
 The estimator needs, for every vehicle and cycle, the last W steps of own speed, measured
 acceleration, bumper gap and leader speed. :class:`VehicleHistory` keeps them in slot arrays
@@ -34,7 +35,8 @@ class VehicleHistory:
     _FLOAT_BUFFERS = ('_v', '_a', '_gap', '_v_lead')
 
     def __init__(self, window_steps: int = 30, capacity: int = 64) -> None:
-        """Create an empty history.
+        """
+        Create an empty history.
 
         :param window_steps: W, steps per window.
         :param capacity: initial number of vehicle slots (grows as needed).
@@ -101,7 +103,8 @@ class VehicleHistory:
     def push(self, frame_or_time: float | int, ids: np.ndarray, v: np.ndarray,
              a: np.ndarray | None, gap: np.ndarray, v_lead: np.ndarray,
              valid: np.ndarray) -> None:
-        """Append one step for each of the given vehicles (ids distinct).
+        """
+        Append one step for each of the given vehicles (ids distinct).
 
         :param frame_or_time: frame index (int) or time in seconds (float).
         :param ids: (N,) vehicle ids.
@@ -140,7 +143,8 @@ class VehicleHistory:
 
     def windows(self, ids: np.ndarray, frame_or_time: float | int | None = None
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Return the (N, W) arrays v, a, gap, v_lead, valid ending at the given frame.
+        """
+        Return the (N, W) arrays v, a, gap, v_lead, valid ending at the given frame.
 
         Columns run oldest to newest. Steps that were never pushed, and steps whose
         acceleration is not known yet, are invalid (values 0). Unknown ids give all-invalid

@@ -1,4 +1,5 @@
-"""Intelligent Driver Model (IDM): fixed parameters, defaults and the vectorised acceleration.
+"""
+Intelligent Driver Model (IDM): fixed parameters, defaults and the vectorised acceleration.
 
 Treiber, Hennecke & Helbing (2000), in the form of Treiber & Kesting, *Traffic Flow Dynamics*
 (2013), eqs. (11.2)-(11.3)::
@@ -39,7 +40,8 @@ MIN_GAP_M = 0.1  # gaps are clipped to this before dividing, so that overlaps st
 
 @dataclass(frozen=True)
 class IdmFixedParameters:
-    """IDM parameters that are not estimated.
+    """
+    IDM parameters that are not estimated.
 
     Defaults are Treiber & Kesting (2013), Table 11.2 (highway): desired speed 120 km/h,
     minimum gap 2 m, comfortable deceleration 1.5 m/s^2. On the congested I-80/US-101 data
@@ -69,7 +71,8 @@ def idm_acceleration(v: np.ndarray, gap: np.ndarray, v_lead: np.ndarray,
                      time_headway: np.ndarray, max_acceleration: np.ndarray,
                      exponent: np.ndarray,
                      fixed: IdmFixedParameters = IdmFixedParameters()) -> np.ndarray:
-    """Return the IDM acceleration (m/s^2); all arguments broadcast against each other.
+    """
+    Return the IDM acceleration (m/s^2); all arguments broadcast against each other.
 
     :param v: own speed (m/s); negative values are treated as 0.
     :param gap: bumper-to-bumper gap (m); ``inf`` means free road, values <= 0 are clipped to

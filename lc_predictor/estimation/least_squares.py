@@ -1,4 +1,5 @@
-"""Faster alternative to the GA: batched, box-projected Levenberg-Marquardt on the IDM window.
+"""
+Faster alternative to the GA: batched, box-projected Levenberg-Marquardt on the IDM window.
 
 Same interface and window handling as :class:`~lc_predictor.estimation.estimator.
 OnlineIdmEstimator`, same hard bounds, but it minimises the *squared* residuals of

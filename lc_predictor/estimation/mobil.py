@@ -1,4 +1,5 @@
-"""MOBIL lane-change incentives and safety criterion from IDM accelerations, batched.
+"""
+MOBIL lane-change incentives and safety criterion from IDM accelerations, batched.
 
 Kesting, Treiber & Helbing, "General lane-changing model MOBIL for car-following models",
 Transp. Res. Record 1999 (2007), eqs. (1)-(2), for a change of the target T to direction d::
@@ -68,7 +69,8 @@ def mobil_incentives(s: np.ndarray, v: np.ndarray, length: np.ndarray, present: 
                      left_lane_exists: np.ndarray, right_lane_exists: np.ndarray,
                      params: np.ndarray, politeness: float = 0.35, b_safe: float = 4.0,
                      fixed: IdmFixedParameters = IdmFixedParameters()) -> MobilIncentives:
-    """Return the MOBIL incentives to the left and right for every neighbourhood row.
+    """
+    Return the MOBIL incentives to the left and right for every neighbourhood row.
 
     :param s: (N, 7) front-bumper positions (m) in the Neighbourhoods slot order.
     :param v: (N, 7) speeds (m/s).

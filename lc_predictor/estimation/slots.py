@@ -1,4 +1,5 @@
-"""Map vehicle ids to rows ("slots") of per-vehicle state arrays, reusing freed rows.
+"""
+Map vehicle ids to rows ("slots") of per-vehicle state arrays, reusing freed rows.
 
 Per-vehicle estimator state lives in fixed-shape numpy arrays so that one cycle is a few array
 operations; this map hands out, frees and reuses their rows, and tells the owner when the
@@ -30,7 +31,8 @@ class SlotMap:
                            dtype=np.int64, count=np.asarray(ids).size)
 
     def acquire(self, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Return the rows of the ids (creating rows for new ids) and a new-id mask.
+        """
+        Return the rows of the ids (creating rows for new ids) and a new-id mask.
 
         After the call, ``capacity`` may have grown; the owner must resize its arrays to it.
         """

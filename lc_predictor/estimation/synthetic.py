@@ -1,4 +1,5 @@
-"""Synthetic single-lane IDM car-following, for verifying and benchmarking the estimators.
+"""
+Synthetic single-lane IDM car-following, for verifying and benchmarking the estimators.
 
 Each of N independent followers drives behind its own leader whose speed oscillates (a slow
 wave plus a faster one, 4-20 m/s, like congested freeway traffic). The follower is a pure IDM
@@ -33,7 +34,8 @@ def square_wave_parameters(steps: int, n: int, period_s: float = 60.0,
                            low: tuple[float, float, float] = (1.0, 1.0, 3.9),
                            high: tuple[float, float, float] = (2.0, 2.0, 4.1),
                            seed: int = 0) -> np.ndarray:
-    """Return (steps, n, 3) [T, a, delta] that switch between ``low`` and ``high``.
+    """
+    Return (steps, n, 3) [T, a, delta] that switch between ``low`` and ``high``.
 
     Each parameter has its own square wave (periods ``period_s``, ``1.5 period_s`` and
     ``2 period_s``); each follower gets a random phase.
@@ -80,7 +82,8 @@ def simulate(parameters: np.ndarray, fixed: IdmFixedParameters = IdmFixedParamet
 def add_measurement_noise(run: CarFollowingRun, seed: int = 0, gap_sd_m: float = 0.3,
                           speed_sd_mps: float = 0.1, acc_sd_mps2: float = 0.15,
                           correlation_steps: float = 10.0) -> CarFollowingRun:
-    """Return a copy with NGSIM-like noise: AR(1) errors of about 1 s correlation time.
+    """
+    Return a copy with NGSIM-like noise: AR(1) errors of about 1 s correlation time.
 
     The standard deviations are those of the residual error of smoothed NGSIM trajectories
     (Montanino & Punzo 2015 report about 0.2-0.5 m in position and 0.1-0.2 m/s^2 in
