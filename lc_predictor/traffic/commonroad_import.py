@@ -1,0 +1,460 @@
+"""
+Import the NGSIM US-101 CommonRoad scenarios as road-aligned ``Trajectories``.
+
+The scenarios (``../shared/commonroad`` and ``../shared/acceptance``, see their READMEs) give
+global x, y (m), orientation, speed and acceleration of every car at 0.1 s steps, and a lanelet
+network. They are already in SI units; this module only changes the frame:
+
+- Lanes: lanelets are merged along their successors into lanes, which are ordered across the
+  road from the left with the lanelets' same-direction left/right adjacency, so lane 1 is the
+  leftmost. A lanelet that continues into its successor therefore never changes the lane index.
+- s: arc length along the leftmost lane's centreline of the foot of the perpendicular from the
+  front bumper, ``position + (length / 2) * (cos(theta), sin(theta))`` (the same s for all
+  lanes; the line is extended straight beyond its ends).
+- Lane and d: the centre of the car lies in the lane k between whose left and right bounds it
+  is; with ``f = o_left / (o_left - o_right)`` its fraction of the lane's local width (o = signed
+  distance from a bound, positive to the right), ``d = (k - 1 + f) * LANE_WIDTH_M``. On a lane
+  exactly LANE_WIDTH_M wide this is ``d = (k - 0.5) * W + offset from the centreline``; on the
+  real lanes (2.9 to 4.2 m) the offset is scaled by ``W / width``, which keeps d continuous at
+  the markings (no jumps in vd) and ``lane == floor(d / W) + 1`` inside the road.
+- v, a: the reported speed and acceleration times ``cos(theta - lane heading)``.
+
+Each recording ``USA_US101-<recording>_<variant>_<T|S>-1.xml`` comes as several variants that
+share most vehicles (each removes one for its planning problem; ``S`` files only give initial
+states). Vehicles are matched across the variants of a recording by identical trajectories, not
+by obstacle id (variant 5 of recording 3 reuses ids for different trajectories), and the longest
+copy is kept, so every real vehicle appears once. Vehicle ids are
+``recording * 100000 + reuse * 10000 + obstacle_id``, ``reuse`` counting earlier different
+trajectories with the same obstacle id in that recording (normally 0); they are unique across
+the dev and acceptance sets, whose recording numbers differ.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import json
+from pathlib import Path
+import re
+import shutil
+import tarfile
+
+from commonroad.common.file_reader import CommonRoadFileReader
+from commonroad.prediction.prediction import TrajectoryPrediction
+from commonroad.scenario.lanelet import LaneletNetwork
+import numpy as np
+
+from lc_predictor.shared_data import cache_dir, shared_file
+from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M, Trajectories
+
+DEV_TARBALL = ('commonroad', 'commonroad_us101_dev.tar.xz')
+ACCEPTANCE_TARBALL = ('acceptance', 'commonroad_us101_acceptance.tar.xz')
+
+RECORDING_ID_FACTOR = 100_000
+REUSE_ID_FACTOR = 10_000
+MATCH_TOLERANCE_M = 1e-3  # two copies of a vehicle agree to the file's 4 decimals
+
+_CACHE_VERSION = 1
+_BELOW_ONE = 1.0 - 1e-9  # keeps a car on a marking inside its lane: floor(d / W) + 1 == lane
+_FILE_NAME = re.compile(
+    r'^(?P<recording>.+-(?P<number>\d+))_(?P<variant>\d+)_(?P<kind>[A-Z])-\d+\.xml$')
+
+
+@dataclass
+class Recording:
+    """All unique vehicles of one recording, merged over its scenario variants."""
+
+    name: str  # e.g. 'USA_US101-3'
+    trajectories: Trajectories
+    lane_count: int
+    source_files: tuple[str, ...]  # file names of the variants that were merged
+
+
+@dataclass(frozen=True)
+class _Lane:
+    """One lane: its bounds and centreline as (n, 2) polylines in the driving direction."""
+
+    left: np.ndarray
+    centre: np.ndarray
+    right: np.ndarray
+    lanelet_ids: tuple[int, ...]
+
+
+@dataclass
+class _Vehicle:
+    """The raw states of one obstacle of one file."""
+
+    obstacle_id: int
+    frame: np.ndarray
+    xy: np.ndarray  # centre of the rectangle
+    orientation: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    length: float
+    width: float
+
+
+def _project(points: np.ndarray, line: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """
+    Project points onto a polyline that is extended straight beyond its ends.
+
+    :param points: (n, 2) positions
+    :param line: (m, 2) polyline, m >= 2
+    :return: arc length of the foot, signed distance (positive to the right of the line's
+        direction) and heading of the nearest segment, each of shape (n,)
+    """
+    start = line[:-1]
+    seg = np.diff(line, axis=0)
+    seg_len = np.hypot(seg[:, 0], seg[:, 1])
+    keep = seg_len > 1e-9
+    start, seg, seg_len = start[keep], seg[keep], seg_len[keep]
+    arc0 = np.concatenate(([0.0], np.cumsum(seg_len)[:-1]))
+    rel = points[:, None, :] - start[None, :, :]
+    t = np.einsum('nmk,mk->nm', rel, seg) / seg_len ** 2
+    lower = np.zeros(len(seg))
+    upper = np.ones(len(seg))
+    lower[0] = -np.inf
+    upper[-1] = np.inf
+    t = np.clip(t, lower, upper)
+    foot = start[None, :, :] + t[:, :, None] * seg[None, :, :]
+    gap = points[:, None, :] - foot
+    best = np.argmin(np.einsum('nmk,nmk->nm', gap, gap), axis=1)
+    rows = np.arange(len(points))
+    unit = seg[best] / seg_len[best, None]
+    arc = arc0[best] + t[rows, best] * seg_len[best]
+    g = gap[rows, best]
+    offset = g[:, 0] * unit[:, 1] - g[:, 1] * unit[:, 0]
+    return arc, offset, np.arctan2(unit[:, 1], unit[:, 0])
+
+
+def _join(parts: list[np.ndarray]) -> np.ndarray:
+    """Concatenate polylines, dropping a point repeated where one ends and the next begins."""
+    out = [parts[0]]
+    for part in parts[1:]:
+        if np.allclose(out[-1][-1], part[0]):
+            part = part[1:]
+        out.append(part)
+    return np.concatenate(out)
+
+
+class RoadFrame:
+    """The lanes of a lanelet network ordered from the left, and the (s, d, lane) projection."""
+
+    def __init__(self, lanes: list[_Lane]) -> None:
+        """Keep lanes that are already ordered from the left (lane 1 first)."""
+        if not lanes:
+            raise ValueError('a road needs at least one lane')
+        self.lanes = lanes
+
+    @property
+    def lane_count(self) -> int:
+        """Return the number of lanes."""
+        return len(self.lanes)
+
+    @classmethod
+    def from_lanelet_network(cls, network: LaneletNetwork) -> RoadFrame:
+        """
+        Merge lanelets along successors into lanes and order them by adjacency.
+
+        :param network: a one-way carriageway without branches
+        :return: the road frame
+        :raises ValueError: if lanelets branch or the lanes do not form one row across the road
+        """
+        by_id = {ll.lanelet_id: ll for ll in network.lanelets}
+        chains: list[list[int]] = []
+        for ll in network.lanelets:
+            if len(ll.successor or []) > 1 or len(ll.predecessor or []) > 1:
+                raise ValueError(f'lanelet {ll.lanelet_id} branches')
+            if any(p in by_id for p in ll.predecessor or []):
+                continue
+            chain = [ll.lanelet_id]
+            while by_id[chain[-1]].successor and by_id[chain[-1]].successor[0] in by_id:
+                nxt = by_id[chain[-1]].successor[0]
+                if nxt in chain:
+                    break
+                chain.append(nxt)
+            chains.append(chain)
+        chain_of = {lid: i for i, chain in enumerate(chains) for lid in chain}
+        right_of: dict[int, int] = {}
+        for i, chain in enumerate(chains):
+            for lid in chain:
+                ll = by_id[lid]
+                if ll.adj_right is not None and ll.adj_right_same_direction:
+                    right_of.setdefault(i, chain_of[ll.adj_right])
+                if ll.adj_left is not None and ll.adj_left_same_direction:
+                    right_of.setdefault(chain_of[ll.adj_left], i)
+        leftmost = set(range(len(chains))) - set(right_of.values())
+        if len(leftmost) != 1:
+            raise ValueError(f'expected one leftmost lane, found {len(leftmost)}')
+        order = [leftmost.pop()]
+        while order[-1] in right_of and right_of[order[-1]] not in order:
+            order.append(right_of[order[-1]])
+        if len(order) != len(chains):
+            raise ValueError('lanes are not connected side by side')
+        lanes = []
+        for i in order:
+            parts = [by_id[lid] for lid in chains[i]]
+            lanes.append(_Lane(
+                left=_join([p.left_vertices for p in parts]),
+                centre=_join([p.center_vertices for p in parts]),
+                right=_join([p.right_vertices for p in parts]),
+                lanelet_ids=tuple(chains[i])))
+        return cls(lanes)
+
+    def project(self, centre_xy: np.ndarray, front_xy: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """
+        Project vehicle positions onto the road.
+
+        :param centre_xy: (n, 2) centres, which give lane and d
+        :param front_xy: (n, 2) front-bumper midpoints, which give s
+        :return: s (m), d (m), lane (1 = leftmost) and the lane heading (rad), each (n,)
+        """
+        s = _project(front_xy, self.lanes[0].centre)[0]
+        o_left = np.stack([_project(centre_xy, lane.left)[1] for lane in self.lanes])
+        o_right = np.stack([_project(centre_xy, lane.right)[1] for lane in self.lanes])
+        outside = np.maximum(np.maximum(-o_left, o_right), 0.0)
+        off_centre = np.abs(o_left + o_right) / 2.0
+        k = np.argmin(outside * 1e3 + off_centre, axis=0)
+        cols = np.arange(centre_xy.shape[0])
+        frac = o_left[k, cols] / (o_left[k, cols] - o_right[k, cols])
+        # in a gap between two lanes' bounds, stay on the nearer lane's side of the marking
+        frac = np.where(k > 0, np.maximum(frac, 0.0), frac)
+        frac = np.where(k < self.lane_count - 1, np.minimum(frac, _BELOW_ONE), frac)
+        d = (k + frac) * LANE_WIDTH_M
+        heading = np.empty(len(cols))
+        for i, lane in enumerate(self.lanes):
+            mask = k == i
+            if mask.any():
+                heading[mask] = _project(centre_xy[mask], lane.centre)[2]
+        return s, d, k + 1, heading
+
+
+def _read_vehicles(path: Path) -> tuple[list[_Vehicle], LaneletNetwork]:
+    """Read the dynamic obstacles and the lanelet network of one scenario file."""
+    scenario, _ = CommonRoadFileReader(str(path)).open()
+    if abs(scenario.dt - FRAME_PERIOD_S) > 1e-9:
+        raise ValueError(f'{path.name}: time step {scenario.dt} s, expected {FRAME_PERIOD_S} s')
+    vehicles = []
+    for obstacle in scenario.dynamic_obstacles:
+        states = [obstacle.initial_state]
+        if isinstance(obstacle.prediction, TrajectoryPrediction):
+            states += list(obstacle.prediction.trajectory.state_list)
+        shape = obstacle.obstacle_shape
+        orientation = np.array([st.orientation for st in states], dtype=np.float64)
+        shift = getattr(shape, 'origin_x_shift', 0.0) or 0.0
+        xy = np.array([st.position for st in states], dtype=np.float64)
+        xy -= shift * np.column_stack((np.cos(orientation), np.sin(orientation)))
+        vehicles.append(_Vehicle(
+            obstacle_id=int(obstacle.obstacle_id),
+            frame=np.array([st.time_step for st in states], dtype=np.int64),
+            xy=xy,
+            orientation=orientation,
+            velocity=np.array([_value(st, 'velocity') for st in states]),
+            acceleration=np.array([_value(st, 'acceleration') for st in states]),
+            length=float(shape.length),
+            width=float(shape.width)))
+    return vehicles, scenario.lanelet_network
+
+
+def _value(state: object, name: str) -> float:
+    """Return a state attribute as a float, NaN when the state does not have it."""
+    value = getattr(state, name, None)
+    return float('nan') if value is None else float(value)
+
+
+def _same_vehicle(a: _Vehicle, b: _Vehicle) -> bool:
+    """Return whether two obstacles are copies of one vehicle (same shape and path)."""
+    if abs(a.length - b.length) > MATCH_TOLERANCE_M or abs(a.width - b.width) > MATCH_TOLERANCE_M:
+        return False
+    common, ia, ib = np.intersect1d(a.frame, b.frame, return_indices=True)
+    if common.size == 0:
+        return False
+    return bool(np.all(np.abs(a.xy[ia] - b.xy[ib]) <= MATCH_TOLERANCE_M))
+
+
+def _merge_variants(variants: list[list[_Vehicle]]) -> list[tuple[int, _Vehicle]]:
+    """Keep one copy (the longest) of every vehicle; return (reuse, vehicle) pairs."""
+    unique: list[_Vehicle] = []
+    for vehicles in variants:
+        for vehicle in vehicles:
+            for i, kept in enumerate(unique):
+                if _same_vehicle(kept, vehicle):
+                    if vehicle.frame.size > kept.frame.size:
+                        unique[i] = vehicle
+                    break
+            else:
+                unique.append(vehicle)
+    seen: dict[int, int] = {}
+    out = []
+    for vehicle in unique:
+        reuse = seen.get(vehicle.obstacle_id, 0)
+        seen[vehicle.obstacle_id] = reuse + 1
+        out.append((reuse, vehicle))
+    return out
+
+
+def _lateral_speed(vehicle_id: np.ndarray, time_s: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Differentiate d per vehicle (central differences inside, one-sided at the ends)."""
+    vd = np.zeros_like(d)
+    order = np.lexsort((time_s, vehicle_id))
+    ids = vehicle_id[order]
+    bounds = np.flatnonzero(np.diff(ids)) + 1
+    for rows in np.split(order, bounds):
+        if rows.size >= 2:
+            vd[rows] = np.gradient(d[rows], time_s[rows])
+    return vd
+
+
+def _build(number: int, pairs: list[tuple[int, _Vehicle]], road: RoadFrame) -> Trajectories:
+    """Project the unique vehicles of one recording into a ``Trajectories`` table."""
+    columns: dict[str, list[np.ndarray]] = {name: [] for name in (
+        'vehicle_id', 'frame', 's', 'd', 'v', 'a', 'length', 'width', 'lane')}
+    for reuse, veh in pairs:
+        if veh.obstacle_id >= REUSE_ID_FACTOR:
+            raise ValueError(f'obstacle id {veh.obstacle_id} does not fit the id scheme')
+        n = veh.frame.size
+        heading = np.column_stack((np.cos(veh.orientation), np.sin(veh.orientation)))
+        s, d, lane, lane_heading = road.project(veh.xy, veh.xy + 0.5 * veh.length * heading)
+        cos_rel = np.cos(veh.orientation - lane_heading)
+        accel = veh.acceleration * cos_rel
+        speed = veh.velocity * cos_rel
+        if np.isnan(accel).any() and n >= 2:
+            accel = np.where(np.isnan(accel), np.gradient(speed, FRAME_PERIOD_S), accel)
+        vid = number * RECORDING_ID_FACTOR + reuse * REUSE_ID_FACTOR + veh.obstacle_id
+        for name, value in (('vehicle_id', np.full(n, vid)), ('frame', veh.frame), ('s', s),
+                            ('d', d), ('v', speed), ('a', accel),
+                            ('length', np.full(n, veh.length)),
+                            ('width', np.full(n, veh.width)), ('lane', lane)):
+            columns[name].append(value)
+    table = {name: np.concatenate(parts) for name, parts in columns.items()}
+    time_s = table['frame'] * FRAME_PERIOD_S
+    vd = _lateral_speed(table['vehicle_id'], time_s, table['d'])
+    return Trajectories(time_s=time_s, vd=vd, **table).sorted_by_vehicle()
+
+
+def _scenario_files(paths_or_folder: str | Path | list[str | Path]) -> list[Path]:
+    """Expand a folder (all its ``*.xml``) or a list of files and folders."""
+    items = [paths_or_folder] if isinstance(paths_or_folder, (str, Path)) else paths_or_folder
+    files: list[Path] = []
+    for item in items:
+        path = Path(item)
+        files.extend(sorted(path.glob('*.xml')) if path.is_dir() else [path])
+    return files
+
+
+def import_recordings(paths_or_folder: str | Path | list[str | Path]) -> list[Recording]:
+    """
+    Read CommonRoad scenario files and return one de-duplicated ``Recording`` per recording.
+
+    :param paths_or_folder: a folder of scenario files, one file, or a list of files/folders;
+        names must follow ``<map>-<recording>_<variant>_<kind>-<n>.xml``
+    :return: recordings sorted by recording number
+    :raises ValueError: on an unexpected file name, time step, lanelet network or id clash
+    """
+    groups: dict[tuple[int, str], list[tuple[int, str, Path]]] = {}
+    for path in _scenario_files(paths_or_folder):
+        match = _FILE_NAME.match(path.name)
+        if match is None:
+            raise ValueError(f'unexpected scenario file name: {path.name}')
+        key = (int(match['number']), match['recording'])
+        groups.setdefault(key, []).append((int(match['variant']), match['kind'], path))
+    numbers = [number for number, _ in groups]
+    if len(set(numbers)) != len(numbers):
+        raise ValueError('two maps share a recording number: vehicle ids would clash')
+    recordings = []
+    for (number, name), files in sorted(groups.items()):
+        # trajectory files ('T') before initial-state-only files ('S') of the same variant
+        files.sort(key=lambda item: (item[0], item[1] != 'T', item[2].name))
+        variants = []
+        road = None
+        for _, _, path in files:
+            vehicles, network = _read_vehicles(path)
+            variants.append(vehicles)
+            road = road or RoadFrame.from_lanelet_network(network)
+        trajectories = _build(number, _merge_variants(variants), road)
+        recordings.append(Recording(name=name, trajectories=trajectories,
+                                    lane_count=road.lane_count,
+                                    source_files=tuple(path.name for _, _, path in files)))
+    return recordings
+
+
+def _stamp(tarball: Path) -> str:
+    """Return the size and modification time that identify a tarball's version."""
+    stat = tarball.stat()
+    return f'{stat.st_size}_{stat.st_mtime_ns}'
+
+
+def unpack(tarball: str | Path) -> Path:
+    """
+    Unpack a scenario tarball into the cache once; return the folder with the files.
+
+    :param tarball: path of a ``*.tar.xz`` whose members sit in one top-level folder
+    :return: the unpacked top-level folder inside ``cache_dir('commonroad', ...)``
+    """
+    tarball = Path(tarball)
+    stem = tarball.name.split('.')[0]
+    root = cache_dir('commonroad', 'unpacked')
+    target = root / stem
+    marker = root / f'{stem}.stamp'
+    stamp = _stamp(tarball)
+    if target.is_dir() and marker.is_file() and marker.read_text() == stamp:
+        return target
+    staging = root / f'{stem}.partial'
+    shutil.rmtree(staging, ignore_errors=True)
+    with tarfile.open(tarball) as archive:
+        archive.extractall(staging, filter='data')
+    inner = [p for p in staging.iterdir() if p.is_dir()]
+    source = inner[0] if len(inner) == 1 and not any(staging.glob('*.xml')) else staging
+    shutil.rmtree(target, ignore_errors=True)
+    source.rename(target)
+    shutil.rmtree(staging, ignore_errors=True)
+    marker.write_text(stamp)
+    return target
+
+
+def _save(path: Path, recordings: list[Recording]) -> None:
+    """Write recordings to one ``.npz`` (columns) with a JSON header."""
+    arrays = {}
+    header = []
+    for i, rec in enumerate(recordings):
+        header.append({'name': rec.name, 'lane_count': rec.lane_count,
+                       'source_files': list(rec.source_files)})
+        for column in Trajectories.column_names():
+            arrays[f'{i}/{column}'] = getattr(rec.trajectories, column)
+    partial = path.with_suffix('.partial.npz')
+    np.savez(partial, header=np.array(json.dumps(header)), **arrays)
+    partial.rename(path)
+
+
+def _load(path: Path) -> list[Recording]:
+    """Read recordings written by ``_save``."""
+    with np.load(path, allow_pickle=False) as data:
+        header = json.loads(str(data['header']))
+        columns = Trajectories.column_names()
+        return [Recording(
+            name=item['name'],
+            trajectories=Trajectories(**{c: data[f'{i}/{c}'] for c in columns}),
+            lane_count=int(item['lane_count']),
+            source_files=tuple(item['source_files'])) for i, item in enumerate(header)]
+
+
+def load_tarball(tarball: str | Path) -> list[Recording]:
+    """Unpack and import a scenario tarball, cached as ``.npz`` keyed by its size and mtime."""
+    tarball = Path(tarball)
+    stem = tarball.name.split('.')[0]
+    cached = cache_dir('commonroad') / f'{stem}_{_stamp(tarball)}_v{_CACHE_VERSION}.npz'
+    if cached.is_file():
+        return _load(cached)
+    recordings = import_recordings(unpack(tarball))
+    _save(cached, recordings)
+    return recordings
+
+
+def load_dev_set() -> list[Recording]:
+    """Return the recordings of ``../shared/commonroad/commonroad_us101_dev.tar.xz``."""
+    return load_tarball(shared_file(*DEV_TARBALL))
+
+
+def load_acceptance_set() -> list[Recording]:
+    """Return the acceptance recordings: for final figures only, never for tuning."""
+    return load_tarball(shared_file(*ACCEPTANCE_TARBALL))
