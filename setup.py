@@ -32,6 +32,8 @@ setup(
             'estimator = lc_predictor.nodes.estimator:main',
             'predictor = lc_predictor.nodes.predictor:main',
             'pipeline = lc_predictor.nodes.pipeline:main',
+            'replay = lc_predictor.nodes.replay:main',
+            'recorder = lc_predictor.nodes.recorder:main',
         ],
     },
 )

@@ -1,0 +1,97 @@
+"""
+Start the installed node executables as separate processes, as ``ros2 run`` would.
+
+Used by the demo, the regression tests and the benchmarks, where ``ros2 launch`` is not
+available. Each process gets the caller's ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST;
+``stop()`` sends SIGINT (what Ctrl-C and ``ros2 launch`` send) and returns the exit code and the
+stderr text, so callers can check that the shutdown was clean.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import tempfile
+
+from lc_predictor.shared_data import PROJECT_ROOT
+
+INSTALL_LIB = PROJECT_ROOT / 'install' / 'lc_predictor' / 'lib' / 'lc_predictor'
+
+
+def executable(name: str) -> list[str]:
+    """Return the command of an installed executable (or its module, if not installed)."""
+    installed = INSTALL_LIB / name
+    if installed.exists():
+        return [str(installed)]
+    modules = {'tracker_adapter', 'estimator', 'predictor', 'pipeline', 'replay', 'recorder'}
+    if name not in modules:
+        raise ValueError(f'unknown executable {name!r}')
+    return [sys.executable, '-m', f'lc_predictor.nodes.{name}']
+
+
+def ros_env(domain_id: int | None = None) -> dict[str, str]:
+    """Return the environment for node processes, confined to this machine."""
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(domain_id)
+    env.setdefault('PYTHONUNBUFFERED', '1')
+    return env
+
+
+class NodeProcess:
+    """One executable running in its own process."""
+
+    def __init__(self, name: str, args: list[str] | None = None, *,
+                 domain_id: int | None = None, ros_args: list[str] | None = None) -> None:
+        """Start the process (stdout and stderr go to temporary files)."""
+        self.name = name
+        command = executable(name) + list(args or [])
+        if ros_args:
+            command += ['--ros-args'] + list(ros_args)
+        self._out = tempfile.TemporaryFile(mode='w+')
+        self._err = tempfile.TemporaryFile(mode='w+')
+        self.process = subprocess.Popen(command, stdout=self._out, stderr=self._err,
+                                        env=ros_env(domain_id), cwd=PROJECT_ROOT)
+        self.returncode: int | None = None
+
+    def running(self) -> bool:
+        """Return whether the process is still alive."""
+        return self.process.poll() is None
+
+    def wait(self, timeout_s: float) -> int:
+        """Wait for the process to end by itself; return its exit code."""
+        self.returncode = self.process.wait(timeout=timeout_s)
+        return self.returncode
+
+    def stop(self, timeout_s: float = 10.0) -> int:
+        """Send SIGINT, wait, kill if it hangs; return the exit code."""
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+            try:
+                self.process.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        self.returncode = self.process.returncode
+        return self.returncode
+
+    def output(self) -> tuple[str, str]:
+        """Return (stdout, stderr) so far."""
+        texts = []
+        for handle in (self._out, self._err):
+            handle.flush()
+            handle.seek(0)
+            texts.append(handle.read())
+        return texts[0], texts[1]
+
+    def __enter__(self) -> NodeProcess:
+        """Use as a context manager that stops the process on exit."""
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        """Stop the process."""
+        self.stop()

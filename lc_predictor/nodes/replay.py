@@ -1,0 +1,162 @@
+"""
+replay: play an MCAP rosbag2 bag's topics into the ROS graph, with /clock.
+
+``ros2 bag play`` is not available as a wheel; this plays the same bags. Messages are published
+as the serialised bytes stored in the bag (no decode and re-encode). Modes:
+
+- ``--rate R``: real time scaled by R (1.0 = as recorded).
+- ``--rate 0 --wait-for TOPIC``: as fast as the nodes keep up: each frame is published only after
+  a message with the previous frame's header stamp arrived on TOPIC (or ``--wait-timeout``
+  passed), so no frame is dropped however slow the nodes are.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from rosbags.highlevel import AnyReader
+from rosgraph_msgs.msg import Clock
+
+from lc_predictor.bag.errors import BagError
+from lc_predictor.bag.msg_types import typestore
+from lc_predictor.nodes.bag_tools import message_class
+from lc_predictor.nodes.common import ns_to_stamp, stamp_to_ns
+
+REPLAY_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+
+
+class BagReplay(Node):
+    """Publish a bag's messages; optionally wait for an answer per frame."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        """Create a publisher per topic of the bag and the /clock publisher."""
+        super().__init__('replay')
+        self._args = args
+        self._clock = self.create_publisher(Clock, '/clock', 10)
+        self._publishers = {}
+        self._answered: set[int] = set()
+        if args.wait_for:
+            self._wait_type = message_class(args.wait_for_type)
+            self.create_subscription(self._wait_type, args.wait_for, self._answer_callback,
+                                     REPLAY_QOS, raw=True)
+
+    def _answer_callback(self, raw: bytes) -> None:
+        message = deserialize_message(raw, self._wait_type)
+        self._answered.add(stamp_to_ns(message.header.stamp))
+
+    def _wait_for_subscribers(self, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and rclpy.ok():
+            if all(p.get_subscription_count() > 0 for p in self._publishers.values()):
+                return
+            rclpy.spin_once(self, timeout_sec=0.05)
+        self.get_logger().warning('not every topic has a subscriber; playing anyway')
+
+    def _wait_answer(self, stamp_ns: int) -> bool:
+        deadline = time.monotonic() + self._args.wait_timeout
+        while stamp_ns not in self._answered and time.monotonic() < deadline and rclpy.ok():
+            rclpy.spin_once(self, timeout_sec=0.01)
+        return stamp_ns in self._answered
+
+    def play(self) -> int:
+        """Play the bag once; return the number of messages published."""
+        args = self._args
+        count = 0
+        missed = 0
+        with AnyReader([args.bag], default_typestore=typestore()) as reader:
+            connections = [c for c in reader.connections
+                           if not args.topics or c.topic in args.topics]
+            for connection in connections:
+                if connection.topic not in self._publishers:
+                    self._publishers[connection.topic] = self.create_publisher(
+                        message_class(connection.msgtype), connection.topic, REPLAY_QOS)
+            self._wait_for_subscribers(args.subscriber_timeout)
+            start_wall = time.monotonic()
+            start_bag = None
+            pending_stamp = None
+            for connection, timestamp, raw in reader.messages(connections=connections):
+                if not rclpy.ok():
+                    break
+                if start_bag is None:
+                    start_bag = timestamp
+                if args.rate > 0:
+                    due = start_wall + (timestamp - start_bag) * 1e-9 / args.rate
+                    delay = due - time.monotonic()
+                    if delay > 0:
+                        time.sleep(delay)
+                elif args.wait_for and pending_stamp is not None and timestamp != pending_stamp:
+                    missed += not self._wait_answer(pending_stamp)
+                    pending_stamp = None
+                self._clock.publish(Clock(clock=ns_to_stamp(timestamp)))
+                self._publishers[connection.topic].publish(bytes(raw))
+                if args.wait_for and connection.topic == args.wait_topic_input:
+                    pending_stamp = timestamp
+                count += 1
+            if args.wait_for and pending_stamp is not None:
+                missed += not self._wait_answer(pending_stamp)
+        if missed:
+            self.get_logger().warning(f'{missed} frame(s) got no answer on {args.wait_for} '
+                                      f'within {args.wait_timeout} s')
+        self.get_logger().info(f'played {count} messages from {args.bag}')
+        return count
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    """Parse the command line (ROS arguments are stripped first)."""
+    parser = argparse.ArgumentParser(prog='replay', description=__doc__.split('\n\n')[0])
+    parser.add_argument('bag', help='rosbag2 folder (MCAP)')
+    parser.add_argument('--rate', type=float, default=1.0,
+                        help='playback speed; 0 = as fast as possible (default 1.0)')
+    parser.add_argument('--topics', nargs='*', default=[], help='only these topics')
+    parser.add_argument('--wait-for', default='',
+                        help='with --rate 0: wait for this topic to answer each frame')
+    parser.add_argument('--wait-for-type',
+                        default='lc_predictor_msgs/msg/LaneChangePredictionArray',
+                        help='message type of --wait-for')
+    parser.add_argument('--wait-topic-input', default='/tracked_objects',
+                        help='the input topic whose frames are answered')
+    parser.add_argument('--wait-timeout', type=float, default=2.0,
+                        help='seconds to wait for an answer (default 2)')
+    parser.add_argument('--subscriber-timeout', type=float, default=10.0,
+                        help='seconds to wait for subscribers before playing (default 10)')
+    args = parser.parse_args(argv)
+    if args.rate < 0:
+        parser.error('--rate must be >= 0')
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Play a bag; exit 1 with a one-line error for an unreadable bag."""
+    argv = sys.argv if argv is None else argv
+    args = parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    rclpy.init(args=argv)
+    node = None
+    try:
+        node = BagReplay(args)
+        node.play()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (BagError, ValueError) as err:
+        print(f'replay: error: {err}', file=sys.stderr)
+        return 1
+    except Exception as err:  # noqa: B902 - rosbags/mcap raise many types for a bad file
+        print(f'replay: error: {args.bag}: cannot read bag: {type(err).__name__}: {err}',
+              file=sys.stderr)
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

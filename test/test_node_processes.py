@@ -1,0 +1,69 @@
+"""Node executables in their own processes: messages round-trip, bad parameters, clean exit."""
+
+from lc_predictor_msgs.msg import NeighbourhoodArray, TrackedObject, TrackedObjectArray
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from lc_predictor.nodes.launcher import NodeProcess
+from ros_helpers import BASE_DOMAIN, RosGraph
+
+pytestmark = pytest.mark.ros
+
+
+def _objects(stamp_s: int) -> TrackedObjectArray:
+    msg = TrackedObjectArray()
+    msg.header.stamp.sec = stamp_s
+    msg.header.frame_id = 'road'
+    # lane 1: ids 1 (s=100) and 2 (s=60); lane 2 (right of it): id 3 (s=80), lane unknown -> d
+    for vid, s, d, lane in ((1, 100.0, 1.8, 1), (2, 60.0, 1.8, 1), (3, 80.0, 5.5, 0)):
+        msg.objects.append(TrackedObject(id=vid, s=s, d=d, longitudinal_velocity=20.0,
+                                         length=4.5, width=1.8, lane_index=lane))
+    return msg
+
+
+@pytest.fixture
+def graph():
+    g = RosGraph(BASE_DOMAIN + 1)
+    yield g
+    g.close()
+
+
+def test_tracker_adapter_round_trip_between_processes(graph):
+    received = []
+    graph.node.create_subscription(NeighbourhoodArray, 'neighbourhoods', received.append,
+                                   QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    publisher = graph.node.create_publisher(TrackedObjectArray, 'tracked_objects', 10)
+    with NodeProcess('tracker_adapter', domain_id=BASE_DOMAIN + 1,
+                     ros_args=['-p', 'lane_count:=2', '-p', 'ramp_lanes:=0']) as adapter:
+        assert graph.spin_until(lambda: publisher.get_subscription_count() > 0, 20.0)
+        stamp = 1
+        while not received and stamp < 60:
+            publisher.publish(_objects(stamp))
+            graph.spin_until(lambda: bool(received), 0.5)
+            stamp += 1
+        assert adapter.stop() == 0
+        _, stderr = adapter.output()
+    assert received, 'no NeighbourhoodArray received'
+    msg = received[0]
+    assert msg.header.frame_id == 'road'
+    by_id = {n.target.id: n for n in msg.neighbourhoods}
+    assert sorted(by_id) == [1, 2, 3]
+    n2 = by_id[2]
+    assert n2.old_preceding.present and n2.old_preceding.id == 1
+    assert not n2.old_following.present
+    assert not n2.left_lane_exists and n2.right_lane_exists
+    assert n2.right_preceding.present and n2.right_preceding.id == 3
+    n3 = by_id[3]
+    assert n3.target.lane == 2  # derived from d = 5.5 m with 3.66 m lanes
+    assert n3.left_preceding.id == 1 and n3.left_following.id == 2
+    assert 'Traceback' not in stderr
+
+
+def test_out_of_range_parameter_is_refused_with_its_range():
+    process = NodeProcess('tracker_adapter', domain_id=BASE_DOMAIN + 2,
+                          ros_args=['-p', 'lane_width_m:=9.0'])
+    rc = process.wait(30.0)
+    _, stderr = process.output()
+    assert rc == 2
+    assert 'lane_width_m' in stderr and '6.0' in stderr
+    assert 'Traceback' not in stderr
