@@ -1,4 +1,5 @@
-"""Lane-change events and the per-row LCL / LCR / LK labels of the prediction target.
+"""
+Lane-change events and the per-row LCL / LCR / LK labels of the prediction target.
 
 Events. A vehicle's track is cut into segments (consecutive frames of one id) and each segment
 into runs of constant lane. A run is *held* when it lasts at least ``min_dwell_s``
@@ -106,7 +107,8 @@ def event_kind(from_lane: np.ndarray, to_lane: np.ndarray, lane_count: int) -> n
 
 def lane_change_events(traj: Trajectories, *, lane_count: int,
                        min_dwell_s: float = 1.0) -> LaneChangeEvents:
-    """Find the lane changes of all vehicles, ignoring lanes held less than ``min_dwell_s``.
+    """
+    Find the lane changes of all vehicles, ignoring lanes held less than ``min_dwell_s``.
 
     :param traj: the trajectories (any row order).
     :param lane_count: number of mainline lanes (I-80: 6).
@@ -142,7 +144,8 @@ def lane_change_events(traj: Trajectories, *, lane_count: int,
 
 def label_rows(traj: Trajectories, events: LaneChangeEvents, *,
                horizon_s: float = 3.0) -> RowLabels:
-    """Label every row LCL, LCR, LK or UNDEFINED from the vehicle's next event.
+    """
+    Label every row LCL, LCR, LK or UNDEFINED from the vehicle's next event.
 
     :param traj: the trajectories the events were found in (any row order).
     :param events: their lane-change events.
@@ -216,7 +219,8 @@ def exposure(traj: Trajectories) -> tuple[float, float]:
 
 def summarise_events(events: LaneChangeEvents, *, vehicle_km: float = float('nan'),
                      vehicle_hours: float = float('nan')) -> EventSummary:
-    """Count LEFT / RIGHT / MERGE events; rates use the given exposure (see :func:`exposure`).
+    """
+    Count LEFT / RIGHT / MERGE events; rates use the given exposure (see :func:`exposure`).
 
     :param events: the events.
     :param vehicle_km: distance driven by all vehicles of the data, in km.
@@ -234,7 +238,8 @@ def summarise_events(events: LaneChangeEvents, *, vehicle_km: float = float('nan
 
 def read_lane_change_events_csv(path: str | os.PathLike, *,
                                 lane_count: int = I80_LANE_COUNT) -> LaneChangeEvents:
-    """Read the I-80 event list (ID, Frame, Local_Y, Previous_Lane, New_Lane, ...; feet).
+    """
+    Read the I-80 event list (ID, Frame, Local_Y, Previous_Lane, New_Lane, ...; feet).
 
     :param path: the CSV file with a header.
     :param lane_count: mainline lanes, to tell merges (7 -> 6 on I-80) from lane changes.

@@ -1,4 +1,5 @@
-"""Neighbourhoods: each target vehicle with the six surrounding vehicles of the method.
+"""
+Neighbourhoods: each target vehicle with the six surrounding vehicles of the method.
 
 For every (target vehicle, frame) the paper's sensing vector holds seven vehicles: the target,
 the preceding and following vehicle in its own (old) lane, in the lane to its left and in the
@@ -68,7 +69,8 @@ class Neighbourhoods:
 
 
 def gap_to_preceding(nbh: Neighbourhoods, slot: int) -> np.ndarray:
-    """Return the bumper-to-bumper gap from the target to a preceding slot (NaN where absent).
+    """
+    Return the bumper-to-bumper gap from the target to a preceding slot (NaN where absent).
 
     :param nbh: the neighbourhoods.
     :param slot: one of OLD_PRECEDING, LEFT_PRECEDING, RIGHT_PRECEDING.
@@ -81,7 +83,8 @@ def gap_to_preceding(nbh: Neighbourhoods, slot: int) -> np.ndarray:
 
 
 def adjacent_lanes(lane: np.ndarray, lane_count: int) -> tuple[np.ndarray, np.ndarray]:
-    """Return the left and right lane numbers of each lane, 0 where that lane does not exist.
+    """
+    Return the left and right lane numbers of each lane, 0 where that lane does not exist.
 
     :param lane: lane numbers (1 = leftmost, above ``lane_count`` = on-ramp, 0 = unknown).
     :param lane_count: number of mainline lanes.
@@ -98,7 +101,8 @@ def adjacent_lanes(lane: np.ndarray, lane_count: int) -> tuple[np.ndarray, np.nd
 def build_neighbourhoods(traj: Trajectories, lane_count: int, *,
                          lane_width_m: float = LANE_WIDTH_M,
                          target_ids: np.ndarray | None = None) -> Neighbourhoods:
-    """Find the six neighbours of every target row, for all frames at once.
+    """
+    Find the six neighbours of every target row, for all frames at once.
 
     :param traj: the vehicle states; every (vehicle, frame) must be unique.
     :param lane_count: number of mainline lanes (I-80: 6).
@@ -195,7 +199,8 @@ def _preceding(sorted_key: np.ndarray, query: np.ndarray, group_end: np.ndarray)
 
 def _following(sorted_key: np.ndarray, query: np.ndarray, group_start: np.ndarray,
                exclude: np.ndarray | None) -> np.ndarray:
-    """Return sorted positions of the nearest key at or below ``query`` in its group, else -1.
+    """
+    Return sorted positions of the nearest key at or below ``query`` in its group, else -1.
 
     Among equal keys the first (smallest id) is taken; ``exclude`` holds the target's own
     sorted position, which is skipped.

@@ -1,4 +1,5 @@
-"""NGSIM trajectory files: read the highway ``.txt`` and the portal CSV export, write ``.txt``.
+"""
+NGSIM trajectory files: read the highway ``.txt`` and the portal CSV export, write ``.txt``.
 
 NGSIM gives feet, ft/s and ft/s^2; this module is the one place where they are converted to
 metres (``FEET_TO_M``), on reading, and back to feet on writing. ``Local_Y`` (front bumper along
@@ -67,7 +68,8 @@ def source_vehicle_id(vehicle_id: np.ndarray) -> np.ndarray:
 
 
 def read_txt(path: PathLike, *, smooth: bool = True) -> Trajectories:
-    """Read an original 18-column NGSIM highway ``.txt`` file.
+    """
+    Read an original 18-column NGSIM highway ``.txt`` file.
 
     :param path: the file.
     :param smooth: smooth positions and re-derive v, a, vd (:func:`smooth_kinematics`);
@@ -82,7 +84,8 @@ def read_txt(path: PathLike, *, smooth: bool = True) -> Trajectories:
 
 def read_export_csv(path: PathLike, *, location: str | None = None,
                     smooth: bool = True) -> Trajectories:
-    """Read the data.transportation.gov CSV export (25 columns with a header).
+    """
+    Read the data.transportation.gov CSV export (25 columns with a header).
 
     :param path: the file (UTF-8 with or without byte-order mark; rows in any order).
     :param location: site to keep (e.g. ``'peachtree'``, ``'i-80'``); may be omitted when the
@@ -137,7 +140,8 @@ def read_export_csv(path: PathLike, *, location: str | None = None,
 
 
 def recording_index(global_time_ms: np.ndarray, frame: np.ndarray) -> np.ndarray:
-    """Return the index of the recording period of each row, in order of start time.
+    """
+    Return the index of the recording period of each row, in order of start time.
 
     A recording's start is ``Global_Time - Frame_ID * 100 ms``; starts closer than
     ``RECORDING_GAP_MS`` are the same recording.
@@ -153,7 +157,8 @@ def recording_index(global_time_ms: np.ndarray, frame: np.ndarray) -> np.ndarray
 
 
 def write_txt(traj: Trajectories, path: PathLike) -> None:
-    """Write trajectories as an original 18-column NGSIM ``.txt`` file (metres -> feet).
+    """
+    Write trajectories as an original 18-column NGSIM ``.txt`` file (metres -> feet).
 
     Columns the table does not carry are derived: Total_Frames = rows of the vehicle,
     Global_Time = time in ms, Global_X/Y = 0, v_Class from the length (1 motorcycle < 3 m,

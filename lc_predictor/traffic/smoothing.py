@@ -1,4 +1,5 @@
-"""Savitzky-Golay smoothing of positions and re-derived speeds and accelerations.
+"""
+Savitzky-Golay smoothing of positions and re-derived speeds and accelerations.
 
 NGSIM speeds and accelerations are differentiated video positions and are noisy. Following the
 usual practice for NGSIM, ``s`` and ``d`` of each contiguous vehicle segment are smoothed with a
@@ -36,7 +37,8 @@ def window_samples(window_s: float, period_s: float = FRAME_PERIOD_S) -> int:
 
 def savgol_matrices(window: int, polyorder: int,
                     period_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return the weights of value, first and second derivative for every window position.
+    """
+    Return the weights of value, first and second derivative for every window position.
 
     :param window: number of samples of the window.
     :param polyorder: degree of the local polynomial (below ``window``).
@@ -65,7 +67,8 @@ def segment_starts(traj: Trajectories) -> np.ndarray:
 
 def smooth_kinematics(traj: Trajectories, *, window_s: float = DEFAULT_WINDOW_S,
                       polyorder: int = DEFAULT_POLYORDER) -> Trajectories:
-    """Smooth ``s`` and ``d`` per vehicle segment and re-derive ``v``, ``a`` and ``vd``.
+    """
+    Smooth ``s`` and ``d`` per vehicle segment and re-derive ``v``, ``a`` and ``vd``.
 
     :param traj: the table (any row order); ``v_raw``/``a_raw`` are carried over unchanged.
     :param window_s: length of the Savitzky-Golay window in seconds.
