@@ -145,7 +145,7 @@ def contiguous_windows(vehicle_id: np.ndarray, frame: np.ndarray,
     return order[ends[:, None] + np.arange(-steps + 1, 1)[None, :]]
 
 
-def build_windows(nbh: Any, characteristics: Mapping[str, np.ndarray] | None,
+def build_windows(nbh: Any, characteristics: Any,
                   label: np.ndarray, time_to_lane_change: np.ndarray,
                   feature_names: tuple[str, ...] | list[str], *, steps: int = WINDOW_STEPS,
                   lk_stride: int = 10, horizon_s: float = 3.0,

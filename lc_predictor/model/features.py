@@ -24,8 +24,9 @@ All inputs are SI (m, m/s, m/s^2); the NGSIM feet conversion happens in the read
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -41,6 +42,9 @@ CHARACTERISTIC_SOURCES = {
     'I_lcl': 'incentive_left',
     'I_lcr': 'incentive_right',
 }
+# estimator validity flag of each characteristic feature (absent flags mean valid)
+CHARACTERISTIC_VALIDITY = {'T': 'idm_valid', 'a': 'idm_valid', 'I_lcl': 'left_valid',
+                           'I_lcr': 'right_valid'}
 
 _RELATIVE_SENSING = (
     ('target.v', 'target.left_lane_exists', 'target.right_lane_exists')
@@ -69,23 +73,26 @@ def layout_features(layout: str) -> tuple[str, ...]:
         raise ValueError(f'unknown feature layout {layout!r}, known: {sorted(LAYOUTS)}') from None
 
 
-def _characteristic(characteristics: Mapping[str, np.ndarray] | None, name: str,
-                    n: int) -> np.ndarray:
+def _field(characteristics: Any, name: str) -> np.ndarray | None:
+    """Return a column of a characteristics mapping or dataclass, ``None`` when absent."""
+    if isinstance(characteristics, Mapping):
+        return characteristics.get(name)
+    return getattr(characteristics, name, None)
+
+
+def _characteristic(characteristics: Any, name: str, n: int) -> np.ndarray:
     """Return one characteristic column with invalid entries as NaN."""
     if characteristics is None:
         return np.full(n, np.nan)
-    column = np.asarray(characteristics[CHARACTERISTIC_SOURCES[name]], dtype=np.float64).copy()
-    if name in ('T', 'a'):
-        valid = characteristics.get('idm_valid')
-    else:
-        valid = characteristics.get('mobil_valid', characteristics.get('incentive_valid'))
+    column = np.array(_field(characteristics, CHARACTERISTIC_SOURCES[name]), dtype=np.float64)
+    valid = _field(characteristics, CHARACTERISTIC_VALIDITY[name])
     if valid is not None:
         column[~np.asarray(valid, dtype=bool)] = np.nan
     column[~np.isfinite(column)] = np.nan
     return column
 
 
-def _feature_column(nbh: Any, characteristics: Mapping[str, np.ndarray] | None,
+def _feature_column(nbh: Any, characteristics: Any,
                     name: str) -> np.ndarray:
     """Compute one named feature for every neighbourhood row."""
     n = len(nbh)
@@ -109,15 +116,16 @@ def _feature_column(nbh: Any, characteristics: Mapping[str, np.ndarray] | None,
     raise ValueError(f'unknown feature {name!r}')
 
 
-def row_features(nbh: Any, characteristics: Mapping[str, np.ndarray] | None,
+def row_features(nbh: Any, characteristics: Any,
                  features: tuple[str, ...] | list[str]) -> np.ndarray:
     """
     Compute the feature matrix of all neighbourhood rows.
 
     :param nbh: a ``Neighbourhoods`` table (or any object with its columns).
     :param characteristics: the estimator's per-row arrays (``time_headway``,
-        ``max_acceleration``, ``incentive_left``, ``incentive_right`` and validity flags), or
-        ``None`` when the layout needs none.
+        ``max_acceleration``, ``incentive_left``, ``incentive_right`` and the validity flags
+        ``idm_valid``, ``left_valid``, ``right_valid``) as a ``Characteristics`` dataclass or
+        a mapping, or ``None`` when the layout needs none.
     :param features: the feature names, e.g. ``layout_features('P_A')``.
     :return: float32 array (N, len(features)); invalid characteristics are NaN.
     """

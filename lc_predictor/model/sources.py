@@ -1,0 +1,126 @@
+"""
+Build window datasets from trajectories and NGSIM-format files, through the project pipeline.
+
+Trajectories -> ``build_neighbourhoods`` -> ``lane_change_events`` / ``label_rows`` (labels of
+the trajectory rows, matched to the neighbourhood rows by (vehicle, frame)) -> the batched
+estimator ``estimate_characteristics`` (skipped for sensing-only layouts) -> windows. NGSIM
+``.txt`` files are read by :func:`lc_predictor.traffic.ngsim.read_txt`, which converts feet
+to metres; nothing here sees feet. Datasets built from a file are cached on disk under a hash of
+the file bytes and every setting (:func:`lc_predictor.model.dataset.cached_dataset`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from lc_predictor.model.dataset import build_windows, cached_dataset, WindowDataset
+from lc_predictor.model.features import CHARACTERISTICS, layout_features
+from lc_predictor.traffic.trajectories import Trajectories
+
+
+def row_lookup(vehicle_id: np.ndarray, frame: np.ndarray, query_vehicle: np.ndarray,
+               query_frame: np.ndarray) -> np.ndarray:
+    """
+    Return the row index of each (vehicle, frame) query in a table, -1 where absent.
+
+    :param vehicle_id: (R,) table vehicles.
+    :param frame: (R,) table frames; (vehicle, frame) pairs must be unique.
+    :param query_vehicle: (Q,) vehicles to look up.
+    :param query_frame: (Q,) frames to look up.
+    :return: int64 (Q,) row indices.
+    """
+    shift = np.int64(1 << 32)
+    key = np.asarray(vehicle_id, np.int64) * shift + np.asarray(frame, np.int64)
+    order = np.argsort(key, kind='stable')
+    sorted_key = key[order]
+    query = np.asarray(query_vehicle, np.int64) * shift + np.asarray(query_frame, np.int64)
+    if len(key) == 0:
+        return np.full(len(query), -1, dtype=np.int64)
+    pos = np.minimum(np.searchsorted(sorted_key, query), len(key) - 1)
+    return np.where(sorted_key[pos] == query, order[pos], -1).astype(np.int64)
+
+
+def dataset_from_trajectories(traj: Trajectories, lane_count: int, layout: str, *,
+                              horizon_s: float = 3.0, lk_stride: int = 10,
+                              estimator_config: object | None = None,
+                              description: dict | None = None,
+                              progress: bool = True) -> WindowDataset:
+    """
+    Run the pipeline on a trajectory table and cut the labelled windows.
+
+    :param traj: vehicle states (SI).
+    :param lane_count: number of mainline lanes.
+    :param layout: feature layout name.
+    :param horizon_s: label horizon H.
+    :param lk_stride: LK subsampling stride in frames.
+    :param estimator_config: ``EstimatorConfig`` (default settings when ``None``).
+    :param description: provenance recorded with the data.
+    :param progress: show the pipeline stages with tqdm.
+    :return: the dataset.
+    """
+    from lc_predictor.traffic.labels import label_rows, lane_change_events
+    from lc_predictor.traffic.neighbourhood import build_neighbourhoods
+    features = layout_features(layout)
+    needs_characteristics = any(name in CHARACTERISTICS for name in features)
+    stages = tqdm(total=4, desc='dataset', disable=not progress, leave=False)
+    stages.set_postfix_str('neighbourhoods')
+    nbh = build_neighbourhoods(traj, lane_count)
+    stages.update()
+    stages.set_postfix_str('labels')
+    events = lane_change_events(traj, lane_count=lane_count)
+    labels = label_rows(traj, events, horizon_s=horizon_s)
+    rows = row_lookup(traj.vehicle_id, traj.frame, nbh.ids[:, 0], nbh.frame)
+    if (rows < 0).any():
+        raise ValueError('neighbourhood rows without a trajectory row')
+    stages.update()
+    characteristics = None
+    if needs_characteristics:
+        stages.set_postfix_str('characteristics')
+        from lc_predictor.estimation.characteristics import estimate_characteristics
+        from lc_predictor.estimation.estimator import EstimatorConfig
+        characteristics = estimate_characteristics(nbh, estimator_config or EstimatorConfig())
+    stages.update()
+    stages.set_postfix_str('windows')
+    data = build_windows(nbh, characteristics, labels.label[rows],
+                         labels.time_to_change_s[rows], features, lk_stride=lk_stride,
+                         horizon_s=horizon_s, description=dict(
+                             description or {}, layout=layout, lane_count=lane_count,
+                             events=int(len(events.frame))))
+    stages.update()
+    stages.close()
+    return data
+
+
+def dataset_from_ngsim_txt(path: Path, lane_count: int, layout: str, *,
+                           horizon_s: float = 3.0, lk_stride: int = 10,
+                           estimator_config: object | None = None,
+                           progress: bool = True) -> WindowDataset:
+    """
+    Build (or load from the cache) the dataset of an NGSIM-format ``.txt`` file.
+
+    :param path: the file (real NGSIM or the SUMO export).
+    :param lane_count: number of mainline lanes.
+    :param layout: feature layout name.
+    :param horizon_s: label horizon H.
+    :param lk_stride: LK subsampling stride in frames.
+    :param estimator_config: ``EstimatorConfig`` (a dataclass; part of the cache key).
+    :param progress: show progress.
+    :return: the dataset.
+    """
+    from lc_predictor.traffic.ngsim import read_txt
+    config = asdict(estimator_config) if estimator_config is not None else 'default'
+    settings = {'kind': 'ngsim_txt', 'lane_count': lane_count, 'layout': layout,
+                'horizon_s': horizon_s, 'lk_stride': lk_stride, 'estimator': config,
+                'features': list(layout_features(layout))}
+
+    def build() -> WindowDataset:
+        return dataset_from_trajectories(
+            read_txt(path), lane_count, layout, horizon_s=horizon_s, lk_stride=lk_stride,
+            estimator_config=estimator_config, progress=progress,
+            description={'source': str(Path(path).name)})
+
+    return cached_dataset(Path(path), settings, build)
