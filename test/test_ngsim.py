@@ -173,3 +173,12 @@ def test_real_peachtree_export(shared_path):
     assert row.size == 1
     assert raw.s[row[0]] == 0.0 and raw.v[row[0]] == pytest.approx(33.96 * FEET_TO_M)
     assert np.all(np.diff(raw.frame)[np.diff(raw.vehicle_id) == 0] == 1)
+
+
+def test_export_non_numeric_field_names_line(tmp_path):
+    """Name the line and column of a non-numeric export field."""
+    path = tmp_path / 'nan.csv'
+    path.write_text(HEADER + export_row(4, 1, 1.0, 'p')
+                    + export_row(4, 2, 2.0, 'p').replace(',10,0,1,', ',ten,0,1,'))
+    with pytest.raises(NgsimFormatError, match=r"nan.csv: line 3: v_Vel is not a number: 'ten'"):
+        read_export_csv(path)
