@@ -8,6 +8,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
+from lc_predictor.traffic.ngsim import read_txt
 from lc_predictor.traffic.sumo_scenario import (
     build_scenario, draw_drivers, lane_flow_vph, ScenarioConfig, write_network)
 from lc_predictor.traffic.sumo_sim import export, lane_change_counts, simulate
@@ -134,11 +135,18 @@ def test_lane_changes_occur_in_both_directions(three_minutes):
 
 
 def test_export_is_reproducible_and_seed_dependent(tmp_path):
-    """Export byte-identical files for one seed, different ones for another."""
+    """Export byte-identical files for one seed, different ones for another; read them back."""
     outputs = []
     for run, seed in enumerate((7, 7, 8)):
         result = simulate(ScenarioConfig(minutes=1.0, seed=seed))
         outputs.append(export(result, tmp_path / f'run{run}'))
+        if run == 0:
+            first_result = result.trajectories
+    back = read_txt(outputs[0]['trajectories'], smooth=False).sorted_by_vehicle()
+    np.testing.assert_array_equal(back.vehicle_id, first_result.vehicle_id)
+    np.testing.assert_array_equal(back.lane, first_result.lane)
+    np.testing.assert_allclose(back.s, first_result.s, atol=1e-3)
+    np.testing.assert_allclose(back.d, first_result.d, atol=1e-3)
     for name in ('trajectories', 'ground_truth', 'summary'):
         assert outputs[0][name].read_bytes() == outputs[1][name].read_bytes()
         assert outputs[0][name].read_bytes() != outputs[2][name].read_bytes()

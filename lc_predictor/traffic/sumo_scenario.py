@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import csv
 from dataclasses import asdict, dataclass, field
+import json
 import math
 import os
 from pathlib import Path
@@ -336,7 +337,7 @@ def build_scenario(config: ScenarioConfig, folder: Path) -> ScenarioFiles:
     net = write_network(config, folder)
     routes, drivers = write_routes(config, folder)
     cfg = write_sumocfg(config, folder, net, routes)
-    (folder / 'scenario.json').write_text(repr(asdict(config)) + '\n')
+    (folder / 'scenario.json').write_text(json.dumps(asdict(config), indent=2) + '\n')
     return ScenarioFiles(folder=folder, net=net, routes=routes, sumocfg=cfg, ground_truth=drivers)
 
 

@@ -20,7 +20,7 @@ DIR/trajectories.txt (NGSIM), DIR/ground_truth.csv and DIR/summary.json.
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 import json
 import math
 from pathlib import Path
@@ -52,7 +52,6 @@ class SimulationResult:
     config: ScenarioConfig
     wall_time_s: float
     n_departed: int
-    extra: dict[str, float] = field(default_factory=dict)
 
 
 def _lane_geometry(config: ScenarioConfig) -> dict[str, tuple[float, float, int]]:
