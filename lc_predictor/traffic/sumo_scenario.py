@@ -12,7 +12,8 @@ with T = tau, a = accel, b = decel, s0 = minGap and v0 = maxSpeed (speedFactor 1
 lane speed limits above every v0), drawn from a seeded numpy Generator and kept as ground truth.
 Lane changes are SUMO's own LC2013 model (not MOBIL, so that the estimators are not tested
 against their own model), run with a lane-change duration > 0 so that lateral motion is
-continuous. Demand swings between congested and free flow (a raised cosine over the run).
+continuous. Demand swings between near-capacity and free flow (a raised cosine over the run);
+the merge queues the ramp, but the mainline does not break down into stop-and-go.
 
 This module only writes files (plain XML, then ``netconvert``); running them is ``sumo_sim``.
 """
