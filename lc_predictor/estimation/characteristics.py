@@ -14,19 +14,15 @@ This is exactly one node cycle per frame, so dataset features match what the nod
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
 from lc_predictor.estimation.history import VehicleHistory
 from lc_predictor.estimation.mobil import mobil_incentives
+from lc_predictor.traffic.neighbourhood import (gap_to_preceding, Neighbourhoods, OLD_PRECEDING,
+                                                TARGET)
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
-
-if TYPE_CHECKING:
-    from lc_predictor.traffic.neighbourhood import Neighbourhoods
-
-_OLD_PRECEDING = 1  # slot of the Neighbourhoods contract
 
 
 @dataclass
@@ -51,10 +47,9 @@ class Characteristics:
 
 def car_following_step(nbh: Neighbourhoods) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Return (gap, v_lead, valid) of each row's target behind its old-lane preceding vehicle."""
-    p = _OLD_PRECEDING
-    has = nbh.present[:, p]
-    gap = np.where(has, nbh.s[:, p] - nbh.length[:, p] - nbh.s[:, 0], 0.0)
-    v_lead = np.where(has, nbh.v[:, p], 0.0)
+    has = nbh.present[:, OLD_PRECEDING]
+    gap = np.nan_to_num(gap_to_preceding(nbh, OLD_PRECEDING), nan=0.0)
+    v_lead = np.where(has, nbh.v[:, OLD_PRECEDING], 0.0)
     return gap, v_lead, has & (gap > 0.0)
 
 
@@ -89,8 +84,8 @@ def estimate_characteristics(nbh: Neighbourhoods, config: EstimatorConfig = Esti
         if rows.size == 0:
             continue
         frame = int(frames[rows[0]])
-        ids = nbh.ids[rows, 0]
-        history.push(frame, ids, nbh.v[rows, 0], None, gap[rows], v_lead[rows],
+        ids = nbh.ids[rows, TARGET]
+        history.push(frame, ids, nbh.v[rows, TARGET], None, gap[rows], v_lead[rows],
                      step_valid[rows])
         estimate = estimator.update(ids, *history.windows(ids, frame))
         out['time_headway'][rows] = estimate.time_headway

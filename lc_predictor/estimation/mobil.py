@@ -29,10 +29,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from lc_predictor.estimation.idm import idm_acceleration, IdmFixedParameters
+from lc_predictor.traffic.neighbourhood import (LEFT_FOLLOWING, LEFT_PRECEDING, OLD_FOLLOWING,
+                                                OLD_PRECEDING, RIGHT_FOLLOWING, RIGHT_PRECEDING,
+                                                TARGET)
 
-# Slot order of the Neighbourhoods contract (lc_predictor.traffic.neighbourhood.SLOTS).
-_TARGET, _OLD_PRECEDING, _OLD_FOLLOWING = 0, 1, 2
-_SIDES = {'left': (3, 4), 'right': (5, 6)}  # (preceding, following)
+_SIDES = {'left': (LEFT_PRECEDING, LEFT_FOLLOWING), 'right': (RIGHT_PRECEDING, RIGHT_FOLLOWING)}
 
 B_MAX_MPS2 = 9.0  # physically possible deceleration (Kesting et al. 2007)
 
@@ -92,23 +93,23 @@ def mobil_incentives(s: np.ndarray, v: np.ndarray, length: np.ndarray, present: 
     s, v, length = (np.where(present, x, 0.0) for x in (s, v, length))
     params = np.where(present[..., None], params, 1.0)
     rows = np.arange(s.shape[0])
-    target_ok = present[:, _TARGET]
-    a_t, _ = _acceleration(s, v, length, present, params, fixed, _TARGET,
-                           _OLD_PRECEDING, rows)
-    has_old_f = present[:, _OLD_FOLLOWING]
-    a_o, _ = _acceleration(s, v, length, present, params, fixed, _OLD_FOLLOWING, _TARGET, rows)
-    a_o_new, _ = _acceleration(s, v, length, present, params, fixed, _OLD_FOLLOWING,
-                               _OLD_PRECEDING, rows)
+    target_ok = present[:, TARGET]
+    a_t, _ = _acceleration(s, v, length, present, params, fixed, TARGET,
+                           OLD_PRECEDING, rows)
+    has_old_f = present[:, OLD_FOLLOWING]
+    a_o, _ = _acceleration(s, v, length, present, params, fixed, OLD_FOLLOWING, TARGET, rows)
+    a_o_new, _ = _acceleration(s, v, length, present, params, fixed, OLD_FOLLOWING,
+                               OLD_PRECEDING, rows)
     old_term = np.where(has_old_f, a_o_new - a_o, 0.0)
     out = {}
     for side, lane_exists in (('left', left_lane_exists), ('right', right_lane_exists)):
         preceding, following = _SIDES[side]
-        a_t_new, gap_front = _acceleration(s, v, length, present, params, fixed, _TARGET,
+        a_t_new, gap_front = _acceleration(s, v, length, present, params, fixed, TARGET,
                                            preceding, rows)
         has_new_f = present[:, following]
         a_n, _ = _acceleration(s, v, length, present, params, fixed, following, preceding, rows)
         a_n_new, gap_back = _acceleration(s, v, length, present, params, fixed, following,
-                                          _TARGET, rows)
+                                          TARGET, rows)
         new_term = np.where(has_new_f, a_n_new - a_n, 0.0)
         valid = np.asarray(lane_exists, dtype=bool) & target_ok
         incentive = a_t_new - a_t + politeness * (new_term + old_term)

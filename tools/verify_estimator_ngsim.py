@@ -1,0 +1,160 @@
+"""
+Verify the IDM estimators on real I-80 car-following (the paper's Table I).
+
+All pairs of ``../shared/ngsim/i80_0400_0415_car_following_pairs.csv`` are replayed at once, one
+estimator cycle per 0.1 s step (pair j is vehicle j). Every cycle whose 3 s window is full and
+usable gives one fitting error ``E`` = mean absolute error of IDM vs forward-difference
+acceleration over the window (m/s^2). Printed: share of windows per E bin (E < 0.1, 0.1-0.3,
+0.3-0.5, >= 0.5), the distribution of the estimated T, a, delta, and GA (with and without
+clustering) against the batched Levenberg-Marquardt estimator, with cycle times.
+``--acceptance`` runs the same on the acceptance file (evaluation only, nothing tuned on it).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
+from lc_predictor.estimation.least_squares import LeastSquaresIdmEstimator
+from lc_predictor.estimation.replay import replay, ReplayResult
+from lc_predictor.shared_data import shared_file
+from lc_predictor.traffic.car_following_pairs import CarFollowingPairs, read_car_following_pairs
+
+BINS = (0.1, 0.3, 0.5)
+# Published reference values, for orientation (IDM on trajectory data):
+REFERENCES = (
+    ('Treiber & Kesting 2013, Table 11.2 (highway)', 'T 1.0 s, a 1.0 m/s^2, delta 4'),
+    ('Treiber, Hennecke & Helbing 2000', 'T 1.6 s, a 0.73 m/s^2, delta 4'),
+    ('Punzo et al. / Kesting & Treiber 2008 (calibrations on trajectories)',
+     'T about 0.5-2 s, a about 0.5-2.5 m/s^2 (ranges over drivers)'),
+)
+
+
+def time_major(pairs: CarFollowingPairs) -> tuple[np.ndarray, ...]:
+    """Return (K, N) arrays v, a, gap, v_lead, valid, present of the pairs (N = pair count)."""
+    step = pairs.step_of_row()
+    shape = (int(step.max()) + 1, pairs.pair_count)
+    out = []
+    for values, fill in ((pairs.v, 0.0), (pairs.a, 0.0), (pairs.gap, 0.0),
+                         (pairs.v_lead, 0.0), (pairs.valid, False)):
+        grid = np.full(shape, fill, dtype=np.asarray(values).dtype)
+        grid[step, pairs.pair] = values
+        out.append(grid)
+    present = np.zeros(shape, dtype=bool)
+    present[step, pairs.pair] = True
+    return (*out, present)
+
+
+def full_windows(result: ReplayResult, window_steps: int) -> np.ndarray:
+    """Return the (K, N) mask of cycles with a valid estimate from a complete window."""
+    return result.valid & (result.window_length >= window_steps - 1)
+
+
+def bin_shares(errors: np.ndarray) -> list[float]:
+    """Return the share of errors in each bin of :data:`BINS` (plus the open last one)."""
+    edges = (-np.inf,) + BINS + (np.inf,)
+    counts = np.histogram(errors, bins=edges)[0]
+    return list(counts / max(errors.size, 1))
+
+
+def run(path: Path, out: Path | None, config: EstimatorConfig) -> int:
+    """Print Table I, parameter distributions and the estimator comparison for one file."""
+    pairs = read_car_following_pairs(path)
+    v, a, gap, v_lead, valid, present = time_major(pairs)
+    print(f'{path.name}: {pairs.pair_count} pairs, {len(pairs)} rows, '
+          f'{valid.mean():.3f} of steps usable')
+    w = config.window_steps
+    estimators = {
+        'GA + eTS': OnlineIdmEstimator(config),
+        'GA, no clustering': OnlineIdmEstimator(
+            EstimatorConfig(**{**config.__dict__, 'use_clustering': False})),
+        'Levenberg-Marquardt': LeastSquaresIdmEstimator(config),
+    }
+    results = {}
+    print('\nTable I: share of 3 s windows per fitting error E (MAE, m/s^2)')
+    print(f'{"estimator":22s} {"windows":>8s} {"E<0.1":>7s} {"0.1-0.3":>8s} {"0.3-0.5":>8s} '
+          f'{">=0.5":>7s} {"mean E":>7s} {"cycle ms med/p99":>17s}')
+    for name, estimator in estimators.items():
+        result = replay(estimator, v, a, gap, v_lead, valid, present, w)
+        results[name] = result
+        errors = result.fitting_error[full_windows(result, w)]
+        shares = bin_shares(errors)
+        ms = result.cycle_time_s * 1e3
+        print(f'{name:22s} {errors.size:8d} ' + ' '.join(f'{s:7.3f}' for s in shares)
+              + f' {errors.mean():8.4f} {np.median(ms):8.2f}/{np.percentile(ms, 99):6.2f}')
+    print('\nEstimated parameters over all full windows: 5 / 25 / 50 / 75 / 95 %')
+    for name, result in results.items():
+        params = result.parameters[full_windows(result, w)]
+        for j, label in enumerate(('T (s)', 'a (m/s^2)', 'delta')):
+            q = np.percentile(params[:, j], (5, 25, 50, 75, 95))
+            print(f'{name:22s} {label:10s} ' + ' '.join(f'{x:6.2f}' for x in q))
+    print('\nPer-pair median T (s): 25 / 50 / 75 % over pairs')
+    for name, result in results.items():
+        mask = full_windows(result, w)
+        medians = [np.median(result.parameters[mask[:, j], j, 0])
+                   for j in range(pairs.pair_count) if mask[:, j].any()]
+        quartiles = np.percentile(medians, (25, 50, 75))
+        print(f'{name:22s} ' + ' '.join(f'{x:6.2f}' for x in quartiles))
+    print('\nWithin-pair standard deviation of T (s), mean over pairs (estimate stability)')
+    for name, result in results.items():
+        mask = full_windows(result, w)
+        spread = [np.std(result.parameters[mask[:, j], j, 0])
+                  for j in range(pairs.pair_count) if mask[:, j].sum() > 1]
+        print(f'{name:22s} {np.mean(spread):6.3f}')
+    print('\nPublished references:')
+    for source, values in REFERENCES:
+        print(f'  {source}: {values}')
+    if out is not None:
+        plot(results, w, out, path.stem)
+    return 0
+
+
+def plot(results: dict[str, ReplayResult], window_steps: int, out: Path, stem: str) -> None:
+    """Write histograms of E and of the parameters to ``out``."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    out.mkdir(parents=True, exist_ok=True)
+    fig, axes = plt.subplots(1, 4, figsize=(16, 3.5))
+    for name, result in results.items():
+        mask = full_windows(result, window_steps)
+        axes[0].hist(np.minimum(result.fitting_error[mask], 1.0), bins=50, histtype='step',
+                     label=name, density=True)
+        for j, label in enumerate(('T (s)', 'a (m/s^2)', 'delta')):
+            axes[j + 1].hist(result.parameters[mask][:, j], bins=50, histtype='step',
+                             density=True, label=name)
+            axes[j + 1].set_xlabel(label)
+    axes[0].set_xlabel('E (m/s^2), clipped at 1')
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / f'{stem}_estimates.png', dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse arguments and run the verification."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--acceptance', action='store_true',
+                        help='use the acceptance pairs file (final figures only)')
+    parser.add_argument('--csv', type=Path, default=None, help='pairs CSV (overrides)')
+    parser.add_argument('--out', type=Path, default=Path('reports/estimator'),
+                        help='folder for PNGs')
+    parser.add_argument('--no-plots', action='store_true')
+    args = parser.parse_args(argv)
+    if args.csv is not None:
+        path = args.csv
+    elif args.acceptance:
+        path = shared_file('acceptance', 'i80_0400_0415_car_following_pairs_acceptance.csv')
+    else:
+        path = shared_file('ngsim', 'i80_0400_0415_car_following_pairs.csv')
+    if not path.exists():
+        print(f'not found: {path}')
+        return 1
+    return run(path, None if args.no_plots else args.out, EstimatorConfig())
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
