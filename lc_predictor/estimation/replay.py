@@ -45,7 +45,8 @@ class ReplayResult:
 def replay(estimator: OnlineEstimator, v: np.ndarray, a: np.ndarray | None, gap: np.ndarray,
            v_lead: np.ndarray, valid: np.ndarray, present: np.ndarray | None = None,
            window_steps: int = 30) -> ReplayResult:
-    """Replay (K, N) arrays; vehicle j has id j.
+    """
+    Replay (K, N) arrays; vehicle j has id j.
 
     :param estimator: an online estimator (GA or least squares).
     :param v: (K, N) speeds (m/s).
