@@ -101,8 +101,8 @@ def _write(path, obstacles: list[DynamicObstacle]) -> None:
 
 
 @pytest.fixture(scope='module')
-def synthetic(tmp_path_factory):
-    """Write two variants of recording 7 and import them."""
+def synthetic_folder(tmp_path_factory):
+    """Write two variants of recording 7 and return their folder."""
     folder = tmp_path_factory.mktemp('commonroad')
     u, w, heading = _changer_path()
     straight = np.full(STEPS, HEADING)
@@ -112,7 +112,13 @@ def synthetic(tmp_path_factory):
     # not match) and a different car that reuses id 1; the keeper is its planning problem
     _write(folder / 'ZAM_Test-7_1_T-1.xml', [_obstacle(1, u, w, heading), _obstacle(2, *keeper)])
     _write(folder / 'ZAM_Test-7_2_T-1.xml', [_obstacle(5, u, w, heading), _obstacle(1, *other)])
-    return import_recordings(folder)
+    return folder
+
+
+@pytest.fixture(scope='module')
+def synthetic(synthetic_folder):
+    """Import the synthetic variants without smoothing, so that values are exact."""
+    return import_recordings(synthetic_folder, smooth=False)
 
 
 def test_synthetic_recording_is_merged_over_variants(synthetic):
@@ -156,6 +162,19 @@ def test_synthetic_successor_lanelet_is_not_a_lane_change(synthetic):
     np.testing.assert_allclose(traj.d[rows], 2.5 * W, atol=1e-3)
 
 
+def test_synthetic_smoothing_keeps_straight_motion(synthetic_folder):
+    """Smoothing (the default) keeps s, d, v of uniform motion and the raw lanes."""
+    traj = import_recordings(synthetic_folder)[0].trajectories
+    rows = traj.vehicle_id == 7 * RECORDING_ID_FACTOR + 2
+    u = 10.0 + SPEED * FRAME_PERIOD_S * np.arange(30) + 15.0
+    np.testing.assert_allclose(traj.s[rows], u + 0.5 * LENGTH, atol=1e-3)
+    np.testing.assert_allclose(traj.d[rows], 2.5 * W, atol=1e-3)
+    np.testing.assert_allclose(traj.v[rows], SPEED, atol=1e-2)
+    np.testing.assert_allclose(traj.vd[rows], 0.0, atol=1e-2)
+    changer = traj.vehicle_id == 7 * RECORDING_ID_FACTOR + 1
+    np.testing.assert_array_equal(traj.lane[changer], np.where(np.arange(STEPS) <= 20, 1, 2))
+
+
 @pytest.fixture(scope='module')
 def dev_set():
     """Import the real dev set (cached after the first run)."""
@@ -172,13 +191,30 @@ def test_dev_set_imports(dev_set):
 
 
 def test_dev_set_lanes_and_d_agree(dev_set):
-    """Lanes lie in 1..lane_count and d lies in its lane's band (outside only at the edges)."""
+    """Lanes lie in 1..lane_count; smoothed d leaves its lane's band only near a marking."""
+    rows = off = 0
     for rec in dev_set:
         traj = rec.trajectories
         assert traj.lane.min() >= 1 and traj.lane.max() <= rec.lane_count
         band = np.clip(np.floor(traj.d / LANE_WIDTH_M).astype(int) + 1, 1, rec.lane_count)
-        np.testing.assert_array_equal(band, traj.lane)
+        outside = band != traj.lane
+        marking = np.round(traj.d[outside] / LANE_WIDTH_M) * LANE_WIDTH_M
+        assert np.all(np.abs(traj.d[outside] - marking) < 0.3)
+        rows += len(traj)
+        off += int(np.count_nonzero(outside))
         assert np.all(np.isfinite(traj.s)) and np.all(np.isfinite(traj.vd))
+    assert off < 0.01 * rows
+
+
+def test_dev_set_raw_d_lies_in_its_lane(dev_set):
+    """Unsmoothed, d is exactly in its lane's band; the lanes are those of the smoothed set."""
+    raw = load_dev_set(smooth=False)
+    for rec, smoothed in zip(raw, dev_set):
+        traj = rec.trajectories
+        band = np.clip(np.floor(traj.d / LANE_WIDTH_M).astype(int) + 1, 1, rec.lane_count)
+        np.testing.assert_array_equal(band, traj.lane)
+        np.testing.assert_array_equal(traj.lane, smoothed.trajectories.lane)
+        np.testing.assert_array_equal(traj.v_raw, smoothed.trajectories.v_raw)
 
 
 def test_dev_set_s_increases_for_moving_cars(dev_set):

@@ -17,7 +17,10 @@ network. They are already in SI units; this module only changes the frame:
   exactly LANE_WIDTH_M wide this is ``d = (k - 0.5) * W + offset from the centreline``; on the
   real lanes (2.9 to 4.2 m) the offset is scaled by ``W / width``, which keeps d continuous at
   the markings (no jumps in vd) and ``lane == floor(d / W) + 1`` inside the road.
-- v, a: the reported speed and acceleration times ``cos(theta - lane heading)``.
+- v, a: the reported speed and acceleration times ``cos(theta - lane heading)`` (kept as
+  ``v_raw``/``a_raw``). By default s and d are then smoothed and v, a, vd re-derived with
+  ``smoothing.smooth_kinematics``, as for NGSIM; the lane stays the one of the raw position.
+  Without smoothing, vd is the central difference of d.
 
 Each recording ``USA_US101-<recording>_<variant>_<T|S>-1.xml`` comes as several variants that
 share most vehicles (each removes one for its planning problem; ``S`` files only give initial
@@ -44,6 +47,7 @@ from commonroad.scenario.lanelet import LaneletNetwork
 import numpy as np
 
 from lc_predictor.shared_data import cache_dir, shared_file
+from lc_predictor.traffic.smoothing import smooth_kinematics
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M, Trajectories
 
 DEV_TARBALL = ('commonroad', 'commonroad_us101_dev.tar.xz')
@@ -53,7 +57,7 @@ RECORDING_ID_FACTOR = 100_000
 REUSE_ID_FACTOR = 10_000
 MATCH_TOLERANCE_M = 1e-3  # two copies of a vehicle agree to the file's 4 decimals
 
-_CACHE_VERSION = 1
+_CACHE_VERSION = 3
 _BELOW_ONE = 1.0 - 1e-9  # keeps a car on a marking inside its lane: floor(d / W) + 1 == lane
 _FILE_NAME = re.compile(
     r'^(?P<recording>.+-(?P<number>\d+))_(?P<variant>\d+)_(?P<kind>[A-Z])-\d+\.xml$')
@@ -342,12 +346,15 @@ def _scenario_files(paths_or_folder: str | Path | list[str | Path]) -> list[Path
     return files
 
 
-def import_recordings(paths_or_folder: str | Path | list[str | Path]) -> list[Recording]:
+def import_recordings(paths_or_folder: str | Path | list[str | Path], *,
+                      smooth: bool = True) -> list[Recording]:
     """
     Read CommonRoad scenario files and return one de-duplicated ``Recording`` per recording.
 
     :param paths_or_folder: a folder of scenario files, one file, or a list of files/folders;
         names must follow ``<map>-<recording>_<variant>_<kind>-<n>.xml``
+    :param smooth: smooth s and d and re-derive v, a, vd (:func:`smooth_kinematics`); else v
+        and a are the reported ones and vd is the central difference of d
     :return: recordings sorted by recording number
     :raises ValueError: on an unexpected file name, time step, lanelet network or id clash
     """
@@ -372,6 +379,8 @@ def import_recordings(paths_or_folder: str | Path | list[str | Path]) -> list[Re
             variants.append(vehicles)
             road = road or RoadFrame.from_lanelet_network(network)
         trajectories = _build(number, _merge_variants(variants), road)
+        if smooth:
+            trajectories = smooth_kinematics(trajectories)
         recordings.append(Recording(name=name, trajectories=trajectories,
                                     lane_count=road.lane_count,
                                     source_files=tuple(path.name for _, _, path in files)))
@@ -438,23 +447,31 @@ def _load(path: Path) -> list[Recording]:
             source_files=tuple(item['source_files'])) for i, item in enumerate(header)]
 
 
-def load_tarball(tarball: str | Path) -> list[Recording]:
-    """Unpack and import a scenario tarball, cached as ``.npz`` keyed by its size and mtime."""
+def load_tarball(tarball: str | Path, *, smooth: bool = True) -> list[Recording]:
+    """
+    Unpack and import a scenario tarball, cached as ``.npz`` keyed by its size and mtime.
+
+    The cache holds the unsmoothed import; smoothing (fast) is applied on every load.
+    """
     tarball = Path(tarball)
     stem = tarball.name.split('.')[0]
     cached = cache_dir('commonroad') / f'{stem}_{_stamp(tarball)}_v{_CACHE_VERSION}.npz'
     if cached.is_file():
-        return _load(cached)
-    recordings = import_recordings(unpack(tarball))
-    _save(cached, recordings)
+        recordings = _load(cached)
+    else:
+        recordings = import_recordings(unpack(tarball), smooth=False)
+        _save(cached, recordings)
+    if smooth:
+        for rec in recordings:
+            rec.trajectories = smooth_kinematics(rec.trajectories)
     return recordings
 
 
-def load_dev_set() -> list[Recording]:
+def load_dev_set(*, smooth: bool = True) -> list[Recording]:
     """Return the recordings of ``../shared/commonroad/commonroad_us101_dev.tar.xz``."""
-    return load_tarball(shared_file(*DEV_TARBALL))
+    return load_tarball(shared_file(*DEV_TARBALL), smooth=smooth)
 
 
-def load_acceptance_set() -> list[Recording]:
+def load_acceptance_set(*, smooth: bool = True) -> list[Recording]:
     """Return the acceptance recordings: for final figures only, never for tuning."""
-    return load_tarball(shared_file(*ACCEPTANCE_TARBALL))
+    return load_tarball(shared_file(*ACCEPTANCE_TARBALL), smooth=smooth)
