@@ -90,3 +90,16 @@ def test_concatenate_offsets_rows():
     with pytest.raises(ValueError):
         WindowDataset.concatenate([parts[0], build_windows(
             a.nbh, a.characteristics, a.label, a.time_to_lane_change, layout_features('P_A'))])
+
+
+def test_project_selects_columns_by_name():
+    scene = synthetic_scene(4, 50, seed=3)
+    wide = build_windows(scene.nbh, scene.characteristics, scene.label,
+                         scene.time_to_lane_change, layout_features('P_C'))
+    narrow = build_windows(scene.nbh, scene.characteristics, scene.label,
+                           scene.time_to_lane_change, layout_features('P_B'))
+    projected = wide.project(layout_features('P_B'))
+    assert projected.feature_names == narrow.feature_names
+    np.testing.assert_array_equal(projected.windows(), narrow.windows())
+    with pytest.raises(ValueError):
+        narrow.project(layout_features('P_A'))

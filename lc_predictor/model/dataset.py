@@ -78,6 +78,16 @@ class WindowDataset:
             parts[name] = parts[name][index]
         return WindowDataset(**parts)
 
+    def project(self, feature_names: tuple[str, ...] | list[str]) -> WindowDataset:
+        """Return the dataset restricted to a subset of its features (in the given order)."""
+        missing = [n for n in feature_names if n not in self.feature_names]
+        if missing:
+            raise ValueError(f'features {missing} are not in the dataset')
+        columns = [self.feature_names.index(n) for n in feature_names]
+        parts = {f.name: getattr(self, f.name) for f in fields(self)}
+        parts.update(features=self.features[:, columns], feature_names=tuple(feature_names))
+        return WindowDataset(**parts)
+
     def class_counts(self) -> np.ndarray:
         """Return the number of windows per class (LCL, LCR, LK)."""
         return np.bincount(self.label, minlength=NUM_CLASSES)[:NUM_CLASSES]

@@ -33,6 +33,7 @@ from lc_predictor.model import metrics
 from lc_predictor.model.baseline import baseline_probabilities
 from lc_predictor.model.checkpoint import save_checkpoint
 from lc_predictor.model.dataset import split_vehicles, WindowDataset
+from lc_predictor.model.features import layout_features
 from lc_predictor.model.inference import Predictor
 from lc_predictor.model.train import synthetic_dataset, train_model, TrainConfig
 from lc_predictor.shared_data import PROJECT_ROOT
@@ -240,16 +241,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--threads', type=int, default=1)
     parser.add_argument('--out', type=Path, default=PROJECT_ROOT / 'reports' / 'evaluation')
     args = parser.parse_args(argv)
-    datasets = {}
-    for layout in args.layouts:
+    # build the widest layout once (one estimator run) and project the others from it
+    superset = 'P_C' if all(set(layout_features(x)) <= set(layout_features('P_C'))
+                            for x in args.layouts) else None
+    built = {}
+    for layout in ([superset] if superset else args.layouts):
         if args.ngsim_txt:
             from lc_predictor.model.sources import dataset_from_ngsim_txt
-            datasets[layout] = dataset_from_ngsim_txt(
+            built[layout] = dataset_from_ngsim_txt(
                 args.ngsim_txt, args.lane_count, layout, horizon_s=args.horizon,
                 lk_stride=args.lk_stride)
         else:
-            datasets[layout] = synthetic_dataset(args.synthetic, layout, seed=0,
-                                                 lk_stride=args.lk_stride)
+            built[layout] = synthetic_dataset(args.synthetic, layout, seed=0,
+                                              lk_stride=args.lk_stride)
+    datasets = {layout: built[superset].project(layout_features(layout)) if superset
+                else built[layout] for layout in args.layouts}
     results = evaluate(datasets, args.seeds, args.out,
                        config=TrainConfig(epochs=args.epochs, threads=args.threads),
                        split_seed=args.split_seed, bootstrap=args.bootstrap)
