@@ -377,7 +377,8 @@ def import_recordings(paths_or_folder: str | Path | list[str | Path], *,
         for _, _, path in files:
             vehicles, network = _read_vehicles(path)
             variants.append(vehicles)
-            road = road or RoadFrame.from_lanelet_network(network)
+            if road is None:  # the variants of a recording share their lanelet network
+                road = RoadFrame.from_lanelet_network(network)
         trajectories = _build(number, _merge_variants(variants), road)
         if smooth:
             trajectories = smooth_kinematics(trajectories)
