@@ -23,6 +23,8 @@ from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
 class CarFollowingRun:
     """Time-major (K, N) arrays of K steps for N followers, plus the true (K, N, 3) params."""
 
+    s: np.ndarray  # follower front-bumper position, m
+    s_lead_rear: np.ndarray  # leader rear-bumper position, m (gap = s_lead_rear - s)
     v: np.ndarray
     a: np.ndarray
     gap: np.ndarray
@@ -75,8 +77,8 @@ def simulate(parameters: np.ndarray, fixed: IdmFixedParameters = IdmFixedParamet
         x[k + 1] = x[k] + 0.5 * (v[k] + v_next) * FRAME_PERIOD_S
         v[k + 1] = v_next
     measured = np.diff(v, axis=0) / FRAME_PERIOD_S
-    return CarFollowingRun(v=v[:-1], a=measured, gap=(x_lead - x)[:-1], v_lead=v_lead[:-1],
-                           true_parameters=parameters)
+    return CarFollowingRun(s=x[:-1], s_lead_rear=x_lead[:-1], v=v[:-1], a=measured,
+                           gap=(x_lead - x)[:-1], v_lead=v_lead[:-1], true_parameters=parameters)
 
 
 def add_measurement_noise(run: CarFollowingRun, seed: int = 0, gap_sd_m: float = 0.3,
@@ -99,6 +101,7 @@ def add_measurement_noise(run: CarFollowingRun, seed: int = 0, gap_sd_m: float =
             e[k] += rho * e[k - 1]
         return e
 
-    return CarFollowingRun(v=run.v + ar1(speed_sd_mps), a=run.a + ar1(acc_sd_mps2),
-                           gap=run.gap + ar1(gap_sd_m), v_lead=run.v_lead + ar1(speed_sd_mps),
+    return CarFollowingRun(s=run.s, s_lead_rear=run.s_lead_rear, v=run.v + ar1(speed_sd_mps),
+                           a=run.a + ar1(acc_sd_mps2), gap=run.gap + ar1(gap_sd_m),
+                           v_lead=run.v_lead + ar1(speed_sd_mps),
                            true_parameters=run.true_parameters)
