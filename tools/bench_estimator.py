@@ -1,0 +1,82 @@
+"""
+Benchmark one online estimation cycle (history push + windows + estimator) on one core.
+
+Synthetic IDM car-following (:mod:`lc_predictor.estimation.synthetic`) is replayed through the
+estimators; after the windows have filled, each cycle's wall time is recorded. Printed: median
+and p99 per cycle for 100 vehicles with the default GA settings, as a ratio to the 100 ms
+real-time budget (target: median <= 25 ms, p99 < 100 ms), then the cost against the number of
+vehicles and against GA population and generations, and the least-squares estimator.
+The process is pinned to one CPU. Nothing here reads the real data.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+import numpy as np
+
+from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
+from lc_predictor.estimation.least_squares import LeastSquaresIdmEstimator
+from lc_predictor.estimation.replay import replay
+from lc_predictor.estimation.synthetic import simulate, square_wave_parameters
+
+BUDGET_MS = 100.0  # one cycle of the 10 Hz pipeline
+
+
+def time_cycles(estimator: object, vehicles: int, cycles: int, seed: int = 0
+                ) -> tuple[float, float, float]:
+    """Return median, p99 cycle time (ms) and mean fitting error for a synthetic replay."""
+    warmup = 40
+    truth = square_wave_parameters(warmup + cycles, vehicles, seed=seed)
+    run = simulate(truth, seed=seed)
+    result = replay(estimator, run.v, None, run.gap, run.v_lead, np.ones_like(run.v, bool))
+    ms = result.cycle_time_s[warmup:] * 1e3
+    error = result.fitting_error[warmup:][result.valid[warmup:]].mean()
+    return float(np.median(ms)), float(np.percentile(ms, 99)), float(error)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark tables."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--cycles', type=int, default=300)
+    parser.add_argument('--cpu', type=int, default=None, help='CPU to pin to (default: first)')
+    args = parser.parse_args(argv)
+    if hasattr(os, 'sched_setaffinity'):
+        cpu = args.cpu if args.cpu is not None else min(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cpu})
+        print(f'pinned to CPU {cpu}')
+    base = EstimatorConfig()
+    print(f'default GA: population {base.population}, generations {base.generations}, '
+          f'window {base.window_steps}, clustering {base.use_clustering}')
+    median, p99, error = time_cycles(OnlineIdmEstimator(base), 100, args.cycles)
+    print(f'100 vehicles: median {median:.2f} ms ({median / BUDGET_MS:.3f} of budget), '
+          f'p99 {p99:.2f} ms ({p99 / BUDGET_MS:.3f} of budget), mean E {error:.4f} m/s^2')
+    print(f'  target median <= 25 ms: {"met" if median <= 25 else "MISSED"}; '
+          f'p99 < 100 ms: {"met" if p99 < 100 else "MISSED"}')
+    no_clustering = EstimatorConfig(use_clustering=False)
+    median, p99, error = time_cycles(OnlineIdmEstimator(no_clustering), 100, args.cycles)
+    print(f'100 vehicles, no clustering: median {median:.2f} ms, p99 {p99:.2f} ms, '
+          f'mean E {error:.4f} m/s^2')
+    print('\nvehicles   median ms   p99 ms   ratio(median)')
+    for n in (10, 50, 100, 200):
+        median, p99, _ = time_cycles(OnlineIdmEstimator(base), n, args.cycles // 2)
+        print(f'{n:8d} {median:11.2f} {p99:8.2f} {median / BUDGET_MS:12.3f}')
+    print('\n100 vehicles: population x generations -> median ms, p99 ms, mean E (m/s^2)')
+    for population in (12, 24, 48):
+        for generations in (3, 6, 12):
+            config = EstimatorConfig(population=population, generations=generations)
+            median, p99, error = time_cycles(OnlineIdmEstimator(config), 100, args.cycles // 2)
+            print(f'  P {population:3d} G {generations:3d}: {median:7.2f} {p99:7.2f} '
+                  f'{error:8.4f}')
+    print('\n100 vehicles, Levenberg-Marquardt: iterations -> median ms, p99 ms, mean E')
+    for iterations in (4, 8, 16):
+        config = EstimatorConfig(lm_iterations=iterations)
+        median, p99, error = time_cycles(LeastSquaresIdmEstimator(config), 100,
+                                         args.cycles // 2)
+        print(f'  {iterations:3d}: {median:7.2f} {p99:7.2f} {error:8.4f}')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
