@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from lc_predictor.estimation.characteristics import estimate_characteristics
+from lc_predictor.estimation.characteristics import (CharacteristicsTracker,
+                                                     estimate_characteristics)
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
 from lc_predictor.estimation.history import VehicleHistory
 from lc_predictor.estimation.idm import DEFAULT_PARAMETERS
@@ -166,3 +167,34 @@ def test_read_real_pairs(shared_path):
     last_rows = np.flatnonzero(np.r_[pairs.pair[1:] != pairs.pair[:-1], True])
     assert not pairs.valid[last_rows].any()
     assert (pairs.step_of_row()[last_rows] >= 299).all()  # pairs last 30-74 s
+
+
+def test_implausible_values_are_unusable_not_overflowing():
+    """Leave absurd but finite values out of the window instead of overflowing."""
+    est = OnlineIdmEstimator(EstimatorConfig(min_valid_steps=1))
+    v = np.full((2, 30), 10.0)
+    v[0] = 1e300
+    gap = np.full((2, 30), 20.0)
+    gap[1] = 1e-300
+    out = est.update(np.arange(2), v, np.zeros((2, 30)), gap, v, np.ones((2, 30), bool))
+    assert not out.valid.any() and (out.window_length == 0).all()
+    assert np.isfinite(out.parameters()).all() and np.isfinite(out.fitting_error).all()
+
+
+def test_tracker_step_takes_one_frame(constant_run):
+    """Reject rows of several frames in one tracker step; track vehicles across steps."""
+    r = constant_run
+    columns = {'vehicle_id': np.array([1, 2, 1, 2]), 'frame': np.array([0, 0, 1, 1]),
+               'time_s': np.array([0.0, 0.0, 0.1, 0.1]),
+               's': np.r_[r.s_lead_rear[0, 0] + 4.5, r.s[0, 0], r.s_lead_rear[1, 0] + 4.5,
+                          r.s[1, 0]],
+               'd': 0.0, 'v': np.r_[r.v_lead[0, 0], r.v[0, 0], r.v_lead[1, 0], r.v[1, 0]],
+               'a': 0.0, 'length': 4.5, 'width': 1.8, 'lane': 1}
+    traj = Trajectories(**{k: np.broadcast_to(v, (4,)) for k, v in columns.items()})
+    nbh = build_neighbourhoods(traj, lane_count=1)
+    tracker = CharacteristicsTracker(EstimatorConfig())
+    with pytest.raises(ValueError, match='one frame'):
+        tracker.step(nbh)
+    first = tracker.step(nbh.select(nbh.frame == 0))
+    assert len(tracker) == 2 and not first.idm_valid.any()
+    assert not first.left_valid.any() and not first.right_valid.any()

@@ -1,14 +1,16 @@
 """
-Offline driving characteristics for a Neighbourhoods table, replayed as the node does it.
+Driving characteristics per frame (the node's cycle) and for a whole Neighbourhoods table.
 
-Frames are processed in order. Per frame, every target's car-following step (own speed, gap
+:class:`CharacteristicsTracker` runs one cycle per frame; :func:`estimate_characteristics`
+replays a table frame by frame through it, so dataset features are exactly what the node
+publishes. Per frame, every target's car-following step (own speed, gap
 ``s[p] - length[p] - s[target]`` and speed of the old-lane preceding vehicle ``p``) is pushed into
 a :class:`~lc_predictor.estimation.history.VehicleHistory`; the measured acceleration is the
 forward difference of the target's speed (the history derives it, so the newest step of a window
 has none yet). Then :class:`~lc_predictor.estimation.estimator.OnlineIdmEstimator` runs one cycle
 for all targets of the frame and :func:`~lc_predictor.estimation.mobil.mobil_incentives` uses each
 slot vehicle's current estimate (defaults for vehicles that are not targets or have none yet).
-This is exactly one node cycle per frame, so dataset features match what the node publishes.
+Vehicles unseen for ``stale_after_s`` are forgotten, which bounds memory.
 """
 
 from __future__ import annotations
@@ -53,58 +55,100 @@ def car_following_step(nbh: Neighbourhoods) -> tuple[np.ndarray, np.ndarray, np.
     return gap, v_lead, has & (gap > 0.0)
 
 
+class CharacteristicsTracker:
+    """Online driving characteristics: one :meth:`step` per frame, the estimator node's core."""
+
+    def __init__(self, config: EstimatorConfig = EstimatorConfig(), politeness: float = 0.35,
+                 b_safe: float = 4.0, stale_after_s: float = 1.0) -> None:
+        """
+        Create empty history and estimator state.
+
+        :param config: estimator settings (validated, ValueError).
+        :param politeness: MOBIL politeness factor p.
+        :param b_safe: MOBIL safe deceleration (m/s^2).
+        :param stale_after_s: vehicles unseen this long are forgotten (their track ended).
+        """
+        self.config = config
+        self.politeness = politeness
+        self.b_safe = b_safe
+        self.stale_after_s = stale_after_s
+        self._history = VehicleHistory(config.window_steps)
+        self._estimator = OnlineIdmEstimator(config)
+        self._stale_check = max(1, int(round(stale_after_s / FRAME_PERIOD_S)))
+        self._cycles = 0
+
+    def __len__(self) -> int:
+        """Return the number of vehicles with estimator state."""
+        return len(self._estimator)
+
+    def step(self, nbh: Neighbourhoods) -> Characteristics:
+        """
+        Run one cycle for the rows of one frame (distinct targets).
+
+        :param nbh: the neighbourhoods of one frame.
+        :return: characteristics aligned with the rows.
+        :raises ValueError: if the rows span several frames or repeat a target.
+        """
+        frames = np.unique(np.asarray(nbh.frame))
+        if frames.size > 1:
+            raise ValueError(f'step() takes one frame, got {frames.size}')
+        n = len(nbh)
+        if n == 0:
+            return _empty(0)
+        frame = int(frames[0])
+        gap, v_lead, step_valid = car_following_step(nbh)
+        ids = nbh.ids[:, TARGET]
+        self._history.push(frame, ids, nbh.v[:, TARGET], None, gap, v_lead, step_valid)
+        estimate = self._estimator.update(ids, *self._history.windows(ids, frame))
+        params, _ = self._estimator.parameters(nbh.ids)
+        mobil = mobil_incentives(nbh.s, nbh.v, nbh.length, nbh.present, nbh.left_lane_exists,
+                                 nbh.right_lane_exists, params, politeness=self.politeness,
+                                 b_safe=self.b_safe, fixed=self.config.fixed)
+        if self._cycles % self._stale_check == 0:
+            self._estimator.forget(self._history.drop_stale(frame, self.stale_after_s))
+        self._cycles += 1
+        return Characteristics(
+            time_headway=estimate.time_headway, max_acceleration=estimate.max_acceleration,
+            exponent=estimate.exponent, fitting_error=estimate.fitting_error,
+            window_length=estimate.window_length, idm_valid=estimate.valid,
+            cluster_index=estimate.cluster_index, cluster_count=estimate.cluster_count,
+            incentive_left=mobil.left, incentive_right=mobil.right,
+            left_valid=mobil.left_valid, right_valid=mobil.right_valid,
+            safe_left=mobil.safe_left, safe_right=mobil.safe_right)
+
+
+def _empty(n: int) -> Characteristics:
+    floats = ('time_headway', 'max_acceleration', 'exponent', 'fitting_error',
+              'incentive_left', 'incentive_right')
+    ints = ('window_length', 'cluster_index', 'cluster_count')
+    values = {name: np.zeros(n) for name in floats}
+    values.update({name: np.zeros(n, dtype=np.int64) for name in ints})
+    values.update({name: np.zeros(n, dtype=bool) for name in
+                   ('idm_valid', 'left_valid', 'right_valid', 'safe_left', 'safe_right')})
+    return Characteristics(**values)
+
+
 def estimate_characteristics(nbh: Neighbourhoods, config: EstimatorConfig = EstimatorConfig(),
                              politeness: float = 0.35, b_safe: float = 4.0,
                              stale_after_s: float = 1.0) -> Characteristics:
     """
-    Replay the table frame by frame through history, estimator and MOBIL.
+    Replay the table frame by frame through :class:`CharacteristicsTracker`.
 
-    :param nbh: neighbourhood rows sorted by (frame, target id).
+    :param nbh: neighbourhood rows (one row per target and frame).
     :param config: estimator settings.
     :param politeness: MOBIL politeness factor p.
     :param b_safe: MOBIL safe deceleration (m/s^2).
     :param stale_after_s: vehicles unseen this long are forgotten (their track ended).
     :return: characteristics aligned with the rows of ``nbh``.
     """
-    n = len(nbh)
-    history = VehicleHistory(config.window_steps)
-    estimator = OnlineIdmEstimator(config)
-    out = {name: np.zeros(n) for name in ('time_headway', 'max_acceleration', 'exponent',
-                                          'fitting_error', 'incentive_left', 'incentive_right')}
-    ints = {name: np.zeros(n, dtype=np.int64) for name in
-            ('window_length', 'cluster_index', 'cluster_count')}
-    flags = {name: np.zeros(n, dtype=bool) for name in
-             ('idm_valid', 'left_valid', 'right_valid', 'safe_left', 'safe_right')}
-    gap, v_lead, step_valid = car_following_step(nbh)
+    tracker = CharacteristicsTracker(config, politeness, b_safe, stale_after_s)
+    out = _empty(len(nbh))
     frames = np.asarray(nbh.frame)
     order = np.argsort(frames, kind='stable')
-    bounds = np.flatnonzero(np.diff(frames[order])) + 1
-    stale_check = max(1, int(round(stale_after_s / FRAME_PERIOD_S)))
-    for k, rows in enumerate(np.split(order, bounds)):
+    for rows in np.split(order, np.flatnonzero(np.diff(frames[order])) + 1):
         if rows.size == 0:
             continue
-        frame = int(frames[rows[0]])
-        ids = nbh.ids[rows, TARGET]
-        history.push(frame, ids, nbh.v[rows, TARGET], None, gap[rows], v_lead[rows],
-                     step_valid[rows])
-        estimate = estimator.update(ids, *history.windows(ids, frame))
-        out['time_headway'][rows] = estimate.time_headway
-        out['max_acceleration'][rows] = estimate.max_acceleration
-        out['exponent'][rows] = estimate.exponent
-        out['fitting_error'][rows] = estimate.fitting_error
-        ints['window_length'][rows] = estimate.window_length
-        ints['cluster_index'][rows] = estimate.cluster_index
-        ints['cluster_count'][rows] = estimate.cluster_count
-        flags['idm_valid'][rows] = estimate.valid
-        params, _ = estimator.parameters(nbh.ids[rows])
-        mobil = mobil_incentives(nbh.s[rows], nbh.v[rows], nbh.length[rows], nbh.present[rows],
-                                 nbh.left_lane_exists[rows], nbh.right_lane_exists[rows],
-                                 params, politeness=politeness, b_safe=b_safe,
-                                 fixed=config.fixed)
-        out['incentive_left'][rows] = mobil.left
-        out['incentive_right'][rows] = mobil.right
-        for name in ('left_valid', 'right_valid', 'safe_left', 'safe_right'):
-            flags[name][rows] = getattr(mobil, name)
-        if k % stale_check == 0:
-            estimator.forget(history.drop_stale(frame, stale_after_s))
-    return Characteristics(**out, **ints, **flags)
+        step = tracker.step(nbh.select(rows))
+        for name in out.__dataclass_fields__:
+            getattr(out, name)[rows] = getattr(step, name)
+    return out

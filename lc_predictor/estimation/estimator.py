@@ -11,10 +11,11 @@ population is seeded around it. The rest of the population is carried over from 
 cycle (warm start), so a few generations per cycle suffice.
 
 Defined behaviour on bad input: steps that are marked invalid, are not finite, have a gap
-<= 0 or a speed below ``min_speed_mps`` (stopped traffic, where IDM says nothing about T and a)
-are left out of the error. A window with fewer than ``min_valid_steps`` usable steps (free road,
-standstill, no data) keeps the vehicle's last estimate (defaults if it has none) and reports
-``valid = False``. No input makes an output NaN or raises.
+below ``MIN_GAP_M``, a speed below ``min_speed_mps`` (stopped traffic, where IDM says nothing
+about T and a) or implausible values (:func:`usable_steps`) are left out of the error. A
+window with fewer than ``min_valid_steps`` usable steps (free road, standstill, no data) keeps
+the vehicle's last estimate (defaults if it has none) and reports ``valid = False``. No input
+makes an output NaN; only wrong shapes or repeated ids raise ValueError.
 
 The GA's random numbers come from one generator seeded with ``seed``; the results of a run are
 reproducible for the same sequence of calls (they depend on which vehicles share a call).
@@ -30,7 +31,7 @@ from lc_predictor.estimation.cost import IdmWindows
 from lc_predictor.estimation.ets_clustering import EtsClusters
 from lc_predictor.estimation.ga import evolve, GaSettings, random_population
 from lc_predictor.estimation.idm import (DEFAULT_PARAMETERS, IdmFixedParameters, LOWER_BOUNDS,
-                                         UPPER_BOUNDS)
+                                         MIN_GAP_M, UPPER_BOUNDS)
 from lc_predictor.estimation.slots import grow_rows, SlotMap
 
 
@@ -140,13 +141,27 @@ class IdmEstimate:
         return np.stack([self.time_headway, self.max_acceleration, self.exponent], axis=1)
 
 
+# Plausibility limits: steps outside them are bad data (and would overflow the IDM terms).
+MAX_SPEED_MPS = 100.0
+MAX_ABS_ACCELERATION_MPS2 = 30.0
+MAX_GAP_M = 1000.0
+
+
 def usable_steps(v: np.ndarray, a: np.ndarray, gap: np.ndarray, v_lead: np.ndarray,
                  valid: np.ndarray, min_speed_mps: float) -> np.ndarray:
-    """Return the (N, W) mask of steps that may enter the fitting error."""
-    finite = np.isfinite(v) & np.isfinite(a) & np.isfinite(gap) & np.isfinite(v_lead)
+    """
+    Return the (N, W) mask of steps that may enter the fitting error.
+
+    A step is usable if marked valid, finite, not stopped (``v >= min_speed_mps``) and
+    plausible: ``MIN_GAP_M <= gap <= MAX_GAP_M``, speeds in ``[0, MAX_SPEED_MPS]``,
+    ``|a| <= MAX_ABS_ACCELERATION_MPS2``.
+    """
     with np.errstate(invalid='ignore'):
-        return (np.asarray(valid, dtype=bool) & finite & (gap > 0.0) & (v >= min_speed_mps)
-                & (v_lead >= 0.0))
+        return (np.asarray(valid, dtype=bool)
+                & (gap >= MIN_GAP_M) & (gap <= MAX_GAP_M)
+                & (v >= min_speed_mps) & (v <= MAX_SPEED_MPS)
+                & (v_lead >= 0.0) & (v_lead <= MAX_SPEED_MPS)
+                & (np.abs(a) <= MAX_ABS_ACCELERATION_MPS2))
 
 
 class EstimatorBase:

@@ -51,19 +51,18 @@ class MobilIncentives:
 
 
 def _acceleration(s: np.ndarray, v: np.ndarray, length: np.ndarray, present: np.ndarray,
-                  params: np.ndarray, fixed: IdmFixedParameters, follower: int | np.ndarray,
-                  leader: int | None, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                  params: np.ndarray, fixed: IdmFixedParameters, follower: int, leader: int,
+                  rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Return the IDM acceleration of slot ``follower`` behind slot ``leader`` and the gap."""
     p = params[rows, follower]
-    if leader is None:
-        gap = np.full(rows.shape, np.inf)
-        v_lead = v[rows, follower]
-    else:
-        has = present[:, leader]
+    has = present[:, leader]
+    with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
         gap = np.where(has, s[:, leader] - length[:, leader] - s[rows, follower], np.inf)
         v_lead = np.where(has, v[:, leader], 0.0)
-    acc = idm_acceleration(v[rows, follower], gap, v_lead, p[:, 0], p[:, 1], p[:, 2], fixed)
-    return np.maximum(acc, -B_MAX_MPS2), gap
+        acc = idm_acceleration(v[rows, follower], gap, v_lead, p[:, 0], p[:, 1], p[:, 2], fixed)
+    # overflow from absurd inputs reads as the strongest braking, never NaN or inf
+    acc = np.nan_to_num(acc, nan=-B_MAX_MPS2, posinf=-B_MAX_MPS2, neginf=-B_MAX_MPS2)
+    return np.clip(acc, -B_MAX_MPS2, np.maximum(p[:, 1], 0.0)), np.nan_to_num(gap, nan=-1.0)
 
 
 def mobil_incentives(s: np.ndarray, v: np.ndarray, length: np.ndarray, present: np.ndarray,
