@@ -142,7 +142,8 @@ def read_bag(path: Path | str, topics: list[str] | None = None
     except BagError:
         raise
     except Exception as err:  # AnyReaderError, MCAP decode errors, OSError, ...
-        raise BagError(f'{path}: cannot read bag: {type(err).__name__}: {err}') from err
+        detail = ' '.join(str(err).split())  # one line: YAML and MCAP errors span several
+        raise BagError(f'{path}: cannot read bag: {type(err).__name__}: {detail}') from err
 
 
 def read_traffic_bag(path: Path | str, *, objects_topic: str = OBJECTS_TOPIC,
