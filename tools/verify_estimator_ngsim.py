@@ -65,7 +65,7 @@ def run(path: Path, out: Path | None, config: EstimatorConfig) -> int:
     pairs = read_car_following_pairs(path)
     v, a, gap, v_lead, valid, present = time_major(pairs)
     print(f'{path.name}: {pairs.pair_count} pairs, {len(pairs)} rows, '
-          f'{valid.mean():.3f} of steps usable')
+          f'{valid[present].mean():.3f} of their steps usable')
     w = config.window_steps
     estimators = {
         'GA + eTS': OnlineIdmEstimator(config),
