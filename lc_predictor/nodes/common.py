@@ -6,11 +6,13 @@ from collections.abc import Callable
 import sys
 
 from builtin_interfaces.msg import Time
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 # Tracker input: the newest frame matters most, so best effort like qos_profile_sensor_data, but
@@ -22,9 +24,37 @@ RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                           reliability=ReliabilityPolicy.RELIABLE)
 
 
+def refuse_runtime_changes(node: Node) -> None:
+    """
+    Refuse every change of an already declared parameter (the nodes read them at start-up only).
+
+    rclpy checks a declared range before this callback runs, so an out-of-range value is refused
+    with the range; an in-range value is refused with the range too, rather than accepted and
+    silently ignored. Declarations (start-up values) and ``use_sim_time`` pass. Installed once
+    per node by the parameter helpers below.
+    """
+    if getattr(node, '_lc_refuses_runtime_changes', False):
+        return
+    node._lc_refuses_runtime_changes = True
+
+    def check(parameters: list[Parameter]) -> SetParametersResult:
+        for parameter in parameters:
+            if parameter.name == 'use_sim_time' or not node.has_parameter(parameter.name):
+                continue
+            valid = node.describe_parameter(parameter.name).description
+            return SetParametersResult(
+                successful=False,
+                reason=f'{parameter.name} is read at start-up only ({valid}); restart the node '
+                       f'with -p {parameter.name}:=<value>')
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(check)
+
+
 def float_param(node: Node, name: str, default: float, low: float, high: float,
                 description: str) -> float:
     """Declare a floating-point parameter with a range rclpy enforces, and return its value."""
+    refuse_runtime_changes(node)
     descriptor = ParameterDescriptor(
         description=f'{description} [{low}, {high}]',
         floating_point_range=[FloatingPointRange(from_value=low, to_value=high)])
@@ -34,6 +64,7 @@ def float_param(node: Node, name: str, default: float, low: float, high: float,
 def int_param(node: Node, name: str, default: int, low: int, high: int,
               description: str) -> int:
     """Declare an integer parameter with a range rclpy enforces, and return its value."""
+    refuse_runtime_changes(node)
     descriptor = ParameterDescriptor(
         description=f'{description} [{low}, {high}]',
         integer_range=[IntegerRange(from_value=low, to_value=high, step=1)])
@@ -43,6 +74,7 @@ def int_param(node: Node, name: str, default: int, low: int, high: int,
 def choice_param(node: Node, name: str, default: str, choices: tuple[str, ...],
                  description: str) -> str:
     """Declare a string parameter restricted to choices; raise ValueError for anything else."""
+    refuse_runtime_changes(node)
     descriptor = ParameterDescriptor(description=f'{description} (one of {", ".join(choices)})')
     value = str(node.declare_parameter(name, default, descriptor).value)
     if value not in choices:
@@ -52,6 +84,7 @@ def choice_param(node: Node, name: str, default: str, choices: tuple[str, ...],
 
 def string_param(node: Node, name: str, default: str, description: str) -> str:
     """Declare a free string parameter and return its value."""
+    refuse_runtime_changes(node)
     descriptor = ParameterDescriptor(description=description)
     return str(node.declare_parameter(name, default, descriptor).value)
 
