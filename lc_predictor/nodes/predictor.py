@@ -52,7 +52,9 @@ def align_characteristics(target_ids: np.ndarray, char_ids: np.ndarray,
         picked = column[np.where(found, index, 0)] if column.size else \
             np.zeros(len(target_ids), dtype=column.dtype)
         out[name] = np.where(found, picked, False if column.dtype == bool else 0)
-    out['idm_valid'] = out.get('idm_valid', np.zeros(len(target_ids), bool)) & found
+    # an empty message gives float64 columns: cast, so that an empty frame does not raise
+    out['idm_valid'] = np.asarray(out.get('idm_valid', np.zeros(len(target_ids), bool)),
+                                  dtype=bool) & found
     out['found'] = found
     return out
 
@@ -170,8 +172,10 @@ class LaneChangePredictorNode(Node):
         markers = MarkerArray()
         clear = Marker(header=header_msg.header, action=Marker.DELETEALL)
         markers.markers.append(clear)
-        s = nbh.s[ready, 0].tolist()
-        lateral = (nbh.lane[ready, 0] - 0.5) * 3.66 + nbh.lateral_offset[ready, 0]
+        # a corrupt input position must not put NaN or inf into the published markers
+        s = np.nan_to_num(nbh.s[ready, 0], nan=0.0, posinf=0.0, neginf=0.0).tolist()
+        lateral = np.nan_to_num((nbh.lane[ready, 0] - 0.5) * 3.66 + nbh.lateral_offset[ready, 0],
+                                nan=0.0, posinf=0.0, neginf=0.0)
         for k, (vid, p) in enumerate(zip(nbh.target_id[ready].tolist(), probabilities)):
             maneuver = int(np.argmax(p))
             marker = Marker(header=header_msg.header, ns='lane_change', id=int(vid) % 2**31,
