@@ -90,8 +90,12 @@ def load_checkpoint(path: Path,
     """
     try:
         payload = torch.load(Path(path), map_location='cpu', weights_only=True)
+    except FileNotFoundError:
+        raise ModelError(f'cannot read checkpoint {path}: no such file') from None
     except Exception as error:  # noqa: B902 - torch raises many types for a bad file
-        raise ModelError(f'cannot read checkpoint {path}: {error}') from error
+        detail = ' '.join(str(error).split())[:160]  # torch's texts span many lines
+        raise ModelError(f'cannot read checkpoint {path}: corrupt, truncated or not a torch '
+                         f'checkpoint ({type(error).__name__}: {detail})') from error
     if not isinstance(payload, dict) or payload.get('format') != FORMAT:
         raise ModelError(f'{path} is not a {FORMAT} checkpoint')
     if payload.get('version') != VERSION:
