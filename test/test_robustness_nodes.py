@@ -1,0 +1,421 @@
+"""
+Robustness of the nodes: fuzzed messages in-process, faults and bad parameters with processes.
+
+In-process tests build each node in a private rclpy context (ROS domains 60-79), call its
+callbacks with crafted messages (NaN and inf, huge values, 2,000 objects, duplicate and swapped
+ids, stamps going backwards or jumping by minutes, empty arrays) and check every message the
+node publishes: all floats finite, probabilities a distribution, and the node still answers a
+good message correctly afterwards. Process tests check the exit code and the one-line error of
+a missing or corrupt checkpoint, a bad bag and an out-of-range parameter, and that a node
+restarted mid-stream answers again.
+"""
+
+from __future__ import annotations
+
+import math
+
+from hypothesis import given, HealthCheck, settings, strategies as st
+from lc_predictor_msgs.msg import (DrivingCharacteristics, DrivingCharacteristicsArray,
+                                   LaneChangePredictionArray,
+                                   Neighbourhood, NeighbourhoodArray, TrackedObject,
+                                   TrackedObjectArray, VehicleState)
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosbags.rosbag2 import StoragePlugin, Writer
+
+from lc_predictor.bag.convert import write_traffic_bag
+from lc_predictor.model.checkpoint import LoadedModel, save_checkpoint
+from lc_predictor.model.features import layout_features, Normalisation
+from lc_predictor.model.lstm import LaneChangeLSTM, set_deterministic
+from lc_predictor.nodes.estimator import Estimator
+from lc_predictor.nodes.launcher import NodeProcess
+from lc_predictor.nodes.predictor import LaneChangePredictorNode
+from lc_predictor.nodes.tracker_adapter import TrackerAdapter
+from lc_predictor.traffic.neighbourhood import SLOTS
+from lc_predictor.traffic.trajectories import Trajectories
+from ros_helpers import RosGraph
+
+pytestmark = pytest.mark.ros
+
+FUZZ = settings(max_examples=25, deadline=None,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                       HealthCheck.function_scoped_fixture])
+BAD_FLOATS = st.one_of(st.sampled_from([math.nan, math.inf, -math.inf, 0.0, -1.0, 1e300,
+                                        -1e300, 1e7, 91.0]),
+                       st.floats(-10.0, 100.0), st.floats(allow_nan=True, allow_infinity=True))
+FLOAT32 = st.one_of(st.sampled_from([math.nan, math.inf, -math.inf, 0.0, -3.0, 3e38]),
+                    st.floats(0.0, 40.0, width=32))
+
+
+def _floats_of(msg: object) -> list[float]:
+    """Return every float field of a message, recursively (sequences included)."""
+    out = []
+    for name in msg.get_fields_and_field_types():
+        value = getattr(msg, name)
+        if isinstance(value, float):
+            out.append(value)
+        elif hasattr(value, 'get_fields_and_field_types'):
+            out.extend(_floats_of(value))
+        elif isinstance(value, (list, tuple)):
+            for item in value:
+                if hasattr(item, 'get_fields_and_field_types'):
+                    out.extend(_floats_of(item))
+                elif isinstance(item, float):
+                    out.append(item)
+    return out
+
+
+def _all_finite(msg: object) -> bool:
+    return all(math.isfinite(x) for x in _floats_of(msg))
+
+
+class InProcess:
+    """A node in a private context, with everything it publishes captured per publisher."""
+
+    def __init__(self, factory, domain_id: int, parameters: dict | None = None) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        overrides = [Parameter(k, value=v) for k, v in (parameters or {}).items()]
+        self.node = factory(context=self.context, parameter_overrides=overrides)
+        self.sent: dict[str, list] = {}
+        for attr in ('_publisher', '_markers'):
+            publisher = getattr(self.node, attr, None)
+            if publisher is not None:
+                self.sent[attr] = []
+                publisher.publish = self.sent[attr].append
+
+    def take(self, attr: str = '_publisher') -> list:
+        out, self.sent[attr][:] = list(self.sent[attr]), []
+        return out
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture(scope='module')
+def model_path(tmp_path_factory) -> str:
+    """Write a tiny untrained P_A checkpoint (the node's layout) and return its path."""
+    set_deterministic(0)
+    names = layout_features('P_A')
+    loaded = LoadedModel(LaneChangeLSTM(len(names), hidden_size=16).eval(),
+                         Normalisation(np.zeros(len(names), np.float32),
+                                       np.ones(len(names), np.float32)),
+                         names, 'P_A', 3.0, 30, {}, {})
+    path = tmp_path_factory.mktemp('model') / 'tiny.pt'
+    save_checkpoint(path, loaded)
+    return str(path)
+
+
+@pytest.fixture(scope='module')
+def adapter():
+    node = InProcess(TrackerAdapter, 60, {'lane_count': 3, 'ramp_lanes': 0})
+    yield node
+    node.close()
+
+
+def _objects(stamp_s: float, items: list[tuple]) -> TrackedObjectArray:
+    """Return a tracker message of (id, s, d, v, lane[, length]) items."""
+    msg = TrackedObjectArray()
+    msg.header.stamp.sec = int(math.floor(stamp_s))
+    msg.header.stamp.nanosec = int(round((stamp_s - math.floor(stamp_s)) * 1e9)) % 10**9
+    for item in items:
+        vid, s, d, v, lane = item[:5]
+        msg.objects.append(TrackedObject(
+            id=vid, s=s, d=d, longitudinal_velocity=v, length=item[5] if len(item) > 5 else 4.5,
+            width=1.8, lane_index=lane, has_acceleration=True, longitudinal_acceleration=v,
+            has_lateral_velocity=True, lateral_velocity=v))
+    return msg
+
+
+GOOD_SCENE = [(1, 100.0, 1.8, 20.0, 1), (2, 60.0, 1.8, 20.0, 1), (3, 80.0, 5.5, 20.0, 0)]
+
+
+def _check_good_answer(adapter: InProcess, stamp_s: float) -> None:
+    """Assert the adapter answers the reference scene of test_node_processes correctly."""
+    adapter.node.objects_callback(_objects(stamp_s, GOOD_SCENE))
+    (msg,) = adapter.take()
+    by_id = {n.target.id: n for n in msg.neighbourhoods}
+    assert sorted(by_id) == [1, 2, 3]
+    assert by_id[2].old_preceding.id == 1 and by_id[2].right_preceding.id == 3
+    assert by_id[3].target.lane == 2
+
+
+@FUZZ
+@given(items=st.lists(st.tuples(st.integers(0, 8), BAD_FLOATS, BAD_FLOATS, BAD_FLOATS,
+                                st.integers(0, 255), FLOAT32), max_size=20),
+       stamp=st.one_of(st.floats(0.0, 1e5), st.sampled_from([0.0, 2.0**31 - 1])))
+def test_adapter_publishes_only_finite_unique_neighbourhoods(adapter, items, stamp):
+    adapter.node.objects_callback(_objects(stamp, items))
+    (msg,) = adapter.take()
+    assert _all_finite(msg)
+    targets = [n.target.id for n in msg.neighbourhoods]
+    assert len(targets) == len(set(targets))
+    assert all(1 <= n.target.lane <= 3 for n in msg.neighbourhoods)
+
+
+def test_adapter_survives_big_empty_swapped_and_time_jumps(adapter):
+    rng = np.random.default_rng(0)
+    big = [(int(i), float(s), float(d), float(v), 0) for i, s, d, v in zip(
+        rng.permutation(100_000)[:2000], rng.uniform(0, 8000, 2000),
+        rng.uniform(0, 3 * 3.66, 2000), rng.uniform(0, 35, 2000))]
+    adapter.node.objects_callback(_objects(5.0, big))
+    (msg,) = adapter.take()
+    assert len(msg.neighbourhoods) == 2000 and _all_finite(msg)
+    adapter.node.objects_callback(_objects(5.1, []))
+    assert adapter.take()[0].neighbourhoods == []
+    swapped = [(2, 100.0, 1.8, 20.0, 1), (1, 60.0, 1.8, 20.0, 1), (3, 80.0, 5.5, 20.0, 0)]
+    for stamp in (5.2, 1.0, 400.0, 0.5):  # backwards, minutes forward, backwards again
+        adapter.node.objects_callback(_objects(stamp, swapped))
+        (msg,) = adapter.take()
+        assert {n.target.id: n.old_preceding.id for n in msg.neighbourhoods}[1] == 2
+    _check_good_answer(adapter, 401.0)
+
+
+def _state(vid: int, s: float, v: float, lane: int, present: bool = True) -> VehicleState:
+    return VehicleState(present=present, id=vid, position=s, velocity=v, acceleration=0.0,
+                        lane=lane, length=4.5)
+
+
+def _neighbourhoods(stamp_s: float, rows: list[tuple]) -> NeighbourhoodArray:
+    """Return a NeighbourhoodArray of (target id, s, v, leader s, leader v) rows, lane 2 of 3."""
+    msg = NeighbourhoodArray()
+    msg.header.stamp.sec = int(math.floor(stamp_s))
+    msg.header.stamp.nanosec = int(round((stamp_s - math.floor(stamp_s)) * 1e9)) % 10**9
+    for vid, s, v, s_lead, v_lead in rows:
+        states = {slot: VehicleState() for slot in SLOTS}
+        states['target'] = _state(vid, s, v, 2)
+        states['old_preceding'] = _state(vid + 1000, s_lead, v_lead, 2)
+        states['left_following'] = _state(vid + 2000, s - 10.0, v, 1)
+        msg.neighbourhoods.append(Neighbourhood(**states, left_lane_exists=True,
+                                                right_lane_exists=True))
+    return msg
+
+
+def _follow_rows(k: int) -> list[tuple]:
+    """Return three well-behaved car-following targets at step k."""
+    return [(vid, 100.0 * vid + 2.0 * k, 20.0, 100.0 * vid + 2.0 * k + 30.0, 20.5)
+            for vid in (1, 2, 3)]
+
+
+@pytest.fixture(scope='module')
+def estimator():
+    node = InProcess(Estimator, 61, {'population': 6, 'generations': 1})
+    yield node
+    node.close()
+
+
+@FUZZ
+@given(rows=st.lists(st.tuples(st.integers(0, 5), BAD_FLOATS, BAD_FLOATS, BAD_FLOATS,
+                               BAD_FLOATS), max_size=8),
+       stamp=st.floats(0.0, 1e5))
+def test_estimator_publishes_only_finite_characteristics(estimator, rows, stamp):
+    estimator.node.neighbourhoods_callback(_neighbourhoods(stamp, rows))
+    (msg,) = estimator.take()
+    assert _all_finite(msg)
+    ids = [c.vehicle_id for c in msg.characteristics]
+    assert len(ids) == len(set(ids)) == len({r[0] for r in rows})
+
+
+def test_estimator_resets_on_time_jumps_and_keeps_working(estimator):
+    for stamp in (1000.0, 10.0, 10.1, 600.0):  # a first frame, backwards, on, minutes ahead
+        estimator.node.neighbourhoods_callback(_neighbourhoods(stamp, _follow_rows(0)))
+    resets = estimator.node._resets
+    assert resets >= 2
+    for k in range(40):
+        estimator.node.neighbourhoods_callback(_neighbourhoods(600.1 + 0.1 * k, _follow_rows(k)))
+    msgs = estimator.take()
+    assert msgs and all(_all_finite(m) for m in msgs)
+    last = msgs[-1].characteristics
+    assert [c.vehicle_id for c in last] == [1, 2, 3]
+    assert all(c.idm_valid and c.window_length > 0 for c in last)
+    assert estimator.node._resets == resets
+
+
+def _chars(stamp_s: float, ids: list[int], valid: bool = True) -> DrivingCharacteristicsArray:
+    msg = DrivingCharacteristicsArray()
+    msg.header.stamp.sec = int(math.floor(stamp_s))
+    msg.header.stamp.nanosec = int(round((stamp_s - math.floor(stamp_s)) * 1e9)) % 10**9
+    for vid in ids:
+        msg.characteristics.append(DrivingCharacteristics(
+            vehicle_id=vid, time_headway=1.2, max_acceleration=1.5, acceleration_exponent=4.0,
+            idm_valid=valid, incentive_left=0.1, incentive_right=-0.2, left_lane_exists=True,
+            right_lane_exists=True))
+    return msg
+
+
+@pytest.fixture(scope='module')
+def predictor(model_path):
+    node = InProcess(LaneChangePredictorNode, 62,
+                     {'model_path': model_path, 'min_history_steps': 1})
+    yield node
+    node.close()
+
+
+def _check_predictions(msg: LaneChangePredictionArray) -> None:
+    assert _all_finite(msg)
+    for p in msg.predictions:
+        total = (p.probability_lane_change_left + p.probability_lane_change_right
+                 + p.probability_lane_keep)
+        assert abs(total - 1.0) < 1e-4 and p.maneuver in (0, 1, 2)
+
+
+@FUZZ
+@given(rows=st.lists(st.tuples(st.integers(0, 5), BAD_FLOATS, BAD_FLOATS, BAD_FLOATS,
+                               BAD_FLOATS), max_size=8),
+       stamp=st.floats(0.0, 1e5))
+def test_predictor_publishes_only_finite_predictions_and_markers(predictor, rows, stamp):
+    ids = sorted({r[0] for r in rows})
+    predictor.node.neighbourhoods_callback(_neighbourhoods(stamp, rows))
+    predictor.node.characteristics_callback(_chars(stamp, ids))
+    for msg in predictor.take():
+        _check_predictions(msg)
+    for markers in predictor.take('_markers'):
+        assert _all_finite(markers)
+
+
+def test_predictor_without_estimator_publishes_nothing_it_cannot_stand_behind(model_path):
+    strict = InProcess(LaneChangePredictorNode, 63,
+                       {'model_path': model_path, 'min_history_steps': 1,
+                        'max_pending_frames': 3})
+    flagged = InProcess(LaneChangePredictorNode, 64,
+                        {'model_path': model_path, 'min_history_steps': 1,
+                         'max_pending_frames': 3, 'predict_without_characteristics': True})
+    try:
+        for k in range(10):
+            for node in (strict, flagged):
+                node.node.neighbourhoods_callback(_neighbourhoods(1.0 + 0.1 * k,
+                                                                  _follow_rows(k)))
+        assert strict.take() == [] and strict.node._skipped == 7
+        published = flagged.take()
+        assert len(published) == 7
+        for msg in published:
+            _check_predictions(msg)
+            assert msg.predictions and not any(p.characteristics_valid
+                                               for p in msg.predictions)
+        # once the estimator runs, the strict node predicts, flagged valid
+        strict.node.characteristics_callback(_chars(3.0, [1, 2, 3]))
+        strict.node.neighbourhoods_callback(_neighbourhoods(3.0, _follow_rows(20)))
+        (msg,) = strict.take()
+        assert [p.characteristics_valid for p in msg.predictions] == [True] * 3
+    finally:
+        strict.close()
+        flagged.close()
+
+
+def test_predictor_restarts_histories_on_a_looping_bag(predictor):
+    predictor.take()
+    for stamp in [50.0 + 0.1 * k for k in range(5)] + [50.2, 1.0, 1.1, 900.0]:
+        predictor.node.characteristics_callback(_chars(stamp, [1, 2, 3]))
+        predictor.node.neighbourhoods_callback(_neighbourhoods(stamp, _follow_rows(0)))
+    lengths = [[p.history_length for p in m.predictions] for m in predictor.take()]
+    # 5 consecutive frames, the late copy of 50.2 ignored, the loop back restarts, then a jump
+    assert lengths == [[k] * 3 for k in range(1, 6)] + [[1] * 3, [2] * 3, [1] * 3]
+
+
+@pytest.mark.parametrize('factory, name, value, needle', [
+    (TrackerAdapter, 'lane_width_m', 9.0, '6.0'),
+    (Estimator, 'politeness', 2.0, '1.0'),
+    (LaneChangePredictorNode, 'min_history_steps', 0, '30')])
+def test_dynamic_changes_are_refused_with_the_range(factory, name, value, needle, model_path):
+    node = InProcess(factory, 65, {'model_path': model_path}
+                     if factory is LaneChangePredictorNode else {})
+    try:
+        before = node.node.get_parameter(name).value
+        result = node.node.set_parameters([Parameter(name, value=value)])[0]
+        assert not result.successful and needle in result.reason
+        in_range = before + (1 if isinstance(before, int) else 0.1)
+        result = node.node.set_parameters([Parameter(name, value=in_range)])[0]
+        assert not result.successful and 'start-up' in result.reason and needle in result.reason
+        assert node.node.get_parameter(name).value == before
+    finally:
+        node.close()
+
+
+def _one_line_error(process: NodeProcess, rc: int, *needles: str) -> None:
+    code = process.wait(40.0)
+    _, stderr = process.output()
+    assert code == rc, stderr
+    assert 'Traceback' not in stderr
+    errors = [line for line in stderr.splitlines() if 'error' in line.lower()]
+    assert len(errors) == 1, stderr
+    for needle in needles:
+        assert needle in errors[0], stderr
+
+
+@pytest.mark.parametrize('name, args, needles', [
+    ('tracker_adapter', ['-p', 'target_selection:=nearest'], ('target_selection', 'host_range')),
+    ('estimator', ['-p', 'population:=1'], ('population', '500')),
+    ('predictor', ['-p', 'forget_after_s:=0.0'], ('forget_after_s', '600'))])
+def test_out_of_range_start_up_parameters_exit_2_with_the_range(name, args, needles):
+    _one_line_error(NodeProcess(name, domain_id=66, ros_args=args), 2, *needles)
+
+
+def test_missing_and_corrupt_checkpoints_exit_2_naming_the_file(tmp_path, model_path):
+    corrupt = tmp_path / 'corrupt.pt'
+    corrupt.write_bytes(b'\x00not a checkpoint' * 10)
+    truncated = tmp_path / 'truncated.pt'
+    truncated.write_bytes(open(model_path, 'rb').read()[:3000])
+    processes = [(path, NodeProcess('predictor', domain_id=67,
+                                    ros_args=['-p', f'model_path:={path}']))
+                 for path in (tmp_path / 'missing.pt', corrupt, truncated)]
+    for path, process in processes:
+        _one_line_error(process, 2, str(path))
+
+
+def _bag_with_unknown_type(path) -> None:
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        connection = writer.add_connection('/mystery', 'mystery_msgs/msg/Thing',
+                                           msgdef='int32 x', rihs01='RIHS01_' + '0' * 64)
+        writer.write(connection, 1, b'\x00\x01\x00\x00\x07\x00\x00\x00')
+
+
+def test_bad_bags_exit_1_naming_the_file(tmp_path):
+    good = tmp_path / 'good'
+    n = 40
+    write_traffic_bag(good, Trajectories(
+        vehicle_id=np.arange(n) % 4, frame=np.arange(n) // 4, time_s=(np.arange(n) // 4) * 0.1,
+        s=np.arange(n, dtype=float), d=np.full(n, 1.8), v=np.full(n, 10.0), a=np.zeros(n),
+        length=np.full(n, 4.5), width=np.full(n, 1.8), lane=np.ones(n)))
+    truncated = tmp_path / 'truncated'
+    truncated.mkdir()
+    (truncated / 'metadata.yaml').write_bytes((good / 'metadata.yaml').read_bytes())
+    mcap = next(good.glob('*.mcap'))
+    (truncated / mcap.name).write_bytes(mcap.read_bytes()[:400])
+    unknown = tmp_path / 'unknown'
+    _bag_with_unknown_type(unknown)
+    processes = [(path, NodeProcess('replay', [str(path), '--subscriber-timeout', '0.1'],
+                                    domain_id=68))
+                 for path in (tmp_path / 'missing', truncated, unknown)]
+    for path, process in processes:
+        _one_line_error(process, 1, str(path))
+
+
+def test_adapter_restarted_mid_stream_recovers():
+    graph = RosGraph(69)
+    received = []
+    graph.node.create_subscription(NeighbourhoodArray, 'neighbourhoods', received.append,
+                                   QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
+    publisher = graph.node.create_publisher(TrackedObjectArray, 'tracked_objects', 10)
+    try:
+        stamp = 0.0
+        for run in range(2):
+            received.clear()
+            with NodeProcess('tracker_adapter', domain_id=69,
+                             ros_args=['-p', 'lane_count:=2', '-p', 'ramp_lanes:=0']) as node:
+                assert graph.spin_until(lambda: publisher.get_subscription_count() > 0, 20.0)
+                while len(received) < 5 and stamp < 300.0:
+                    stamp += 0.1
+                    publisher.publish(_objects(stamp, GOOD_SCENE))
+                    graph.spin_until(lambda: False, 0.05)
+                assert node.stop() == 0, node.output()[1]
+            assert len(received) >= 5, f'run {run}: {len(received)} messages'
+            assert all(sorted(n.target.id for n in m.neighbourhoods) == [1, 2, 3]
+                       for m in received)
+            graph.spin_until(lambda: publisher.get_subscription_count() == 0, 5.0)
+    finally:
+        graph.close()
