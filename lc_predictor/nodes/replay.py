@@ -13,6 +13,7 @@ as the serialised bytes stored in the bag (no decode and re-encode). Modes:
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import sys
 import time
 
@@ -41,7 +42,7 @@ class BagReplay(Node):
         super().__init__('replay')
         self._args = args
         self._clock = self.create_publisher(Clock, '/clock', 10)
-        self._publishers = {}
+        self._topic_publishers = {}
         self._answered: set[int] = set()
         if args.wait_for:
             self._wait_type = message_class(args.wait_for_type)
@@ -55,7 +56,7 @@ class BagReplay(Node):
     def _wait_for_subscribers(self, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline and rclpy.ok():
-            if all(p.get_subscription_count() > 0 for p in self._publishers.values()):
+            if all(p.get_subscription_count() > 0 for p in self._topic_publishers.values()):
                 return
             rclpy.spin_once(self, timeout_sec=0.05)
         self.get_logger().warning('not every topic has a subscriber; playing anyway')
@@ -71,12 +72,15 @@ class BagReplay(Node):
         args = self._args
         count = 0
         missed = 0
-        with AnyReader([args.bag], default_typestore=typestore()) as reader:
+        bag = Path(args.bag)  # rosbags wants a Path: a str fails on every bag
+        if not bag.exists():
+            raise BagError(f'{bag}: no such bag')
+        with AnyReader([bag], default_typestore=typestore()) as reader:
             connections = [c for c in reader.connections
                            if not args.topics or c.topic in args.topics]
             for connection in connections:
-                if connection.topic not in self._publishers:
-                    self._publishers[connection.topic] = self.create_publisher(
+                if connection.topic not in self._topic_publishers:
+                    self._topic_publishers[connection.topic] = self.create_publisher(
                         message_class(connection.msgtype), connection.topic, REPLAY_QOS)
             self._wait_for_subscribers(args.subscriber_timeout)
             start_wall = time.monotonic()
@@ -96,7 +100,7 @@ class BagReplay(Node):
                     missed += not self._wait_answer(pending_stamp)
                     pending_stamp = None
                 self._clock.publish(Clock(clock=ns_to_stamp(timestamp)))
-                self._publishers[connection.topic].publish(bytes(raw))
+                self._topic_publishers[connection.topic].publish(bytes(raw))
                 if args.wait_for and connection.topic == args.wait_topic_input:
                     pending_stamp = timestamp
                 count += 1
@@ -148,7 +152,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f'replay: error: {err}', file=sys.stderr)
         return 1
     except Exception as err:  # noqa: B902 - rosbags/mcap raise many types for a bad file
-        print(f'replay: error: {args.bag}: cannot read bag: {type(err).__name__}: {err}',
+        detail = ' '.join(str(err).split())
+        print(f'replay: error: {args.bag}: cannot read bag: {type(err).__name__}: {detail}',
               file=sys.stderr)
         return 1
     finally:
