@@ -390,9 +390,11 @@ def test_bad_bags_exit_1_naming_the_file(tmp_path):
     _bag_with_unknown_type(unknown)
     processes = [(path, NodeProcess('replay', [str(path), '--subscriber-timeout', '0.1'],
                                     domain_id=68))
-                 for path in (tmp_path / 'missing', truncated, unknown)]
-    for path, process in processes:
+                 for path in (good, tmp_path / 'missing', truncated, unknown)]
+    for path, process in processes[1:]:
         _one_line_error(process, 1, str(path))
+    assert processes[0][1].wait(40.0) == 0, processes[0][1].output()[1]
+    assert 'played 10 messages' in processes[0][1].output()[1]
 
 
 def test_adapter_restarted_mid_stream_recovers():
