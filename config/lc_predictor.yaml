@@ -12,7 +12,7 @@ estimator:
   ros__parameters:
     window_steps: 30              # 3 s of history at 0.1 s
     population: 24                # GA population per vehicle
-    generations: 4                # GA generations per 0.1 s cycle (warm-started)
+    generations: 6                # GA generations per 0.1 s cycle (warm-started)
     seed: 0
     use_clustering: true          # eTS-guided bounds (the paper's method)
     politeness: 0.35              # MOBIL p

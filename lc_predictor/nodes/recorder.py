@@ -112,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     finally:
         if node is not None:
-            node.get_logger().info(f'recorded {node.count} messages to {output}')
+            print(f'recorder: {node.count} messages written to {output}', file=sys.stderr)
             node.destroy_node()
         rclpy.try_shutdown()
     return 0

@@ -5,7 +5,7 @@ uint32 vehicle_id
 float64 time_headway              # IDM T (s)
 float64 max_acceleration          # IDM a (m/s^2)
 float64 acceleration_exponent     # IDM delta (1)
-float64 fitting_error             # RMS error of IDM vs measured acceleration over the window (m/s^2)
+float64 fitting_error             # mean absolute error of IDM vs measured acceleration (m/s^2)
 uint16 window_length              # steps of history the estimate is based on
 bool idm_valid                    # false: no estimate yet or window unusable (values are defaults)
 float64 incentive_left            # MOBIL incentive I_lcl (m/s^2); 0 when no left lane
