@@ -12,7 +12,15 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
+
+
+def _project_root() -> Path:
+    """Return the source checkout holding this package, else the current folder (installed)."""
+    checkout = Path(__file__).resolve().parents[1]
+    return checkout if (checkout / 'package.xml').exists() else Path.cwd()
+
+
+PROJECT_ROOT = _project_root()
 
 
 def shared_dir() -> Path:

@@ -177,3 +177,23 @@ def read_traffic_bag(path: Path | str, *, objects_topic: str = OBJECTS_TOPIC,
     return traj, RowLabelArrays(label=np.array([f[0] for f in found], dtype=np.uint8),
                                 time_to_change_s=np.array([f[1] for f in found]),
                                 horizon_s=float(horizon))
+
+
+def read_predictions(path: Path | str, topic: str = '/lane_change_predictions'
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """Read recorded predictions: (vehicle ids, frames, probabilities (N, 3), history, messages)."""
+    ids, frames, probabilities, history = [], [], [], []
+    messages = 0
+    for _, _, message in read_bag(path, [topic]):
+        messages += 1
+        t = message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
+        frame = int(round(t / 0.1))
+        for p in message.predictions:
+            ids.append(p.vehicle_id)
+            frames.append(frame)
+            probabilities.append((p.probability_lane_change_left,
+                                  p.probability_lane_change_right, p.probability_lane_keep))
+            history.append(p.history_length)
+    return (np.asarray(ids, dtype=np.int64), np.asarray(frames, dtype=np.int64),
+            np.asarray(probabilities, dtype=np.float64).reshape(-1, 3),
+            np.asarray(history, dtype=np.int64), messages)

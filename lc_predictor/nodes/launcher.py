@@ -55,7 +55,7 @@ class NodeProcess:
         self._out = tempfile.TemporaryFile(mode='w+')
         self._err = tempfile.TemporaryFile(mode='w+')
         self.process = subprocess.Popen(command, stdout=self._out, stderr=self._err,
-                                        env=ros_env(domain_id), cwd=PROJECT_ROOT)
+                                        env=ros_env(domain_id))
         self.returncode: int | None = None
 
     def running(self) -> bool:
@@ -95,3 +95,45 @@ class NodeProcess:
     def __exit__(self, *exc: object) -> None:
         """Stop the process."""
         self.stop()
+
+
+def replay_through_nodes(bag: Path, record_to: Path, *, domain_id: int,
+                         single_process: bool = False, model_path: Path | None = None,
+                         wait_timeout_s: float = 5.0) -> dict[str, tuple[int, str]]:
+    """
+    Replay a bag through the nodes as fast as they keep up and record what they publish.
+
+    Starts tracker_adapter, estimator and predictor (or the one-process ``pipeline``) and a
+    recorder, plays the bag's ``/tracked_objects`` waiting for each frame's predictions, then
+    stops everything with SIGINT.
+
+    :return: exit code and stderr of every process, by executable name.
+    """
+    bag, record_to = Path(bag).resolve(), Path(record_to).resolve()
+    model = ['-p', f'model_path:={Path(model_path).resolve()}'] if model_path else []
+    names = ['pipeline'] if single_process else ['tracker_adapter', 'estimator', 'predictor']
+    nodes = [NodeProcess(name, domain_id=domain_id,
+                         ros_args=model if name in ('predictor', 'pipeline') else None)
+             for name in names]
+    recorder = NodeProcess('recorder', [str(record_to), '--topics',
+                                        '/lane_change_predictions:lc_predictor_msgs/msg/'
+                                        'LaneChangePredictionArray',
+                                        '/driving_characteristics:lc_predictor_msgs/msg/'
+                                        'DrivingCharacteristicsArray'],
+                           domain_id=domain_id)
+    results = {}
+    try:
+        replay = NodeProcess('replay', [str(bag), '--rate', '0', '--topics', '/tracked_objects',
+                                        '--wait-for', '/lane_change_predictions',
+                                        '--wait-timeout', str(wait_timeout_s),
+                                        '--require', '/neighbourhoods:2',
+                                        '/driving_characteristics:2',
+                                        '/lane_change_predictions:2'],
+                             domain_id=domain_id)
+        replay.wait(timeout_s=3600.0)
+        results['replay'] = (replay.returncode, replay.output()[1])
+    finally:
+        for process in [recorder] + nodes:
+            process.stop()
+            results[process.name] = (process.returncode, process.output()[1])
+    return results

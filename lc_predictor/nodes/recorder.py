@@ -72,6 +72,18 @@ def parse_topics(items: list[str]) -> list[tuple[str, str]]:
     return topics
 
 
+def _record(node: Recorder, duration_s: float, idle_s: float) -> None:
+    """Spin until shutdown, the duration, or idle_s without a message after the first one."""
+    start = time.monotonic()
+    while rclpy.ok():
+        rclpy.spin_once(node, timeout_sec=0.1)
+        now = time.monotonic()
+        if duration_s and now - start >= duration_s:
+            return
+        if idle_s and node.count and now - node.last_message >= idle_s:
+            return
+
+
 def main(argv: list[str] | None = None) -> int:
     """Record until Ctrl-C, --duration or --idle; exit 1 with a one-line error on bad input."""
     argv = sys.argv if argv is None else argv
@@ -97,16 +109,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with Writer(output, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
             node = Recorder(writer, topics)
-            start = time.monotonic()
-            while rclpy.ok():
-                rclpy.spin_once(node, timeout_sec=0.1)
-                now = time.monotonic()
-                if args.duration and now - start >= args.duration:
-                    break
-                if args.idle and node.count and now - node.last_message >= args.idle:
-                    break
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+            # Ctrl-C must end the loop inside the with block: rosbags aborts a bag (no
+            # metadata.yaml) when the block is left by an exception.
+            try:
+                _record(node, args.duration, args.idle)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                pass
     except ValueError as err:
         print(f'recorder: error: {err}', file=sys.stderr)
         return 1

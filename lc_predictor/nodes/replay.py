@@ -53,13 +53,24 @@ class BagReplay(Node):
         message = deserialize_message(raw, self._wait_type)
         self._answered.add(stamp_to_ns(message.header.stamp))
 
-    def _wait_for_subscribers(self, timeout_s: float) -> None:
+    def _wait_for_graph(self, timeout_s: float) -> None:
+        """Wait until every played topic and every --require topic has its subscribers."""
+        required = dict(self._args.require)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline and rclpy.ok():
-            if all(p.get_subscription_count() > 0 for p in self._topic_publishers.values()):
+            played = all(p.get_subscription_count() > 0
+                         for p in self._topic_publishers.values())
+            ready = all(self.count_subscribers(topic) >= count
+                        for topic, count in required.items())
+            if played and ready:
+                # The graph as seen from here can be complete before every publisher of the
+                # nodes has matched every subscriber: give discovery a moment to settle.
+                settle_until = time.monotonic() + self._args.settle
+                while time.monotonic() < settle_until and rclpy.ok():
+                    rclpy.spin_once(self, timeout_sec=0.05)
                 return
             rclpy.spin_once(self, timeout_sec=0.05)
-        self.get_logger().warning('not every topic has a subscriber; playing anyway')
+        self.get_logger().warning('not every topic has its subscribers; playing anyway')
 
     def _wait_answer(self, stamp_ns: int) -> bool:
         deadline = time.monotonic() + self._args.wait_timeout
@@ -82,7 +93,7 @@ class BagReplay(Node):
                 if connection.topic not in self._topic_publishers:
                     self._topic_publishers[connection.topic] = self.create_publisher(
                         message_class(connection.msgtype), connection.topic, REPLAY_QOS)
-            self._wait_for_subscribers(args.subscriber_timeout)
+            self._wait_for_graph(args.subscriber_timeout)
             start_wall = time.monotonic()
             start_bag = None
             pending_stamp = None
@@ -113,6 +124,13 @@ class BagReplay(Node):
         return count
 
 
+def _topic_count(item: str) -> tuple[str, int]:
+    topic, _, count = item.rpartition(':')
+    if not topic.startswith('/') or not count.isdigit():
+        raise argparse.ArgumentTypeError(f'{item!r} is not TOPIC:N, e.g. /neighbourhoods:2')
+    return topic, int(count)
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     """Parse the command line (ROS arguments are stripped first)."""
     parser = argparse.ArgumentParser(prog='replay', description=__doc__.split('\n\n')[0])
@@ -129,6 +147,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help='the input topic whose frames are answered')
     parser.add_argument('--wait-timeout', type=float, default=2.0,
                         help='seconds to wait for an answer (default 2)')
+    parser.add_argument('--require', nargs='*', default=[], type=_topic_count,
+                        metavar='TOPIC:N',
+                        help='before playing, wait until TOPIC has N subscribers')
+    parser.add_argument('--settle', type=float, default=1.0,
+                        help='seconds to let discovery settle once the graph is ready')
     parser.add_argument('--subscriber-timeout', type=float, default=10.0,
                         help='seconds to wait for subscribers before playing (default 10)')
     args = parser.parse_args(argv)
