@@ -198,3 +198,19 @@ def test_tracker_step_takes_one_frame(constant_run):
     first = tracker.step(nbh.select(nbh.frame == 0))
     assert len(tracker) == 2 and not first.idm_valid.any()
     assert not first.left_valid.any() and not first.right_valid.any()
+
+
+def test_clustering_follows_a_regime_change_beyond_the_bounds():
+    """Follow T from 1.0 to 2.6 s (outside c*'s bounds) with probe + window, lag without."""
+    steps = 360
+    truth = np.tile([1.0, 1.0, 4.0], (steps, 2, 1))
+    truth[steps // 2:, :, 0] = 2.6  # above 1.45 * 1.0: outside the bounds around the old c*
+    run = simulate(truth, seed=2)
+    ones = np.ones_like(run.v, dtype=bool)
+    final_t = {}
+    for probe, memory in ((True, 7), (False, 0)):
+        config = EstimatorConfig(seed=1, ets_probe=probe, ets_memory=memory)
+        result = replay(OnlineIdmEstimator(config), run.v, None, run.gap, run.v_lead, ones)
+        final_t[probe] = np.median(result.parameters[-40:, :, 0])
+    assert final_t[True] == pytest.approx(2.6, abs=0.15)
+    assert abs(final_t[False] - 2.6) > abs(final_t[True] - 2.6) + 0.2

@@ -76,3 +76,34 @@ def test_slots_are_independent_and_reset():
     assert clusters.capacity == 5 and clusters.t[0] == 1
     np.testing.assert_allclose(clusters.centre(np.array([0]), np.array([0]))[0],
                                [1.0, 1.0, 4.0])
+
+
+def test_window_potentials_equal_the_batch_definition_over_the_last_points():
+    """Take potentials over the newest ``memory`` estimates only (the new one included)."""
+    rng = np.random.default_rng(5)
+    theta = np.clip(0.5 + rng.normal(0, 0.1, (25, 3)), 0, 1)
+    m = 6
+    clusters = EtsClusters(capacity=1, max_centres=7, epsilon=0.45, memory=m)
+    for t in range(len(theta)):
+        clusters.update(np.array([0]), unscale_parameters(theta[t:t + 1]))
+        if t >= 1:
+            window = theta[max(0, t + 1 - m):t + 1]
+            for i in range(clusters.n_centres[0]):
+                assert clusters.potential[0, i] == pytest.approx(
+                    batch_potential(clusters.centres[0, i], window), rel=1e-9)
+
+
+def test_window_lets_a_new_regime_take_over_all_points_do_not():
+    """Choose a centre in the new regime after a long old one only with a window."""
+    old = np.array([0.2, 0.2, 0.5])
+    new = np.array([0.8, 0.8, 0.5])
+    chosen_centre = {}
+    for memory in (0, 7):
+        clusters = EtsClusters(capacity=1, max_centres=7, epsilon=0.3, memory=memory)
+        for z in [old] * 100 + [new] * 10:
+            chosen = clusters.update([0], unscale_parameters(z[None]))
+        chosen_centre[memory] = clusters.centres[0, chosen[0]]
+    np.testing.assert_allclose(chosen_centre[0], old)
+    np.testing.assert_allclose(chosen_centre[7], new)
+    with pytest.raises(ValueError, match='memory'):
+        EtsClusters(capacity=1, memory=-1)

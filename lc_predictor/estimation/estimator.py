@@ -10,6 +10,28 @@ cycle's bounds to ``[0.55 c*, 1.45 c*]`` clipped to the hard bounds, and part of
 population is seeded around it. The rest of the population is carried over from the previous
 cycle (warm start), so a few generations per cycle suffice.
 
+Escaping a stale ``c*`` (issue 4). Taken literally, the bounds around ``c*`` trap the GA after a
+regime change: every new estimate lies inside them, so its most similar centre stays ``c*``.
+Two readings of the paper's steps fix this and are the defaults: ``ets_memory = 7`` (the paper's
+``q`` read as the window of past estimates the potentials are taken over, see
+:mod:`lc_predictor.estimation.ets_clustering`) and ``ets_probe`` (each cycle's population, with
+a few random individuals over the hard bounds, is evaluated once before the bounds are
+narrowed; where its best lies outside ``c*``'s bounds, this cycle searches the hard bounds).
+Mean fitting error E (m/s^2; synthetic noiseless / NGSIM-like noise of
+``tools/verify_estimator_synthetic.py``, and all full windows of the I-80 pairs file,
+``tools/verify_estimator_ngsim.py``)::
+
+    variant                      noiseless  noisy   I-80
+    all points, no probe (old)   0.1647     0.4872  0.3886
+    memory 7                     0.0805     0.3924  0.2890
+    probe                        0.0431     0.3553  0.1867
+    memory 7 + probe (default)   0.0395     0.3531  0.1756
+    no clustering                0.0383     0.3523  0.1724
+
+So the fixed variant closes most of the gap, but clustering still does not beat the plain GA
+(the paper reports 0.0015 with against 0.0032 without); what clustering does buy is steadier
+estimates within a vehicle (see the I-80 tool's within-pair spread of T).
+
 Defined behaviour on bad input: steps that are marked invalid, are not finite, have a gap
 below ``MIN_GAP_M``, a speed below ``min_speed_mps`` (stopped traffic, where IDM says nothing
 about T and a) or implausible values (:func:`usable_steps`) are left out of the error. A
@@ -55,6 +77,9 @@ class EstimatorConfig:
         (see :mod:`lc_predictor.estimation.ets_clustering`).
     :param ets_epsilon: distance (unit-cube scaled parameters) below which a centre is replaced.
     :param bound_scale: next-cycle bounds as factors of ``c*``.
+    :param ets_memory: estimates the eTS potentials are computed over; 0 = all (recursive).
+    :param ets_probe: evaluate the population once with random individuals over the hard
+        bounds first; where the best lies outside ``c*``'s bounds, the cycle uses the hard ones.
     :param min_valid_steps: fewest usable steps for an estimate.
     :param min_speed_mps: steps slower than this are left out (standstill).
     :param lm_iterations: Levenberg-Marquardt iterations per cycle (least-squares estimator).
@@ -75,6 +100,8 @@ class EstimatorConfig:
     ets_q: float = 7.0
     ets_epsilon: float = 0.45
     bound_scale: tuple[float, float] = (0.55, 1.45)
+    ets_memory: int = 7
+    ets_probe: bool = True
     min_valid_steps: int = 10
     min_speed_mps: float = 0.5
     lm_iterations: int = 8
@@ -101,6 +128,7 @@ class EstimatorConfig:
             (self.ets_q >= 1.0 and float(self.ets_q).is_integer(),
              f'ets_q must be a whole number >= 1, got {self.ets_q}'),
             (self.ets_epsilon > 0.0, f'ets_epsilon must be > 0, got {self.ets_epsilon}'),
+            (self.ets_memory >= 0, f'ets_memory must be >= 0, got {self.ets_memory}'),
             (0.0 < self.bound_scale[0] <= 1.0 <= self.bound_scale[1],
              f'bound_scale must satisfy 0 < low <= 1 <= high, got {self.bound_scale}'),
             (1 <= self.min_valid_steps <= self.window_steps,
@@ -244,7 +272,8 @@ class OnlineIdmEstimator(EstimatorBase):
         super().__init__(config)
         self._ga = config.ga_settings()
         self._rng = np.random.default_rng(config.seed)
-        self._ets = EtsClusters(self._slots.capacity, int(config.ets_q), config.ets_epsilon)
+        self._ets = EtsClusters(self._slots.capacity, int(config.ets_q), config.ets_epsilon,
+                                int(config.ets_memory))
         self._allocate_ga(self._slots.capacity)
 
     def _allocate_ga(self, capacity: int) -> None:
@@ -293,6 +322,12 @@ class OnlineIdmEstimator(EstimatorBase):
                 spread[:, None, :])
             seeds[:, 0] = centre
             pop[:, -n_seed:] = np.where(clustered[:, None, None], seeds, pop[:, -n_seed:])
+            if cfg.ets_probe:
+                probe = random_population(np.tile(LOWER_BOUNDS, (len(slots), 1)),
+                                          np.tile(UPPER_BOUNDS, (len(slots), 1)), n_seed,
+                                          self._rng)
+                part = slice(-2 * n_seed, -n_seed)
+                pop[:, part] = np.where(clustered[:, None, None], probe, pop[:, part])
         elif n_seed:
             pop[:, -n_seed:] = np.where(carried[:, None, None], fresh[:, -n_seed:],
                                         pop[:, -n_seed:])
@@ -320,8 +355,15 @@ class OnlineIdmEstimator(EstimatorBase):
         if run.size:
             windows = IdmWindows(v[usable], a[usable], gap[usable], v_lead[usable],
                                  mask[usable], cfg.fixed)
-            result = evolve(windows.errors, self._initial_population(run), self._lower[run],
-                            self._upper[run], self._ga, self._rng)
+            population = self._initial_population(run)
+            lower, upper = self._lower[run], self._upper[run]
+            if cfg.use_clustering and cfg.ets_probe:
+                costs = windows.errors(population)
+                best = population[np.arange(run.size), costs.argmin(axis=1)]
+                outside = ((best < lower) | (best > upper)).any(axis=1)
+                lower = np.where(outside[:, None], LOWER_BOUNDS, lower)
+                upper = np.where(outside[:, None], UPPER_BOUNDS, upper)
+            result = evolve(windows.errors, population, lower, upper, self._ga, self._rng)
             self._params[run] = result.best
             self._error[run] = result.best_cost
             self._known[run] = True

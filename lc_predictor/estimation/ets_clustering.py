@@ -34,6 +34,12 @@ Choices where the paper is silent or ambiguous:
   the number of centres each vehicle may hold (the capacity of the batched centre array); when
   a new centre is due and all ``q`` are taken, it replaces the centre with the lowest potential.
   This keeps per-vehicle memory bounded and the state a fixed-shape array.
+- ``memory`` (the estimator's ``ets_memory``, default 7 there, the other reading of ``q``):
+  with ``m > 0`` every potential of step 1 and 2 is the same Cauchy potential taken over the
+  last ``m`` estimates only (the new one included), computed directly rather than recursively.
+  Over all points, the centres of a long first regime keep the highest potential for as long
+  as that regime lasted, so a new regime gets no centre of its own; with a window the new
+  regime's points win once they fill it. ``memory = 0`` is the recursion above, unchanged.
 """
 
 from __future__ import annotations
@@ -43,6 +49,7 @@ import numpy as np
 from lc_predictor.estimation.idm import LOWER_BOUNDS, UPPER_BOUNDS
 
 _SCALE = UPPER_BOUNDS - LOWER_BOUNDS
+_STATE = ('t', 'b', 'f', 'centres', 'potential', 'members', 'sq_sum', 'n_centres', 'recent')
 
 
 def scale_parameters(theta: np.ndarray) -> np.ndarray:
@@ -58,20 +65,26 @@ def unscale_parameters(z: np.ndarray) -> np.ndarray:
 class EtsClusters:
     """eTS clustering state of many vehicles, stored in slots of fixed-shape arrays."""
 
-    def __init__(self, capacity: int, max_centres: int = 7, epsilon: float = 0.45) -> None:
+    def __init__(self, capacity: int, max_centres: int = 7, epsilon: float = 0.45,
+                 memory: int = 0) -> None:
         """
         Allocate state for ``capacity`` vehicle slots.
 
         :param capacity: initial number of slots (grows with :meth:`resize`).
         :param max_centres: centres per vehicle (the paper's ``q``).
         :param epsilon: replace-instead-of-add distance in the scaled space.
+        :param memory: 0: potentials over all past estimates (the recursion); m > 0: over the
+            last m estimates only (a sliding window, computed directly).
         """
         if max_centres < 1:
             raise ValueError(f'max_centres must be >= 1, got {max_centres}')
         if not epsilon > 0.0:
             raise ValueError(f'epsilon must be > 0, got {epsilon}')
+        if memory < 0:
+            raise ValueError(f'memory must be >= 0, got {memory}')
         self.max_centres = int(max_centres)
         self.epsilon = float(epsilon)
+        self.memory = int(memory)
         self._allocate(capacity)
 
     def _allocate(self, capacity: int) -> None:
@@ -84,6 +97,7 @@ class EtsClusters:
         self.members = np.zeros((capacity, q), dtype=np.int64)
         self.sq_sum = np.zeros((capacity, q))
         self.n_centres = np.zeros(capacity, dtype=np.int64)
+        self.recent = np.zeros((capacity, max(self.memory, 1), 3))
 
     @property
     def capacity(self) -> int:
@@ -93,7 +107,7 @@ class EtsClusters:
     def resize(self, capacity: int) -> None:
         """Grow to ``capacity`` slots, keeping the state of existing slots."""
         old = {name: getattr(self, name) for name in
-               ('t', 'b', 'f', 'centres', 'potential', 'members', 'sq_sum', 'n_centres')}
+               _STATE}
         keep = min(capacity, self.capacity)
         self._allocate(capacity)
         for name, value in old.items():
@@ -101,7 +115,7 @@ class EtsClusters:
 
     def reset(self, slots: np.ndarray) -> None:
         """Forget the clustering of the given slots."""
-        for name in ('t', 'b', 'f', 'centres', 'potential', 'members', 'sq_sum', 'n_centres'):
+        for name in _STATE:
             getattr(self, name)[slots] = 0
 
     def centre(self, slots: np.ndarray, index: np.ndarray) -> np.ndarray:
@@ -133,8 +147,11 @@ class EtsClusters:
         tm1 = (t - 1).astype(np.float64)
         denominator = tm1 * (a_t + 1.0) - 2.0 * c_t + self.b[slots]
         p_new = np.where(t > 1, tm1 / np.where(t > 1, denominator, 1.0), 1.0)
-        updated = tm1[:, None] * potential / np.maximum(
-            (t - 2)[:, None] + potential + potential * sq_dist, 1e-12)
+        if self.memory:
+            p_new, updated = self._window_potentials(slots, z, centres, t)
+        else:
+            updated = tm1[:, None] * potential / np.maximum(
+                (t - 2)[:, None] + potential + potential * sq_dist, 1e-12)
         potential = np.where(exists & (t > 1)[:, None], updated, 0.0)
 
         masked_sq = np.where(exists, sq_dist, np.inf)
@@ -171,4 +188,25 @@ class EtsClusters:
         self.members[slots] = members
         self.sq_sum[slots] = sq_sum
         self.n_centres[slots] = np.where(add & (count < q), count + 1, count)
+        if self.memory:
+            self.recent[slots, (t - 1) % self.memory] = z
         return chosen
+
+    def _window_potentials(self, slots: np.ndarray, z: np.ndarray, centres: np.ndarray,
+                           t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return the potentials of the new points and of the centres over the last m points."""
+        m = self.memory
+        held = np.minimum(t - 1, m)  # earlier points in the window before this one
+        # the window of this cycle: the newest m points, the new one included
+        keep = np.arange(m)[None, :] < held[:, None]
+        oldest = (t - 1) % m  # ring position overwritten by the new point when full
+        keep &= ~((held == m)[:, None] & (np.arange(m)[None, :] == oldest[:, None]))
+        recent = self.recent[slots]
+        n_points = keep.sum(axis=1) + 1
+        norm = np.maximum(n_points - 1, 1).astype(np.float64)
+        d_new = np.where(keep, ((recent - z[:, None, :]) ** 2).sum(axis=2), 0.0)
+        p_new = 1.0 / (1.0 + d_new.sum(axis=1) / norm)
+        d_c = ((centres[:, :, None, :] - recent[:, None, :, :]) ** 2).sum(axis=3)
+        d_c = np.where(keep[:, None, :], d_c, 0.0).sum(axis=2)
+        d_c += ((centres - z[:, None, :]) ** 2).sum(axis=2)
+        return np.where(t > 1, p_new, 1.0), 1.0 / (1.0 + d_c / norm[:, None])
