@@ -28,9 +28,10 @@ Mean fitting error E (m/s^2; synthetic noiseless / NGSIM-like noise of
     memory 7 + probe (default)   0.0395     0.3531  0.1756
     no clustering                0.0383     0.3523  0.1724
 
-So the fixed variant closes most of the gap, but clustering still does not beat the plain GA
-(the paper reports 0.0015 with against 0.0032 without); what clustering does buy is steadier
-estimates within a vehicle (see the I-80 tool's within-pair spread of T).
+So the default closes most of the gap, but clustering still does not beat the plain GA (the
+paper reports 0.0015 with against 0.0032 without). The old variant's steadier estimates on I-80
+(within-pair spread of T 0.269 s against 0.898 s without clustering) were the trap itself; the
+default's spread is 0.844 s.
 
 Defined behaviour on bad input: steps that are marked invalid, are not finite, have a gap
 below ``MIN_GAP_M``, a speed below ``min_speed_mps`` (stopped traffic, where IDM says nothing
