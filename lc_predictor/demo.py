@@ -24,6 +24,7 @@ from lc_predictor.nodes.launcher import replay_through_nodes
 from lc_predictor.offline_pipeline import (DEFAULT_MODEL, predict_traffic, PredictionTable,
                                            score_table)
 from lc_predictor.shared_data import PROJECT_ROOT
+from lc_predictor.traffic.tracked_objects import LaneGeometry
 
 DEFAULT_BAG = PROJECT_ROOT / 'bags' / 'sumo_i80_demo'
 
@@ -45,7 +46,7 @@ def compare(online: PredictionTable, offline: PredictionTable) -> dict:
 
 
 def run(bag: Path, out_dir: Path, *, domain_id: int, model: Path = DEFAULT_MODEL,
-        single_process: bool = False) -> dict:
+        single_process: bool = False, lane_count: int = 6, make_plot: bool = True) -> dict:
     """Replay, record, score and compare; return the summary (also written as JSON)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     recorded = out_dir / 'predictions_bag'
@@ -53,13 +54,13 @@ def run(bag: Path, out_dir: Path, *, domain_id: int, model: Path = DEFAULT_MODEL
         shutil.rmtree(recorded)
     started = time.monotonic()
     processes = replay_through_nodes(bag, recorded, domain_id=domain_id, model_path=model,
-                                     single_process=single_process)
+                                     single_process=single_process, lane_count=lane_count)
     wall_s = time.monotonic() - started
     traj, labels = read_traffic_bag(bag)
     frames_in_bag = int(np.unique(traj.frame).size)
     ids, frames, p, history, messages = read_predictions(recorded)
     online = PredictionTable(ids, frames, p, history)
-    offline = predict_traffic(traj, model)
+    offline = predict_traffic(traj, model, LaneGeometry(lane_count=lane_count))
     summary = {
         'bag': str(bag), 'frames_in_bag': frames_in_bag, 'prediction_messages': messages,
         'wall_s': wall_s, 'exit_codes': {k: v[0] for k, v in processes.items()},
@@ -70,7 +71,8 @@ def run(bag: Path, out_dir: Path, *, domain_id: int, model: Path = DEFAULT_MODEL
         'predictions_bag': str(recorded),
     }
     (out_dir / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
-    plot(traj, labels, online, out_dir / 'demo.png')
+    if make_plot:
+        plot(traj, labels, online, out_dir / 'demo.png')
     return summary
 
 

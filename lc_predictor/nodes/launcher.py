@@ -18,14 +18,17 @@ import tempfile
 
 from lc_predictor.shared_data import PROJECT_ROOT
 
-INSTALL_LIB = PROJECT_ROOT / 'install' / 'lc_predictor' / 'lib' / 'lc_predictor'
+# The workspace's executables: beside the source checkout, or relative to this installed module
+# (install/lc_predictor/lib/pythonX.Y/site-packages/lc_predictor/nodes/launcher.py).
+INSTALL_LIBS = (PROJECT_ROOT / 'install' / 'lc_predictor' / 'lib' / 'lc_predictor',
+                Path(__file__).resolve().parents[4] / 'lc_predictor')
 
 
 def executable(name: str) -> list[str]:
     """Return the command of an installed executable (or its module, if not installed)."""
-    installed = INSTALL_LIB / name
-    if installed.exists():
-        return [str(installed)]
+    for folder in INSTALL_LIBS:
+        if (folder / name).exists():
+            return [str(folder / name)]
     modules = {'tracker_adapter', 'estimator', 'predictor', 'pipeline', 'replay', 'recorder'}
     if name not in modules:
         raise ValueError(f'unknown executable {name!r}')
@@ -97,39 +100,49 @@ class NodeProcess:
         self.stop()
 
 
+PREDICTIONS = ('/lane_change_predictions', 'lc_predictor_msgs/msg/LaneChangePredictionArray')
+CHARACTERISTICS = ('/driving_characteristics',
+                   'lc_predictor_msgs/msg/DrivingCharacteristicsArray')
+
+
 def replay_through_nodes(bag: Path, record_to: Path, *, domain_id: int,
                          single_process: bool = False, model_path: Path | None = None,
+                         lane_count: int | None = None, with_predictor: bool = True,
                          wait_timeout_s: float = 5.0) -> dict[str, tuple[int, str]]:
     """
     Replay a bag through the nodes as fast as they keep up and record what they publish.
 
-    Starts tracker_adapter, estimator and predictor (or the one-process ``pipeline``) and a
-    recorder, plays the bag's ``/tracked_objects`` waiting for each frame's predictions, then
-    stops everything with SIGINT.
+    Starts tracker_adapter, estimator and predictor (or the one-process ``pipeline``; or only
+    adapter and estimator when ``with_predictor`` is false) and a recorder, plays the bag's
+    ``/tracked_objects`` waiting for each frame's answer on the last stage's topic, then stops
+    everything with SIGINT.
 
     :return: exit code and stderr of every process, by executable name.
     """
     bag, record_to = Path(bag).resolve(), Path(record_to).resolve()
+    adapter = [] if lane_count is None else ['-p', f'lane_count:={lane_count}']
     model = ['-p', f'model_path:={Path(model_path).resolve()}'] if model_path else []
-    names = ['pipeline'] if single_process else ['tracker_adapter', 'estimator', 'predictor']
-    nodes = [NodeProcess(name, domain_id=domain_id,
-                         ros_args=model if name in ('predictor', 'pipeline') else None)
-             for name in names]
-    recorder = NodeProcess('recorder', [str(record_to), '--topics',
-                                        '/lane_change_predictions:lc_predictor_msgs/msg/'
-                                        'LaneChangePredictionArray',
-                                        '/driving_characteristics:lc_predictor_msgs/msg/'
-                                        'DrivingCharacteristicsArray'],
+    if single_process:
+        nodes = [NodeProcess('pipeline', domain_id=domain_id, ros_args=adapter + model)]
+    else:
+        nodes = [NodeProcess('tracker_adapter', domain_id=domain_id, ros_args=adapter),
+                 NodeProcess('estimator', domain_id=domain_id)]
+        if with_predictor:
+            nodes.append(NodeProcess('predictor', domain_id=domain_id, ros_args=model))
+    recorded = [PREDICTIONS, CHARACTERISTICS] if with_predictor else [CHARACTERISTICS]
+    answer = recorded[0]
+    # subscribers before playing: the next stage(s), the recorder and the replay itself
+    require = (['/neighbourhoods:2', '/driving_characteristics:2', '/lane_change_predictions:2']
+               if with_predictor else ['/neighbourhoods:1', '/driving_characteristics:2'])
+    recorder = NodeProcess('recorder', [str(record_to), '--topics']
+                           + [f'{topic}:{kind}' for topic, kind in recorded],
                            domain_id=domain_id)
     results = {}
     try:
         replay = NodeProcess('replay', [str(bag), '--rate', '0', '--topics', '/tracked_objects',
-                                        '--wait-for', '/lane_change_predictions',
+                                        '--wait-for', answer[0], '--wait-for-type', answer[1],
                                         '--wait-timeout', str(wait_timeout_s),
-                                        '--require', '/neighbourhoods:2',
-                                        '/driving_characteristics:2',
-                                        '/lane_change_predictions:2'],
-                             domain_id=domain_id)
+                                        '--require'] + require, domain_id=domain_id)
         replay.wait(timeout_s=3600.0)
         results['replay'] = (replay.returncode, replay.output()[1])
     finally:

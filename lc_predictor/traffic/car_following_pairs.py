@@ -17,7 +17,7 @@ from os import PathLike
 
 import numpy as np
 
-from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
+from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, Trajectories
 
 _COLUMNS = ('time', 'frame_id', 'vehicle_id', 'preceding', 'local_y', 'v_vel', 'v_acc',
             'preceding_local_y', 'preceding_length', 'preceding_vel')
@@ -87,3 +87,53 @@ def read_car_following_pairs(path: str | PathLike) -> CarFollowingPairs:
         frame=col['frame_id'].astype(np.int64), follower_id=col['vehicle_id'].astype(np.int64),
         leader_id=col['preceding'].astype(np.int64), v=v, a=a, a_reported=col['v_acc'],
         gap=gap, v_lead=col['preceding_vel'], valid=finite & has_a & (gap > 0.0))
+
+
+def pairs_as_traffic(path: str | PathLike, *, pairs: int | None = None,
+                     pause_s: float = 2.0) -> Trajectories:
+    """
+    Return the pairs as traffic: each pair's follower and leader, one pair after another.
+
+    Pair k starts ``pause_s`` after pair k-1 ended (so no state carries over between them);
+    vehicle ids are ``2 * k + 1`` (follower) and ``2 * k + 2`` (leader), since one NGSIM vehicle
+    can appear in several pairs. Positions, speeds and accelerations are the file's (metric,
+    smoothed); both vehicles keep the follower's lane and lateral position.
+
+    :param path: the pairs CSV.
+    :param pairs: how many pairs (from the first), or all.
+    :param pause_s: gap between consecutive pairs.
+    """
+    columns: dict[str, list[str]] = {}
+    with open(path, newline='', encoding='utf-8') as handle:
+        reader = csv.DictReader(handle)
+        for row in reader:
+            for name, value in row.items():
+                columns.setdefault(name, []).append(value)
+    names = columns['pair_id']
+    order = list(dict.fromkeys(names))[:pairs]
+    index = {name: k for k, name in enumerate(order)}
+    keep = np.array([name in index for name in names])
+    pair = np.array([index.get(name, -1) for name in names])[keep]
+
+    def col(name: str) -> np.ndarray:
+        return np.asarray(columns[name], dtype=np.float64)[keep]
+
+    time_s = col('time')
+    duration = np.array([time_s[pair == k].max() for k in range(len(order))])
+    start = np.concatenate([[0.0], np.cumsum(duration + pause_s)[:-1]])
+    t = np.round((start[pair] + time_s) / FRAME_PERIOD_S) * FRAME_PERIOD_S
+    frame = np.round(t / FRAME_PERIOD_S).astype(np.int64)
+    lane = col('lane_id').astype(np.int64)
+    d = col('local_x')
+    both = {
+        'vehicle_id': np.concatenate([2 * pair + 1, 2 * pair + 2]),
+        'frame': np.concatenate([frame, frame]), 'time_s': np.concatenate([t, t]),
+        's': np.concatenate([col('local_y'), col('preceding_local_y')]),
+        'd': np.concatenate([d, d]),
+        'v': np.concatenate([col('v_vel'), col('preceding_vel')]),
+        'a': np.concatenate([col('v_acc'), col('preceding_acc')]),
+        'length': np.concatenate([col('v_length'), col('preceding_length')]),
+        'width': np.concatenate([col('v_width'), col('preceding_width')]),
+        'lane': np.concatenate([lane, lane]),
+    }
+    return Trajectories(**both).sorted_by_vehicle()
