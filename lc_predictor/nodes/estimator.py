@@ -5,7 +5,8 @@ Subscribes ``neighbourhoods`` and, for every frame, runs one cycle of the batche
 all targets at once (GA with eTS-guided bounds over each vehicle's last 3 s, then MOBIL
 incentives), publishing ``driving_characteristics`` (reliable) with the input's stamp. State of
 a vehicle unseen for ``forget_after_s`` is dropped, so memory stays bounded. Time going back (a
-bag that loops) or jumping forward by more than ``reset_after_gap_s`` restarts all state.
+bag that loops) or jumping forward by more than ``reset_after_gap_s`` restarts all state; a
+second input within the same 0.1 s frame is dropped with a warning.
 """
 
 from __future__ import annotations
@@ -78,8 +79,13 @@ class Estimator(Node):
         nbh = neighbourhoods_from_msg(msg)
         frame = frame_index(msg.header)
         gap_frames = int(round(self._reset_after_gap_s / 0.1))
+        if frame == self._last_frame:
+            self.get_logger().warning(
+                f'a second input in 0.1 s frame {frame} dropped (stamps closer than a frame)',
+                throttle_duration_sec=5.0)
+            return
         if self._last_frame is not None and (
-                frame <= self._last_frame or frame - self._last_frame > gap_frames):
+                frame < self._last_frame or frame - self._last_frame > gap_frames):
             self.get_logger().warning(
                 f'time jumped from frame {self._last_frame} to {frame}: estimator state reset',
                 throttle_duration_sec=5.0)
