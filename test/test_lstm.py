@@ -73,7 +73,7 @@ def test_streaming_equals_batch_up_to_30_steps_then_differs():
 def test_seeded_training_is_deterministic_and_beats_chance():
     data = synthetic_dataset(140, 'P_A', seed=7, frames=90, lk_stride=3)
     train_mask, test_mask = split_vehicles(data.vehicle_id, 0.75, seed=0)
-    config = TrainConfig(seed=3, epochs=6, patience=3)
+    config = TrainConfig(seed=3, epochs=6, patience=3, batch_size=64, class_weighting='inverse')
     loaded, log = train_model(data.select(train_mask), 'P_A', config, progress=False)
     again, log_again = train_model(data.select(train_mask), 'P_A', config, progress=False)
     assert log == log_again

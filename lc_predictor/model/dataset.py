@@ -6,7 +6,15 @@ target vehicle that ends at one neighbourhood row; its label and time-to-lane-ch
 its last row (from ``labels.label_rows`` with horizon H). Windows labelled ``UNDEFINED`` are
 dropped. Lane keeping dominates, so LK windows are subsampled with a stride (every
 ``lk_stride``-th end frame of a vehicle) while every LCL/LCR window is kept; the remaining
-imbalance is handled by inverse-frequency class weights in the loss (:func:`class_weights`).
+imbalance is left in the data by default (so that the predicted probabilities are calibrated on
+windows sampled this way); inverse-frequency class weights (:func:`class_weights`) are an
+option of the training.
+
+Short histories (a track that has been seen for fewer than ``steps`` frames, as in the 8 s
+CommonRoad recordings and in the node's first 3 s of a vehicle) are *padded windows*
+(:func:`padded_windows`): right-aligned, the rows before the history start repeat the first real
+row, and ``history_length`` says how many trailing rows are real (what the node feeds the model
+once a vehicle has ``min_history_steps`` rows).
 
 Windows are stored as row indices into one feature matrix, so a 15-min section costs the feature
 matrix plus ``steps`` integers per window. Datasets built from a file are cached in
@@ -18,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 import hashlib
 import json
+import os
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
@@ -50,8 +59,10 @@ class WindowDataset:
     horizon_s: float = 3.0
     lk_stride: int = 1
     description: dict = field(default_factory=dict)
+    history_length: np.ndarray | None = None  # (N,) real trailing steps; None: all ``steps``
 
-    _WINDOW_COLUMNS = ('window_rows', 'label', 'time_to_lane_change', 'vehicle_id', 'end_frame')
+    _WINDOW_COLUMNS = ('window_rows', 'label', 'time_to_lane_change', 'vehicle_id', 'end_frame',
+                       'history_length')
 
     def __len__(self) -> int:
         """Return the number of windows."""
@@ -67,6 +78,12 @@ class WindowDataset:
         rows = self.window_rows if index is None else self.window_rows[index]
         return self.features[rows]
 
+    def lengths(self) -> np.ndarray:
+        """Return the real (unpadded) trailing steps of each window."""
+        if self.history_length is None:
+            return np.full(len(self), self.steps, dtype=np.int64)
+        return np.asarray(self.history_length, dtype=np.int64)
+
     def end_rows(self) -> np.ndarray:
         """Return the row index of each window's last step."""
         return self.window_rows[:, -1]
@@ -75,7 +92,8 @@ class WindowDataset:
         """Return the windows picked by a mask or index array (rows are shared)."""
         parts = {f.name: getattr(self, f.name) for f in fields(self)}
         for name in self._WINDOW_COLUMNS:
-            parts[name] = parts[name][index]
+            if parts[name] is not None:
+                parts[name] = parts[name][index]
         return WindowDataset(**parts)
 
     def project(self, feature_names: tuple[str, ...] | list[str]) -> WindowDataset:
@@ -95,7 +113,8 @@ class WindowDataset:
     def save(self, path: Path) -> None:
         """Write the dataset to an ``.npz`` file."""
         arrays = {f.name: getattr(self, f.name) for f in fields(self)
-                  if f.name not in ('feature_names', 'horizon_s', 'lk_stride', 'description')}
+                  if f.name not in ('feature_names', 'horizon_s', 'lk_stride', 'description')
+                  and getattr(self, f.name) is not None}
         meta = {'feature_names': list(self.feature_names), 'horizon_s': self.horizon_s,
                 'lk_stride': self.lk_stride, 'description': self.description}
         np.savez_compressed(path, meta=np.array(json.dumps(meta)), **arrays)
@@ -123,6 +142,8 @@ class WindowDataset:
                      'row_right_lane_exists', 'label', 'time_to_lane_change', 'vehicle_id',
                      'end_frame'):
             merged[name] = np.concatenate([getattr(p, name) for p in parts])
+        merged['history_length'] = None if all(p.history_length is None for p in parts) else \
+            np.concatenate([p.lengths() for p in parts])
         merged['window_rows'] = np.concatenate(
             [p.window_rows + off for p, off in zip(parts, offsets)])
         merged['description'] = {'parts': [p.description for p in parts]}
@@ -155,11 +176,43 @@ def contiguous_windows(vehicle_id: np.ndarray, frame: np.ndarray,
     return order[ends[:, None] + np.arange(-steps + 1, 1)[None, :]]
 
 
+def padded_windows(vehicle_id: np.ndarray, frame: np.ndarray, steps: int = WINDOW_STEPS,
+                   min_steps: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return right-aligned windows of every row with at least ``min_steps`` frames of history.
+
+    :param vehicle_id: (R,) vehicle of each row.
+    :param frame: (R,) frame of each row; (vehicle, frame) pairs must be unique.
+    :param steps: window length.
+    :param min_steps: fewest consecutive frames (ending at the row) for a window.
+    :return: row indices (N, steps), oldest first, the rows before the history start repeating
+        its first row; and the history length (N,) (at most ``steps``). Windows are ordered by
+        (vehicle, end frame).
+    """
+    vehicle_id = np.asarray(vehicle_id, dtype=np.int64)
+    frame = np.asarray(frame, dtype=np.int64)
+    order = np.lexsort((frame, vehicle_id))
+    v, f = vehicle_id[order], frame[order]
+    step_ok = np.zeros(len(order), dtype=bool)
+    step_ok[1:] = (v[1:] == v[:-1]) & (f[1:] == f[:-1] + 1)
+    breaks = np.flatnonzero(~step_ok)
+    run_start = np.repeat(breaks, np.diff(np.append(breaks, len(order))))
+    run_length = np.arange(len(order)) - run_start + 1
+    ends = np.flatnonzero(run_length >= max(int(min_steps), 1))
+    if ends.size == 0:
+        return np.zeros((0, steps), dtype=np.int64), np.zeros(0, dtype=np.int64)
+    length = np.minimum(run_length[ends], steps)
+    offsets = np.arange(-steps + 1, 1)[None, :]
+    sorted_rows = np.maximum(ends[:, None] + offsets, (ends - length + 1)[:, None])
+    return order[sorted_rows], length.astype(np.int64)
+
+
 def build_windows(nbh: Any, characteristics: Any,
                   label: np.ndarray, time_to_lane_change: np.ndarray,
                   feature_names: tuple[str, ...] | list[str], *, steps: int = WINDOW_STEPS,
                   lk_stride: int = 10, horizon_s: float = 3.0,
-                  description: dict | None = None) -> WindowDataset:
+                  description: dict | None = None,
+                  min_steps: int | None = None) -> WindowDataset:
     """
     Cut labelled windows out of a neighbourhood table.
 
@@ -172,17 +225,23 @@ def build_windows(nbh: Any, characteristics: Any,
     :param lk_stride: keep the LK windows whose end frame is a multiple of this stride.
     :param horizon_s: label horizon, recorded with the data.
     :param description: free-form provenance, recorded with the data.
+    :param min_steps: ``None``: full windows only; else also padded windows of at least this
+        many steps of history (:func:`padded_windows`).
     :return: the windows (UNDEFINED ones dropped).
     """
     vehicle = np.asarray(nbh.ids[:, 0], dtype=np.int64)
     frame = np.asarray(nbh.frame, dtype=np.int64)
-    rows = contiguous_windows(vehicle, frame, steps)
+    if min_steps is None:
+        rows, length = contiguous_windows(vehicle, frame, steps), None
+    else:
+        rows, length = padded_windows(vehicle, frame, steps, min_steps)
     end = rows[:, -1] if len(rows) else np.zeros(0, dtype=np.int64)
     lab = np.asarray(label, dtype=np.int64)[end]
     keep = (lab != UNDEFINED) & (
         (lab == LANE_CHANGE_LEFT) | (lab == LANE_CHANGE_RIGHT)
         | ((lab == LANE_KEEP) & (frame[end] % max(int(lk_stride), 1) == 0)))
     rows, end = rows[keep], end[keep]
+    length = None if length is None else length[keep]
     return WindowDataset(
         features=row_features(nbh, characteristics, tuple(feature_names)),
         feature_names=tuple(feature_names),
@@ -198,6 +257,7 @@ def build_windows(nbh: Any, characteristics: Any,
         horizon_s=float(horizon_s),
         lk_stride=int(lk_stride),
         description=dict(description or {}, frame_period_s=FRAME_PERIOD_S),
+        history_length=length,
     )
 
 
@@ -261,5 +321,7 @@ def cached_dataset(path: Path | None, settings: Mapping[str, Any],
     if target.exists():
         return WindowDataset.load(target)
     data = build()
-    data.save(target)
+    partial = target.with_name(f'{target.stem}.{os.getpid()}.partial.npz')
+    data.save(partial)
+    os.replace(partial, target)  # atomic: a concurrent reader never sees half a file
     return data

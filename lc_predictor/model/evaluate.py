@@ -58,6 +58,9 @@ def score(probabilities: np.ndarray, predicted: np.ndarray, data: WindowDataset,
     out['brier'] = metrics.brier_score(probabilities, y)
     out['by_time_to_lane_change'] = metrics.recall_by_time_to_lane_change(
         data.time_to_lane_change, y, predicted)
+    for entry, auc_bin in zip(out['by_time_to_lane_change'], metrics.auc_by_time_to_lane_change(
+            1.0 - probabilities[:, LANE_KEEP], data.time_to_lane_change, y)):
+        entry['auc_change'] = auc_bin['auc']
     out['false_alarms'] = metrics.false_alarm_rate(
         data.vehicle_id, data.end_frame, y, predicted, stride_frames=data.lk_stride,
         frame_period_s=FRAME_PERIOD_S)
@@ -81,6 +84,37 @@ def score(probabilities: np.ndarray, predicted: np.ndarray, data: WindowDataset,
             out['ci95'][f'recall_{CLASS_NAMES[c]}'] = metrics.bootstrap_interval(
                 recall_of(c), data.vehicle_id, n_resamples=bootstrap, seed=seed)
     return out
+
+
+def predict_dataset(predictor: Predictor, data: WindowDataset,
+                    batch: int = 4096) -> np.ndarray:
+    """
+    Return the (N, 3) probabilities of every window, short (padded) windows included.
+
+    :param predictor: the model.
+    :param data: windows of the model's layout; ``data.lengths()`` gives their real steps.
+    :param batch: windows per forward pass.
+    :return: probabilities.
+    """
+    lengths = data.lengths()
+    out = np.zeros((len(data), NUM_CLASSES))
+    for start in range(0, len(data), batch):
+        part = slice(start, start + batch)
+        full = bool((lengths[part] == data.steps).all())
+        out[part] = predictor.predict(data.windows(part), None if full else lengths[part])
+    return out
+
+
+def baseline_prediction(data: WindowDataset) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return the rule baseline's classes and probabilities of every window.
+
+    Padded windows repeat their first real row, so the rule's low-pass starts there.
+    """
+    rows = data.window_rows
+    return baseline_probabilities(
+        data.row_lateral_offset[rows], data.row_vd[rows],
+        data.row_left_lane_exists[rows[:, -1]], data.row_right_lane_exists[rows[:, -1]])
 
 
 def _plots(out_dir: Path, name: str, probabilities: np.ndarray, data: WindowDataset) -> None:

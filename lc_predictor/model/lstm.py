@@ -1,5 +1,7 @@
 """
-The LSTM classifier: LSTM (hidden 150) -> fully connected -> softmax over [LCL, LCR, LK].
+The LSTM classifier: LSTM (hidden 150) -> dropout -> linear -> softmax over [LCL, LCR, LK].
+
+Dropout (training only, no weights) regularises the last hidden state before the linear layer.
 
 Training minimises the cross-entropy of the logits; :func:`set_deterministic` seeds torch and
 switches it to deterministic CPU kernels so that a seeded training run is repeatable.
@@ -36,17 +38,20 @@ def set_deterministic(seed: int, threads: int = 1) -> None:
 class LaneChangeLSTM(nn.Module):
     """One LSTM layer over per-step feature vectors, then a linear layer to three logits."""
 
-    def __init__(self, n_features: int, hidden_size: int = HIDDEN_SIZE) -> None:
+    def __init__(self, n_features: int, hidden_size: int = HIDDEN_SIZE,
+                 dropout: float = 0.0) -> None:
         """
         Create the layers.
 
         :param n_features: length of each step's feature vector.
         :param hidden_size: LSTM hidden and cell state size.
+        :param dropout: dropout probability before the linear layer (active in train mode).
         """
         super().__init__()
         self.n_features = int(n_features)
         self.hidden_size = int(hidden_size)
         self.lstm = nn.LSTM(self.n_features, self.hidden_size, batch_first=True)
+        self.dropout = nn.Dropout(float(dropout))
         self.fc = nn.Linear(self.hidden_size, NUM_CLASSES)
 
     def forward(self, x: torch.Tensor, history_length: torch.Tensor | None = None) -> torch.Tensor:
@@ -59,7 +64,7 @@ class LaneChangeLSTM(nn.Module):
         """
         if history_length is None:
             _, (h, _) = self.lstm(x)
-            return self.fc(h[-1])
+            return self.fc(self.dropout(h[-1]))
         steps = x.shape[1]
         lengths = torch.as_tensor(history_length, dtype=torch.int64).clamp(1, steps)
         # move the valid (last) steps of each window to the front for packing
@@ -67,7 +72,7 @@ class LaneChangeLSTM(nn.Module):
         front = torch.gather(x, 1, shift[:, :, None].expand(-1, -1, x.shape[2]))
         packed = pack_padded_sequence(front, lengths, batch_first=True, enforce_sorted=False)
         _, (h, _) = self.lstm(packed)
-        return self.fc(h[-1])
+        return self.fc(self.dropout(h[-1]))
 
     def step(self, x_t: torch.Tensor,
              state: tuple[torch.Tensor, torch.Tensor] | None = None,
@@ -80,4 +85,4 @@ class LaneChangeLSTM(nn.Module):
         :return: the logits (N, 3) after this step and the new state.
         """
         out, new_state = self.lstm(x_t[:, None, :], state)
-        return self.fc(out[:, -1]), new_state
+        return self.fc(self.dropout(out[:, -1])), new_state

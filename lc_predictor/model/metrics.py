@@ -212,3 +212,28 @@ def recall_by_time_to_lane_change(time_to_lane_change: np.ndarray, y_true: np.nd
         out.append({'low': low, 'high': high, 'count': int(inside.sum()),
                     'recall': float(hits / inside.sum()) if inside.any() else float('nan')})
     return out
+
+
+def auc_by_time_to_lane_change(p_change: np.ndarray, time_to_lane_change: np.ndarray,
+                               y_true: np.ndarray,
+                               edges: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0)) -> list[dict]:
+    """
+    Return, per time-to-lane-change bin, the AUC of P(change) against all lane-keep windows.
+
+    :param p_change: (N,) predicted probability of a change, ``1 - P(LK)``.
+    :param time_to_lane_change: (N,) seconds to the change (-1 for LK).
+    :param y_true: (N,) true classes.
+    :param edges: bin edges in seconds, bins are (low, high].
+    :return: one dict per bin: ``low``, ``high``, ``count`` (change windows), ``auc`` (NaN when
+        either side is empty).
+    """
+    p = np.asarray(p_change, dtype=np.float64)
+    ttlc = np.asarray(time_to_lane_change, dtype=np.float64)
+    lk = np.asarray(y_true) == LANE_KEEP
+    out = []
+    for low, high in zip(edges[:-1], edges[1:]):
+        inside = ~lk & (ttlc > low) & (ttlc <= high)
+        used = inside | lk
+        out.append({'low': low, 'high': high, 'count': int(inside.sum()),
+                    'auc': roc_auc(p[used], inside[used]) if inside.any() else float('nan')})
+    return out

@@ -47,8 +47,8 @@ def row_lookup(vehicle_id: np.ndarray, frame: np.ndarray, query_vehicle: np.ndar
 def dataset_from_trajectories(traj: Trajectories, lane_count: int, layout: str, *,
                               horizon_s: float = 3.0, lk_stride: int = 10,
                               estimator_config: object | None = None,
-                              description: dict | None = None,
-                              progress: bool = True) -> WindowDataset:
+                              description: dict | None = None, progress: bool = True,
+                              min_steps: int | None = None) -> WindowDataset:
     """
     Run the pipeline on a trajectory table and cut the labelled windows.
 
@@ -60,6 +60,8 @@ def dataset_from_trajectories(traj: Trajectories, lane_count: int, layout: str, 
     :param estimator_config: ``EstimatorConfig`` (default settings when ``None``).
     :param description: provenance recorded with the data.
     :param progress: show the pipeline stages with tqdm.
+    :param min_steps: ``None``: full 30-step windows only; else also padded windows with at
+        least this many steps of history (what the node predicts on).
     :return: the dataset.
     """
     from lc_predictor.traffic.labels import label_rows, lane_change_events
@@ -87,7 +89,7 @@ def dataset_from_trajectories(traj: Trajectories, lane_count: int, layout: str, 
     stages.set_postfix_str('windows')
     data = build_windows(nbh, characteristics, labels.label[rows],
                          labels.time_to_change_s[rows], features, lk_stride=lk_stride,
-                         horizon_s=horizon_s, description=dict(
+                         horizon_s=horizon_s, min_steps=min_steps, description=dict(
                              description or {}, layout=layout, lane_count=lane_count,
                              events=int(len(events.frame))))
     stages.update()
@@ -124,3 +126,80 @@ def dataset_from_ngsim_txt(path: Path, lane_count: int, layout: str, *,
             description={'source': str(Path(path).name)})
 
     return cached_dataset(Path(path), settings, build)
+
+
+SUMO_VEHICLE_ID_STRIDE = 1_000_000  # vehicle ids of SUMO run ``seed`` are offset by seed * this
+
+
+def dataset_from_sumo(minutes: float, seed: int, layout: str, *, horizon_s: float = 3.0,
+                      lk_stride: int = 10, estimator_config: object | None = None,
+                      progress: bool = True) -> WindowDataset:
+    """
+    Simulate one seeded SUMO run and build (or load from the cache) its dataset.
+
+    The run goes SUMO -> NGSIM export -> :func:`lc_predictor.traffic.ngsim.read_txt`
+    (:func:`lc_predictor.traffic.sumo_bag.simulated_traffic`), so it is read like real NGSIM
+    data. Vehicle ids are offset by ``seed * SUMO_VEHICLE_ID_STRIDE`` so that runs of several
+    seeds can be concatenated without two vehicles sharing an id. The cache key is the run
+    (minutes, seed) and every build setting; a hit skips the simulation.
+
+    :param minutes: simulated minutes.
+    :param seed: SUMO scenario seed.
+    :param layout: feature layout name.
+    :param horizon_s: label horizon H.
+    :param lk_stride: LK subsampling stride in frames.
+    :param estimator_config: ``EstimatorConfig`` (default settings when ``None``).
+    :param progress: show progress.
+    :return: the dataset.
+    """
+    from lc_predictor.traffic.ngsim import I80_LANE_COUNT
+    from lc_predictor.traffic.sumo_bag import simulated_traffic
+    config = asdict(estimator_config) if estimator_config is not None else 'default'
+    settings = {'kind': 'sumo', 'minutes': float(minutes), 'seed': int(seed),
+                'lane_count': I80_LANE_COUNT, 'layout': layout, 'horizon_s': horizon_s,
+                'lk_stride': lk_stride, 'estimator': config, 'id_stride': SUMO_VEHICLE_ID_STRIDE,
+                'features': list(layout_features(layout))}
+
+    def build() -> WindowDataset:
+        data = dataset_from_trajectories(
+            simulated_traffic(minutes, seed), I80_LANE_COUNT, layout, horizon_s=horizon_s,
+            lk_stride=lk_stride, estimator_config=estimator_config, progress=progress,
+            description={'source': 'sumo', 'minutes': float(minutes), 'seed': int(seed)})
+        data.vehicle_id = data.vehicle_id + int(seed) * SUMO_VEHICLE_ID_STRIDE
+        return data
+
+    return cached_dataset(None, settings, build)
+
+
+RECORDING_VEHICLE_ID_STRIDE = 1_000_000  # vehicle ids of recording k are offset by k * this
+
+
+def dataset_from_recordings(recordings: list, layout: str, *, horizon_s: float = 3.0,
+                            lk_stride: int = 1, min_steps: int = 10,
+                            progress: bool = True) -> WindowDataset:
+    """
+    Build one dataset of short recordings (CommonRoad), with padded windows like the node.
+
+    Every recording runs through the pipeline with its own lane count; windows need only
+    ``min_steps`` frames of history (the node's ``min_history_steps``), shorter-than-30-step
+    windows are padded and carry their ``history_length``. Vehicle ids of recording ``k`` are
+    offset by ``k * RECORDING_VEHICLE_ID_STRIDE``; the estimator uses the node's settings.
+
+    :param recordings: ``commonroad_import.Recording`` items (``trajectories``, ``lane_count``).
+    :param layout: feature layout name.
+    :param horizon_s: label horizon H.
+    :param lk_stride: LK subsampling stride in frames (1 keeps every window).
+    :param min_steps: fewest steps of history per window.
+    :param progress: show progress.
+    :return: the concatenated dataset.
+    """
+    parts = []
+    for k, rec in enumerate(tqdm(recordings, desc='recordings', disable=not progress,
+                                 leave=False)):
+        data = dataset_from_trajectories(
+            rec.trajectories, rec.lane_count, layout, horizon_s=horizon_s, lk_stride=lk_stride,
+            progress=False, min_steps=min_steps, description={'recording': rec.name})
+        data.vehicle_id = data.vehicle_id + k * RECORDING_VEHICLE_ID_STRIDE
+        if len(data):
+            parts.append(data)
+    return WindowDataset.concatenate(parts)

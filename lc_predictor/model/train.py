@@ -2,10 +2,19 @@
 Train the LSTM lane-change predictor and write a checkpoint (library function and CLI).
 
 Training uses the training vehicles of a :class:`WindowDataset` only: a seeded share of those
-vehicles (``val_fraction``) is held out for early stopping on the class-weighted cross-entropy,
-the normalisation is fitted on the rows of the remaining fit windows, and the loss weighs the
-classes by inverse frequency (LK windows are already subsampled with a stride when the dataset
-is built). Everything is seeded and runs on deterministic CPU kernels.
+vehicles (``val_fraction``) is held out for early stopping on the validation loss (the training
+objective on the held-out vehicles), the normalisation is fitted on the rows of the remaining
+fit windows. Regularisation: dropout before the linear layer, decoupled weight decay (AdamW),
+gradient-norm clipping, and history-length augmentation: a share ``short_fraction`` of the
+training batches is cut to a random history of ``min_history``..30 steps (the LSTM from a zero
+state over the last h steps, as the node runs a vehicle seen for less than 3 s), so that short
+histories are in-distribution.
+
+Class balance: ``class_weighting='none'`` (default) trains on the windows as sampled (LK
+subsampled with the dataset's stride, every lane-change window kept), so the probabilities are
+calibrated for windows sampled that way; ``'inverse'`` weighs the loss by inverse class
+frequency (higher recall of changes, probabilities pushed towards a change, more false alarms).
+Everything is seeded and runs on deterministic CPU kernels.
 
 CLI::
 
@@ -30,6 +39,7 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
+from lc_predictor.maneuvers import NUM_CLASSES
 from lc_predictor.model.checkpoint import LoadedModel, save_checkpoint
 from lc_predictor.model.dataset import build_windows, class_weights, split_vehicles
 from lc_predictor.model.dataset import WindowDataset
@@ -45,26 +55,46 @@ class TrainConfig:
 
     seed: int = 0
     epochs: int = 40
-    batch_size: int = 64
+    batch_size: int = 128
     learning_rate: float = 1e-3
-    patience: int = 6
+    weight_decay: float = 1e-3
+    dropout: float = 0.3
+    clip_norm: float = 1.0
+    patience: int = 4
     val_fraction: float = 0.2
     hidden_size: int = HIDDEN_SIZE
+    class_weighting: str = 'none'  # 'none' or 'inverse'
+    short_fraction: float = 0.3
+    min_history: int = 10
+    max_epoch_windows: int = 0  # > 0: each epoch draws this many fit windows (time budget)
+    max_val_windows: int = 0  # > 0: a fixed seeded sample of this many validation windows
     threads: int = 1
 
 
 def _loss(model: LaneChangeLSTM, rows: torch.Tensor, windows: torch.Tensor,
-          labels: torch.Tensor, criterion: nn.Module, batch_size: int) -> float:
-    """Return the mean loss over a set of windows without gradients."""
+          labels: torch.Tensor, lengths: torch.Tensor, weights: torch.Tensor) -> float:
+    """Return the (class-weighted) mean cross-entropy over a set of windows, no gradients."""
     if len(labels) == 0:
         return float('nan')
-    total = 0.0
+    total, norm = 0.0, 0.0
+    criterion = nn.CrossEntropyLoss(weight=weights, reduction='sum')
     with torch.no_grad():
-        for start in range(0, len(labels), 1024):
-            batch = slice(start, start + 1024)
-            logits = model(rows[windows[batch]])
-            total += float(criterion(logits, labels[batch])) * len(labels[batch])
-    return total / len(labels)
+        for start in range(0, len(labels), 2048):
+            batch = slice(start, start + 2048)
+            short = bool((lengths[batch] < windows.shape[1]).any())
+            logits = model(rows[windows[batch]], lengths[batch] if short else None)
+            total += float(criterion(logits, labels[batch]))
+            norm += float(weights[labels[batch]].sum())
+    return total / max(norm, 1e-12)
+
+
+def _history_length(rng: np.random.Generator, steps: int, config: TrainConfig) -> int:
+    """Return the history length of a training batch: random for a share of the batches."""
+    if config.short_fraction <= 0 or config.min_history >= steps:
+        return steps
+    if rng.random() >= config.short_fraction:
+        return steps
+    return int(rng.integers(config.min_history, steps, endpoint=True))
 
 
 def train_model(data: WindowDataset, layout: str, config: TrainConfig | None = None, *,
@@ -85,6 +115,10 @@ def train_model(data: WindowDataset, layout: str, config: TrainConfig | None = N
     fit_mask, val_mask = split_vehicles(data.vehicle_id, 1.0 - config.val_fraction,
                                         seed=config.seed + 1)
     fit, val = data.select(fit_mask), data.select(val_mask)
+    if 0 < config.max_val_windows < len(val):
+        pick = np.random.default_rng(config.seed + 2).choice(len(val), config.max_val_windows,
+                                                             replace=False)
+        val = val.select(np.sort(pick))
     fit_rows = np.unique(fit.window_rows)
     norm = Normalisation.fit(data.features[fit_rows])
     rows = torch.from_numpy(norm.apply(data.features))
@@ -92,10 +126,17 @@ def train_model(data: WindowDataset, layout: str, config: TrainConfig | None = N
     val_windows = torch.from_numpy(val.window_rows)
     fit_labels = torch.from_numpy(fit.label)
     val_labels = torch.from_numpy(val.label)
-    weights = torch.from_numpy(class_weights(fit.label))
+    val_lengths = torch.from_numpy(val.lengths())
+    if config.class_weighting == 'inverse':
+        weights = torch.from_numpy(class_weights(fit.label))
+    elif config.class_weighting == 'none':
+        weights = torch.ones(NUM_CLASSES)
+    else:
+        raise ValueError(f'unknown class weighting {config.class_weighting!r}')
     criterion = nn.CrossEntropyLoss(weight=weights)
-    model = LaneChangeLSTM(len(data.feature_names), config.hidden_size)
-    optimiser = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+    model = LaneChangeLSTM(len(data.feature_names), config.hidden_size, config.dropout)
+    optimiser = torch.optim.AdamW(model.parameters(), lr=config.learning_rate,
+                                  weight_decay=config.weight_decay)
     rng = np.random.default_rng(config.seed)
     best_loss, best_state, best_epoch, stale = float('inf'), None, -1, 0
     log = []
@@ -103,19 +144,24 @@ def train_model(data: WindowDataset, layout: str, config: TrainConfig | None = N
                   leave=False)
     for epoch in epochs:
         model.train()
-        order = torch.from_numpy(rng.permutation(len(fit_labels)))
+        order = rng.permutation(len(fit_labels))
+        if config.max_epoch_windows > 0:
+            order = order[:config.max_epoch_windows]
+        order = torch.from_numpy(order)
         running = 0.0
         for start in range(0, len(order), config.batch_size):
             batch = order[start:start + config.batch_size]
             optimiser.zero_grad()
-            loss = criterion(model(rows[fit_windows[batch]]), fit_labels[batch])
+            # one length per batch: the last h steps from a zero state, as packing would give
+            h = _history_length(rng, data.steps, config)
+            loss = criterion(model(rows[fit_windows[batch][:, -h:]]), fit_labels[batch])
             loss.backward()
-            nn.utils.clip_grad_norm_(model.parameters(), 5.0)
+            nn.utils.clip_grad_norm_(model.parameters(), config.clip_norm)
             optimiser.step()
             running += float(loss.detach()) * len(batch)
         model.eval()
         train_loss = running / max(len(order), 1)
-        val_loss = _loss(model, rows, val_windows, val_labels, criterion, config.batch_size)
+        val_loss = _loss(model, rows, val_windows, val_labels, val_lengths, weights)
         monitored = val_loss if np.isfinite(val_loss) else train_loss
         log.append({'epoch': epoch, 'train_loss': train_loss, 'val_loss': val_loss})
         epochs.set_postfix(train=f'{train_loss:.3f}', val=f'{val_loss:.3f}')
