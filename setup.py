@@ -23,7 +23,7 @@ setup(
     zip_safe=True,
     maintainer='lc_predictor developers',
     maintainer_email='lc-predictor@example.com',
-    description='Lane-change prediction for surrounding vehicles (IDM/MOBIL characteristics + LSTM).',
+    description='Lane-change prediction for surrounding vehicles (IDM/MOBIL + LSTM).',
     license='Apache-2.0',
     extras_require={'test': ['pytest', 'hypothesis']},
     entry_points={

@@ -1,4 +1,4 @@
-"""Start the tracker adapter, estimator and predictor with one params file and remappable topics."""
+"""Start tracker adapter, estimator and predictor with one params file and remappable topics."""
 
 import os
 

@@ -16,8 +16,6 @@ import shutil
 import sys
 import time
 
-import numpy as np
-
 from lc_predictor.bag.convert import read_predictions, read_traffic_bag
 from lc_predictor.maneuvers import CLASS_NAMES, LANE_KEEP
 from lc_predictor.nodes.launcher import replay_through_nodes
@@ -25,12 +23,13 @@ from lc_predictor.offline_pipeline import (DEFAULT_MODEL, predict_traffic, Predi
                                            score_table)
 from lc_predictor.shared_data import PROJECT_ROOT
 from lc_predictor.traffic.tracked_objects import LaneGeometry
+import numpy as np
 
 DEFAULT_BAG = PROJECT_ROOT / 'bags' / 'sumo_i80_demo'
 
 
 def compare(online: PredictionTable, offline: PredictionTable) -> dict:
-    """Return how far the ROS path's probabilities are from the offline ones, per (vehicle, frame)."""
+    """Return how far the ROS path's probabilities are from the offline ones (vehicle, frame)."""
     index = {(int(v), int(f)): i for i, (v, f) in
              enumerate(zip(offline.vehicle_id.tolist(), offline.frame.tolist()))}
     pairs = [(i, index.get((int(v), int(f)))) for i, (v, f) in
@@ -112,8 +111,9 @@ def print_summary(summary: dict) -> None:
     print(f"bag {summary['bag']}: {summary['frames_in_bag']} frames, "
           f"{summary['prediction_messages']} prediction messages, {summary['wall_s']:.1f} s")
     print(f"exit codes {summary['exit_codes']}")
-    header = f"{'':10s}{'scored':>8s}{'acc':>7s}" + ''.join(
-        f'{"F1 " + c:>9s}' for c in CLASS_NAMES) + ''.join(f'{"AUC " + c:>9s}' for c in CLASS_NAMES)
+    header = (f"{'':10s}{'scored':>8s}{'acc':>7s}"
+              + ''.join(f'{"F1 " + c:>9s}' for c in CLASS_NAMES)
+              + ''.join(f'{"AUC " + c:>9s}' for c in CLASS_NAMES))
     print(header)
     for name in ('online', 'offline'):
         s = summary[name]

@@ -12,8 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from lc_predictor.bag.convert import frame_slices
 from lc_predictor.estimation.characteristics import CharacteristicsTracker
 from lc_predictor.estimation.estimator import EstimatorConfig
@@ -26,6 +24,7 @@ from lc_predictor.traffic.neighbourhood import build_neighbourhoods
 from lc_predictor.traffic.tracked_objects import (LaneGeometry, ObjectFrame, sanitize_objects,
                                                   to_trajectories)
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, Trajectories
+import numpy as np
 
 DEFAULT_MODEL = Path(__file__).resolve().parent / 'models' / 'lane_change_lstm.pt'
 

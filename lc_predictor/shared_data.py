@@ -13,7 +13,6 @@ import os
 from pathlib import Path
 
 
-
 def _project_root() -> Path:
     """Return the source checkout holding this package, else the current folder (installed)."""
     checkout = Path(__file__).resolve().parents[1]

@@ -3,9 +3,8 @@
 import os
 from pathlib import Path
 
-import pytest
-
 from lc_predictor.shared_data import shared_file
+import pytest
 
 # DDS traffic of the tests stays on this machine.
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')

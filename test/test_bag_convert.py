@@ -1,14 +1,13 @@
 """Bag round trips: traffic -> MCAP -> rosbags AnyReader and the mcap_ros2 decoder."""
 
-from mcap.reader import make_reader
-from mcap_ros2.decoder import DecoderFactory
-import numpy as np
-import pytest
-
 from lc_predictor.bag.convert import (LABELS_TOPIC, OBJECTS_TOPIC, read_bag, read_traffic_bag,
                                       RowLabelArrays, write_traffic_bag)
 from lc_predictor.bag.errors import BagError
 from lc_predictor.traffic.trajectories import Trajectories
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+import numpy as np
+import pytest
 
 
 def _traffic() -> tuple[Trajectories, RowLabelArrays]:

@@ -16,12 +16,11 @@ from commonroad.scenario.scenario import Scenario, ScenarioID
 from commonroad.scenario.state import ExtendedPMState, InitialState
 from commonroad.scenario.trajectory import Trajectory
 from conftest import require_shared
+from lc_predictor.traffic.commonroad_import import (import_recordings, load_dev_set,
+                                                    RECORDING_ID_FACTOR, REUSE_ID_FACTOR)
+from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M
 import numpy as np
 import pytest
-
-from lc_predictor.traffic.commonroad_import import (
-    import_recordings, load_dev_set, RECORDING_ID_FACTOR, REUSE_ID_FACTOR)
-from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M
 
 W = LANE_WIDTH_M
 HEADING = math.radians(-40.0)  # the road runs south-east, like US-101 in these files

@@ -1,8 +1,5 @@
 """Tests of the history, the online estimators, the offline path and the I-80 pairs reader."""
 
-import numpy as np
-import pytest
-
 from lc_predictor.estimation.characteristics import (CharacteristicsTracker,
                                                      estimate_characteristics)
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
@@ -14,6 +11,8 @@ from lc_predictor.estimation.synthetic import simulate
 from lc_predictor.traffic.car_following_pairs import read_car_following_pairs
 from lc_predictor.traffic.neighbourhood import build_neighbourhoods
 from lc_predictor.traffic.trajectories import Trajectories
+import numpy as np
+import pytest
 
 TRUTH = np.array([[1.4, 1.2, 4.0], [0.8, 2.0, 3.9], [2.2, 0.7, 4.1]])
 

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
 from lc_predictor.estimation.characteristics import car_following_step, estimate_characteristics
 from lc_predictor.traffic.neighbourhood import build_neighbourhoods, TARGET
 from lc_predictor.traffic.sumo_scenario import ScenarioConfig
 from lc_predictor.traffic.sumo_sim import simulate
+import numpy as np
+import pytest
 
 MAX_GAP_M = 50.0  # free-road windows carry no information on T
 MIN_WINDOWS = 10

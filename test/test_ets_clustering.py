@@ -1,10 +1,9 @@
 """Tests of the batched eTS clustering: recursive potentials and the centre rules."""
 
-import numpy as np
-import pytest
-
 from lc_predictor.estimation.ets_clustering import (EtsClusters, scale_parameters,
                                                     unscale_parameters)
+import numpy as np
+import pytest
 
 
 def batch_potential(point, history):

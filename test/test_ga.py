@@ -1,8 +1,7 @@
 """Tests of the batched real-coded GA."""
 
-import numpy as np
-
 from lc_predictor.estimation.ga import evolve, GaSettings, random_population
+import numpy as np
 
 
 def sphere(targets):

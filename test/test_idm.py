@@ -1,10 +1,9 @@
 """Tests of the IDM acceleration and fitting cost against hand-computed values."""
 
-import numpy as np
-import pytest
-
 from lc_predictor.estimation.cost import IdmWindows
 from lc_predictor.estimation.idm import idm_acceleration, IdmFixedParameters, MIN_GAP_M
+import numpy as np
+import pytest
 
 FIXED = IdmFixedParameters(v0_mps=30.0, s0_m=2.0, b_mps2=1.5)
 

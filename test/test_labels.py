@@ -1,14 +1,12 @@
 """Tests of lane-change events, row labels and event statistics."""
 
-import numpy as np
-import pytest
-
 from lc_predictor import maneuvers
-from lc_predictor.traffic.labels import (
-    exposure, label_rows, lane_change_events, LEFT, MERGE, read_lane_change_events_csv, RIGHT,
-    summarise_events)
+from lc_predictor.traffic.labels import (exposure, label_rows, lane_change_events, LEFT, MERGE,
+                                         read_lane_change_events_csv, RIGHT, summarise_events)
 from lc_predictor.traffic.ngsim import FEET_TO_M
 from lc_predictor.traffic.trajectories import Trajectories
+import numpy as np
+import pytest
 
 
 def track(vehicle, lanes, first_frame=0, speed=10.0):

@@ -1,10 +1,9 @@
 """Tests of the MOBIL incentives: a hand-computed case and the defined edge cases."""
 
-import numpy as np
-import pytest
-
 from lc_predictor.estimation.idm import idm_acceleration, IdmFixedParameters
 from lc_predictor.estimation.mobil import B_MAX_MPS2, mobil_incentives
+import numpy as np
+import pytest
 
 FIXED = IdmFixedParameters()
 THETA = np.array([1.0, 1.0, 4.0])

@@ -1,12 +1,12 @@
 """Tests of the neighbourhood search on hand-built frames."""
 
+from lc_predictor.traffic.neighbourhood import (build_neighbourhoods, gap_to_preceding,
+                                                LEFT_FOLLOWING, LEFT_PRECEDING, OLD_FOLLOWING,
+                                                OLD_PRECEDING, RIGHT_FOLLOWING, RIGHT_PRECEDING,
+                                                SLOTS, TARGET)
+from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M, Trajectories
 import numpy as np
 import pytest
-
-from lc_predictor.traffic.neighbourhood import (
-    build_neighbourhoods, gap_to_preceding, LEFT_FOLLOWING, LEFT_PRECEDING, OLD_FOLLOWING,
-    OLD_PRECEDING, RIGHT_FOLLOWING, RIGHT_PRECEDING, SLOTS, TARGET)
-from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M, Trajectories
 
 
 def make(rows):

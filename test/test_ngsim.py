@@ -1,12 +1,11 @@
 """Tests of the NGSIM readers and writer."""
 
+from lc_predictor.traffic.ngsim import (FEET_TO_M, NgsimFormatError, read_export_csv, read_txt,
+                                        RECORDING_FRAME_STRIDE, SEGMENT_ID_STRIDE,
+                                        source_vehicle_id, write_txt)
+from lc_predictor.traffic.trajectories import Trajectories
 import numpy as np
 import pytest
-
-from lc_predictor.traffic.ngsim import (
-    FEET_TO_M, NgsimFormatError, read_export_csv, read_txt, RECORDING_FRAME_STRIDE,
-    SEGMENT_ID_STRIDE, source_vehicle_id, write_txt)
-from lc_predictor.traffic.trajectories import Trajectories
 
 LINE = '{vid} {frame} 3 {gt} {x} {y} 0 0 15.0 6.0 2 {v} {a} {lane} 0 0 0.00 0.00\n'
 

@@ -1,10 +1,9 @@
 """Node executables in their own processes: messages round-trip, bad parameters, clean exit."""
 
+from lc_predictor.nodes.launcher import NodeProcess
 from lc_predictor_msgs.msg import NeighbourhoodArray, TrackedObject, TrackedObjectArray
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-
-from lc_predictor.nodes.launcher import NodeProcess
 from ros_helpers import BASE_DOMAIN, RosGraph
 
 pytestmark = pytest.mark.ros

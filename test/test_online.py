@@ -1,9 +1,8 @@
 """FeatureHistory: continuity, restarts on gaps and stamps going backwards, bounded memory."""
 
+from lc_predictor.model.online import FeatureHistory
 import numpy as np
 import pytest
-
-from lc_predictor.model.online import FeatureHistory
 
 
 def test_windows_are_right_aligned_and_bounded():

@@ -1,23 +1,22 @@
 """
-Regression on bags: the ROS path (three processes, or the one-process pipeline) must give what
-the library gives offline on the same data, frame for frame.
+Regression on bags: the ROS path gives what the library gives offline, frame for frame.
 
+The ROS path is the three node processes or the one-process pipeline.
 Tolerance: probabilities equal within 1e-3 (they are float32 on the topic) and the manoeuvre
 (argmax) of every prediction equal; every input frame answered; every process exits 0 on SIGINT
 with no traceback.
 """
 
-import numpy as np
-import pytest
-
 from lc_predictor import demo
-from lc_predictor.bag.convert import (read_bag, read_predictions, read_traffic_bag,
-                                      RowLabelArrays, write_traffic_bag)
+from lc_predictor.bag.convert import (read_bag, read_predictions, read_traffic_bag, RowLabelArrays,
+                                      write_traffic_bag)
 from lc_predictor.estimation.characteristics import estimate_characteristics
 from lc_predictor.nodes.launcher import replay_through_nodes
 from lc_predictor.offline_pipeline import DEFAULT_MODEL
 from lc_predictor.traffic.car_following_pairs import pairs_as_traffic
 from lc_predictor.traffic.neighbourhood import build_neighbourhoods
+import numpy as np
+import pytest
 from ros_helpers import BASE_DOMAIN
 
 pytestmark = pytest.mark.ros

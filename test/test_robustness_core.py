@@ -11,10 +11,6 @@ are dropped or flagged invalid.
 from __future__ import annotations
 
 from hypothesis import given, HealthCheck, settings, strategies as st
-import numpy as np
-import pytest
-import torch
-
 from lc_predictor.bag.convert import read_bag, write_traffic_bag
 from lc_predictor.bag.errors import BagError
 from lc_predictor.estimation.characteristics import estimate_characteristics
@@ -33,6 +29,9 @@ from lc_predictor.traffic.neighbourhood import build_neighbourhoods, NUM_SLOTS, 
 from lc_predictor.traffic.tracked_objects import (LaneGeometry, MAX_SPEED_MPS, ObjectFrame,
                                                   sanitize_objects, to_trajectories)
 from lc_predictor.traffic.trajectories import Trajectories
+import numpy as np
+import pytest
+import torch
 
 FUZZ = settings(max_examples=40, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,

@@ -15,18 +15,6 @@ from __future__ import annotations
 import math
 
 from hypothesis import given, HealthCheck, settings, strategies as st
-from lc_predictor_msgs.msg import (DrivingCharacteristics, DrivingCharacteristicsArray,
-                                   LaneChangePredictionArray,
-                                   Neighbourhood, NeighbourhoodArray, TrackedObject,
-                                   TrackedObjectArray, VehicleState)
-import numpy as np
-import pytest
-import rclpy
-from rclpy.context import Context
-from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rosbags.rosbag2 import StoragePlugin, Writer
-
 from lc_predictor.bag.convert import write_traffic_bag
 from lc_predictor.model.checkpoint import LoadedModel, save_checkpoint
 from lc_predictor.model.features import layout_features, Normalisation
@@ -37,7 +25,17 @@ from lc_predictor.nodes.predictor import LaneChangePredictorNode
 from lc_predictor.nodes.tracker_adapter import TrackerAdapter
 from lc_predictor.traffic.neighbourhood import SLOTS
 from lc_predictor.traffic.trajectories import Trajectories
+from lc_predictor_msgs.msg import (DrivingCharacteristics, DrivingCharacteristicsArray,
+                                   LaneChangePredictionArray, Neighbourhood, NeighbourhoodArray,
+                                   TrackedObject, TrackedObjectArray, VehicleState)
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from ros_helpers import RosGraph
+from rosbags.rosbag2 import StoragePlugin, Writer
 
 pytestmark = pytest.mark.ros
 

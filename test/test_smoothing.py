@@ -1,11 +1,10 @@
 """Tests of the Savitzky-Golay smoothing of trajectories."""
 
+from lc_predictor.traffic.smoothing import smooth_kinematics, window_samples
+from lc_predictor.traffic.trajectories import Trajectories
 import numpy as np
 import pytest
 from scipy.signal import savgol_filter
-
-from lc_predictor.traffic.smoothing import smooth_kinematics, window_samples
-from lc_predictor.traffic.trajectories import Trajectories
 
 
 def table(vehicle, frame, s, d, v_raw=None):

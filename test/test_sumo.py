@@ -5,14 +5,13 @@ from __future__ import annotations
 import csv
 import xml.etree.ElementTree as ET
 
-import numpy as np
-import pytest
-
 from lc_predictor.traffic.ngsim import read_txt
-from lc_predictor.traffic.sumo_scenario import (
-    build_scenario, draw_drivers, lane_flow_vph, ScenarioConfig, write_network)
+from lc_predictor.traffic.sumo_scenario import (build_scenario, draw_drivers, lane_flow_vph,
+                                                ScenarioConfig, write_network)
 from lc_predictor.traffic.sumo_sim import export, lane_change_counts, simulate
 from lc_predictor.traffic.trajectories import LANE_WIDTH_M, Trajectories
+import numpy as np
+import pytest
 
 
 @pytest.fixture(scope='module')

@@ -14,12 +14,11 @@ from __future__ import annotations
 import argparse
 import os
 
-import numpy as np
-
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
 from lc_predictor.estimation.least_squares import LeastSquaresIdmEstimator
 from lc_predictor.estimation.replay import replay
 from lc_predictor.estimation.synthetic import simulate, square_wave_parameters
+import numpy as np
 
 BUDGET_MS = 100.0  # one cycle of the 10 Hz pipeline
 

@@ -19,17 +19,16 @@ import os
 import sys
 import time
 
+from lc_predictor.nodes.common import ns_to_stamp, stamp_to_ns
+from lc_predictor.nodes.launcher import NodeProcess
+from lc_predictor_msgs.msg import (DrivingCharacteristicsArray, LaneChangePredictionArray,
+                                   NeighbourhoodArray, TrackedObject, TrackedObjectArray)
 import numpy as np
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-
-from lc_predictor.nodes.common import ns_to_stamp, stamp_to_ns
-from lc_predictor.nodes.launcher import NodeProcess
-from lc_predictor_msgs.msg import (DrivingCharacteristicsArray, LaneChangePredictionArray,
-                                   NeighbourhoodArray, TrackedObject, TrackedObjectArray)
 
 LANE_WIDTH_M = 3.66
 CLK_TCK = os.sysconf('SC_CLK_TCK')

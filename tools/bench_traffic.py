@@ -14,13 +14,12 @@ from pathlib import Path
 import tempfile
 import time
 
-import numpy as np
-
 from lc_predictor.traffic.labels import label_rows, lane_change_events
 from lc_predictor.traffic.neighbourhood import build_neighbourhoods
 from lc_predictor.traffic.ngsim import I80_LANE_COUNT, read_txt, write_txt
 from lc_predictor.traffic.smoothing import smooth_kinematics
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M, Trajectories
+import numpy as np
 
 SECTION_M = 503.0
 DURATION_FRAMES = 9000  # 15 min

@@ -21,11 +21,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-import numpy as np
-
-from lc_predictor.traffic.commonroad_import import (
-    load_acceptance_set, load_dev_set, Recording)
+from lc_predictor.traffic.commonroad_import import load_acceptance_set, load_dev_set, Recording
 from lc_predictor.traffic.labels import lane_change_events, LEFT, RIGHT
+import numpy as np
 
 MIN_HISTORY_S = 3.0
 

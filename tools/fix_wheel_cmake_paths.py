@@ -10,10 +10,10 @@ imported targets whose include folders do not exist, so a message package that d
 and ``numpy.get_include()`` fixes the build. Running it again changes nothing (idempotent).
 """
 
+from pathlib import Path
 import re
 import sys
 import sysconfig
-from pathlib import Path
 
 import numpy
 

@@ -1,4 +1,5 @@
-"""Compare the lane changes of simulated SUMO traffic with the real I-80 events, and time runs.
+"""
+Compare the lane changes of simulated SUMO traffic with the real I-80 events, and time runs.
 
 Runs ``lc_predictor.traffic.sumo_sim`` for a few seeds and prints, beside the 823 real events of
 ../shared/ngsim/i80_lane_change_events.csv (feet, converted to metres here): left / right /
@@ -17,13 +18,12 @@ import csv
 import sys
 import time
 
-import numpy as np
-
 from lc_predictor.shared_data import shared_file
 from lc_predictor.traffic.ngsim import FEET_TO_M
 from lc_predictor.traffic.sumo_scenario import RAMP_LANE, ScenarioConfig
 from lc_predictor.traffic.sumo_sim import simulate, summarize
 from lc_predictor.traffic.trajectories import Trajectories
+import numpy as np
 
 
 def real_statistics() -> dict[str, float] | None:

@@ -15,13 +15,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
 from lc_predictor.estimation.least_squares import LeastSquaresIdmEstimator
 from lc_predictor.estimation.replay import replay, ReplayResult
 from lc_predictor.shared_data import shared_file
 from lc_predictor.traffic.car_following_pairs import CarFollowingPairs, read_car_following_pairs
+import numpy as np
 
 BINS = (0.1, 0.3, 0.5)
 # Published reference values, for orientation (IDM on trajectory data):

@@ -32,8 +32,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
-
 from lc_predictor.estimation.characteristics import car_following_step, estimate_characteristics
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
 from lc_predictor.estimation.idm import IdmFixedParameters
@@ -42,6 +40,7 @@ from lc_predictor.estimation.replay import OnlineEstimator, replay
 from lc_predictor.traffic.neighbourhood import build_neighbourhoods, Neighbourhoods, TARGET
 from lc_predictor.traffic.sumo_scenario import ScenarioConfig
 from lc_predictor.traffic.sumo_sim import simulate
+import numpy as np
 
 LANE_COUNT = 6  # mainline lanes of the generated scenario
 

@@ -14,13 +14,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
 from lc_predictor.estimation.least_squares import LeastSquaresIdmEstimator
 from lc_predictor.estimation.replay import replay, ReplayResult
 from lc_predictor.estimation.synthetic import (add_measurement_noise, CarFollowingRun, simulate,
                                                square_wave_parameters)
+import numpy as np
 
 
 def clean_cycles(truth: np.ndarray, window_steps: int) -> np.ndarray:

@@ -13,13 +13,12 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-from rosbags.highlevel import AnyReader
-from rosbags.rosbag2 import StoragePlugin, Writer
-
 from lc_predictor.bag.errors import BagError
 from lc_predictor.bag.msg_types import msgtype, typestore
 from lc_predictor.traffic.trajectories import Trajectories
+import numpy as np
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import StoragePlugin, Writer
 
 OBJECTS_TOPIC = '/tracked_objects'
 LABELS_TOPIC = '/lane_change_labels'
@@ -181,7 +180,7 @@ def read_traffic_bag(path: Path | str, *, objects_topic: str = OBJECTS_TOPIC,
 
 def read_predictions(path: Path | str, topic: str = '/lane_change_predictions'
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
-    """Read recorded predictions: (vehicle ids, frames, probabilities (N, 3), history, messages)."""
+    """Read recorded predictions: ids, frames, probabilities (N, 3), history and message count."""
     ids, frames, probabilities, history = [], [], [], []
     messages = 0
     for _, _, message in read_bag(path, [topic]):

@@ -12,11 +12,10 @@ from functools import lru_cache
 import os
 from pathlib import Path
 
-from rosbags.typesys import get_typestore, get_types_from_msg, Stores
-from rosbags.typesys.store import Typestore
-
 from lc_predictor.bag.errors import BagError
 from lc_predictor.shared_data import PROJECT_ROOT
+from rosbags.typesys import get_types_from_msg, get_typestore, Stores
+from rosbags.typesys.store import Typestore
 
 PACKAGE = 'lc_predictor_msgs'
 

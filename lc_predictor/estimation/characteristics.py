@@ -17,14 +17,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
 from lc_predictor.estimation.history import VehicleHistory
 from lc_predictor.estimation.mobil import mobil_incentives
 from lc_predictor.traffic.neighbourhood import (gap_to_preceding, Neighbourhoods, OLD_PRECEDING,
                                                 TARGET)
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
+import numpy as np
 
 
 @dataclass

@@ -15,9 +15,8 @@ evaluation for all vehicles and individuals is a handful of array operations.
 
 from __future__ import annotations
 
-import numpy as np
-
 from lc_predictor.estimation.idm import IdmFixedParameters
+import numpy as np
 
 _SAFE_V = 10.0  # m/s, placed in masked steps so that no NaN or inf reaches the arithmetic
 _SAFE_GAP = 20.0  # m

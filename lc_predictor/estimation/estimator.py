@@ -48,14 +48,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from lc_predictor.estimation.cost import IdmWindows
 from lc_predictor.estimation.ets_clustering import EtsClusters
 from lc_predictor.estimation.ga import evolve, GaSettings, random_population
 from lc_predictor.estimation.idm import (DEFAULT_PARAMETERS, IdmFixedParameters, LOWER_BOUNDS,
                                          MIN_GAP_M, UPPER_BOUNDS)
 from lc_predictor.estimation.slots import grow_rows, SlotMap
+import numpy as np
 
 
 @dataclass(frozen=True)

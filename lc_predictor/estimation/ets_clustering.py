@@ -44,9 +44,8 @@ Choices where the paper is silent or ambiguous:
 
 from __future__ import annotations
 
-import numpy as np
-
 from lc_predictor.estimation.idm import LOWER_BOUNDS, UPPER_BOUNDS
+import numpy as np
 
 _SCALE = UPPER_BOUNDS - LOWER_BOUNDS
 _STATE = ('t', 'b', 'f', 'centres', 'potential', 'members', 'sq_sum', 'n_centres', 'recent')

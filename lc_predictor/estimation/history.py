@@ -15,9 +15,8 @@ filled in when step k+1 arrives; the newest step then has no acceleration yet (i
 
 from __future__ import annotations
 
-import numpy as np
-
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
+import numpy as np
 
 _NO_FRAME = np.iinfo(np.int64).min
 

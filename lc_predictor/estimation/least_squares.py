@@ -13,11 +13,10 @@ No clustering: ``cluster_index`` is always -1 and ``cluster_count`` 0.
 
 from __future__ import annotations
 
-import numpy as np
-
 from lc_predictor.estimation.cost import IdmWindows
 from lc_predictor.estimation.estimator import EstimatorBase, EstimatorConfig, IdmEstimate
 from lc_predictor.estimation.idm import LOWER_BOUNDS, UPPER_BOUNDS
+import numpy as np
 
 _DAMPING_START = 1e-2
 _DAMPING_MAX = 1e8

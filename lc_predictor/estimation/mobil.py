@@ -26,12 +26,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from lc_predictor.estimation.idm import idm_acceleration, IdmFixedParameters
 from lc_predictor.traffic.neighbourhood import (LEFT_FOLLOWING, LEFT_PRECEDING, OLD_FOLLOWING,
                                                 OLD_PRECEDING, RIGHT_FOLLOWING, RIGHT_PRECEDING,
                                                 TARGET)
+import numpy as np
 
 _SIDES = {'left': (LEFT_PRECEDING, LEFT_FOLLOWING), 'right': (RIGHT_PRECEDING, RIGHT_FOLLOWING)}
 

@@ -14,10 +14,9 @@ from dataclasses import dataclass
 import time
 from typing import Protocol
 
-import numpy as np
-
 from lc_predictor.estimation.estimator import IdmEstimate
 from lc_predictor.estimation.history import VehicleHistory
+import numpy as np
 
 
 class OnlineEstimator(Protocol):

@@ -13,10 +13,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from lc_predictor.estimation.idm import idm_acceleration, IdmFixedParameters
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
+import numpy as np
 
 
 @dataclass

@@ -9,16 +9,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from lc_predictor_msgs.msg import (DrivingCharacteristics, DrivingCharacteristicsArray,
-                                   LaneChangePrediction, LaneChangePredictionArray,
-                                   Neighbourhood, NeighbourhoodArray, TrackedObjectArray,
-                                   VehicleState)
-import numpy as np
-from std_msgs.msg import Header
-
 from lc_predictor.traffic.neighbourhood import Neighbourhoods, SLOTS
 from lc_predictor.traffic.tracked_objects import ObjectFrame
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
+from lc_predictor_msgs.msg import (DrivingCharacteristics, DrivingCharacteristicsArray,
+                                   LaneChangePrediction, LaneChangePredictionArray, Neighbourhood,
+                                   NeighbourhoodArray, TrackedObjectArray, VehicleState)
+import numpy as np
+from std_msgs.msg import Header
 
 _UINT32_MAX = 2**32 - 1
 

@@ -14,17 +14,16 @@ from __future__ import annotations
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.node import Node
-from rclpy.qos_overriding_options import QoSOverridingOptions
-
 from lc_predictor.estimation.characteristics import CharacteristicsTracker
 from lc_predictor.estimation.estimator import EstimatorConfig
 from lc_predictor.nodes.common import float_param, int_param, RELIABLE_QOS, run_node
 from lc_predictor.nodes.conversions import (characteristics_to_msg, frame_index,
                                             neighbourhoods_from_msg)
 from lc_predictor_msgs.msg import DrivingCharacteristicsArray, NeighbourhoodArray
+import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos_overriding_options import QoSOverridingOptions
 
 
 class Estimator(Node):

@@ -2,7 +2,8 @@
 Start the installed node executables as separate processes, as ``ros2 run`` would.
 
 Used by the demo, the regression tests and the benchmarks, where ``ros2 launch`` is not
-available. Each process gets the caller's ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST;
+available. Each process gets the caller's ROS_DOMAIN_ID and
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST;
 ``stop()`` sends SIGINT (what Ctrl-C and ``ros2 launch`` send) and returns the exit code and the
 stderr text, so callers can check that the shutdown was clean.
 """
@@ -25,7 +26,7 @@ INSTALL_LIBS = (PROJECT_ROOT / 'install' / 'lc_predictor' / 'lib' / 'lc_predicto
 
 
 def executable(name: str) -> list[str]:
-    """Return the command of an installed executable (or its module, if not installed)."""
+    """Return the command line that runs a named node executable, installed or from source."""
     for folder in INSTALL_LIBS:
         if (folder / name).exists():
             return [str(folder / name)]

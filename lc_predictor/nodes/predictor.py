@@ -18,22 +18,20 @@ from pathlib import Path
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from lc_predictor.model.checkpoint import ModelError
+from lc_predictor.model.features import CHARACTERISTICS, row_features
+from lc_predictor.model.inference import Predictor
+from lc_predictor.model.online import FeatureHistory
+from lc_predictor.nodes.common import float_param, int_param, RELIABLE_QOS, run_node, stamp_to_ns
+from lc_predictor.nodes.conversions import (characteristics_from_msg, frame_index,
+                                            neighbourhoods_from_msg, predictions_to_msg)
+from lc_predictor_msgs.msg import (DrivingCharacteristicsArray, LaneChangePredictionArray,
+                                   NeighbourhoodArray)
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from visualization_msgs.msg import Marker, MarkerArray
-
-from lc_predictor.model.checkpoint import ModelError
-from lc_predictor.model.features import CHARACTERISTICS, row_features
-from lc_predictor.model.inference import Predictor
-from lc_predictor.model.online import FeatureHistory
-from lc_predictor.nodes.common import (float_param, int_param, RELIABLE_QOS, run_node,
-                                       stamp_to_ns)
-from lc_predictor.nodes.conversions import (characteristics_from_msg, frame_index,
-                                            neighbourhoods_from_msg, predictions_to_msg)
-from lc_predictor_msgs.msg import (DrivingCharacteristicsArray, LaneChangePredictionArray,
-                                   NeighbourhoodArray)
 
 DEFAULT_MODEL = Path(__file__).resolve().parents[1] / 'models' / 'lane_change_lstm.pt'
 _LOOP_BACK_NS = 5_000_000_000  # a stamp this far behind the last frame means time restarted

@@ -14,17 +14,16 @@ from pathlib import Path
 import sys
 import time
 
+from lc_predictor.bag.errors import BagError
+from lc_predictor.bag.msg_types import typestore
+from lc_predictor.nodes.bag_tools import message_class
+from lc_predictor.nodes.common import stamp_to_ns
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import StoragePlugin, Writer
-
-from lc_predictor.bag.errors import BagError
-from lc_predictor.bag.msg_types import typestore
-from lc_predictor.nodes.bag_tools import message_class
-from lc_predictor.nodes.common import stamp_to_ns
 
 DEFAULT_TOPICS = (
     '/lane_change_predictions:lc_predictor_msgs/msg/LaneChangePredictionArray',

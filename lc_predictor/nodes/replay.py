@@ -17,6 +17,10 @@ from pathlib import Path
 import sys
 import time
 
+from lc_predictor.bag.errors import BagError
+from lc_predictor.bag.msg_types import typestore
+from lc_predictor.nodes.bag_tools import message_class
+from lc_predictor.nodes.common import ns_to_stamp, stamp_to_ns
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -24,11 +28,6 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
-
-from lc_predictor.bag.errors import BagError
-from lc_predictor.bag.msg_types import typestore
-from lc_predictor.nodes.bag_tools import message_class
-from lc_predictor.nodes.common import ns_to_stamp, stamp_to_ns
 
 REPLAY_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)

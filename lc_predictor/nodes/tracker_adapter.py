@@ -9,17 +9,15 @@ The host vehicle counts as traffic for its neighbours but is never a target itse
 
 from __future__ import annotations
 
-import numpy as np
-from rclpy.node import Node
-from rclpy.qos_overriding_options import QoSOverridingOptions
-
 from lc_predictor.nodes.common import (choice_param, float_param, int_param, RELIABLE_QOS,
                                        run_node, SENSOR_QOS)
-from lc_predictor.nodes.conversions import (neighbourhoods_to_msg, objects_from_msg,
-                                            stamp_seconds)
+from lc_predictor.nodes.conversions import neighbourhoods_to_msg, objects_from_msg, stamp_seconds
 from lc_predictor.traffic.neighbourhood import build_neighbourhoods
 from lc_predictor.traffic.tracked_objects import LaneGeometry, sanitize_objects, to_trajectories
 from lc_predictor_msgs.msg import NeighbourhoodArray, TrackedObjectArray
+import numpy as np
+from rclpy.node import Node
+from rclpy.qos_overriding_options import QoSOverridingOptions
 
 
 class TrackerAdapter(Node):

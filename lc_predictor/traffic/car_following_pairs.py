@@ -15,9 +15,8 @@ import csv
 from dataclasses import dataclass
 from os import PathLike
 
-import numpy as np
-
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, Trajectories
+import numpy as np
 
 _COLUMNS = ('time', 'frame_id', 'vehicle_id', 'preceding', 'local_y', 'v_vel', 'v_acc',
             'preceding_local_y', 'preceding_length', 'preceding_vel')

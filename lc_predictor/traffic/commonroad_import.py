@@ -44,11 +44,10 @@ import tarfile
 from commonroad.common.file_reader import CommonRoadFileReader
 from commonroad.prediction.prediction import TrajectoryPrediction
 from commonroad.scenario.lanelet import LaneletNetwork
-import numpy as np
-
 from lc_predictor.shared_data import cache_dir, shared_file
 from lc_predictor.traffic.smoothing import smooth_kinematics
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M, Trajectories
+import numpy as np
 
 DEV_TARBALL = ('commonroad', 'commonroad_us101_dev.tar.xz')
 ACCEPTANCE_TARBALL = ('acceptance', 'commonroad_us101_acceptance.tar.xz')

@@ -23,12 +23,11 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 import os
 
-import numpy as np
-
 from lc_predictor import maneuvers
 from lc_predictor.traffic.ngsim import FEET_TO_M, I80_LANE_COUNT
 from lc_predictor.traffic.smoothing import segment_starts
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, Trajectories, UNKNOWN_LANE
+import numpy as np
 
 LEFT = maneuvers.LANE_CHANGE_LEFT
 RIGHT = maneuvers.LANE_CHANGE_RIGHT

@@ -23,9 +23,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
-import numpy as np
-
 from lc_predictor.traffic.trajectories import LANE_WIDTH_M, Trajectories, UNKNOWN_LANE
+import numpy as np
 
 SLOTS = ('target', 'old_preceding', 'old_following', 'left_preceding', 'left_following',
          'right_preceding', 'right_following')

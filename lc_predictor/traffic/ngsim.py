@@ -30,11 +30,10 @@ import csv
 import os
 from pathlib import Path
 
-import numpy as np
-
 from lc_predictor.traffic.neighbourhood import build_neighbourhoods, OLD_FOLLOWING, OLD_PRECEDING
 from lc_predictor.traffic.smoothing import smooth_kinematics
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, Trajectories
+import numpy as np
 
 FEET_TO_M = 0.3048
 I80_LANE_COUNT = 6

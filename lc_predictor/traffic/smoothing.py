@@ -20,9 +20,8 @@ when that degree is below 2). Single-sample segments keep ``s``, ``d``, the raw 
 
 from __future__ import annotations
 
-import numpy as np
-
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, Trajectories
+import numpy as np
 
 DEFAULT_WINDOW_S = 1.5
 DEFAULT_POLYORDER = 3

@@ -1,4 +1,5 @@
-"""Simulated I-80-like traffic as a rosbag2 MCAP bag: SUMO -> NGSIM .txt -> loader -> bag.
+"""
+Simulated I-80-like traffic as a rosbag2 MCAP bag: SUMO -> NGSIM .txt -> loader -> bag.
 
 The simulation is exported in the NGSIM format and read back by the same loader as real NGSIM
 data (feet and smoothing included), so bags of simulated and real traffic are made the same way.
@@ -42,7 +43,8 @@ def labelled(traj: Trajectories, horizon_s: float = HORIZON_S) -> RowLabelArrays
 
 def write_sumo_bag(path: Path, *, minutes: float, seed: int, start_s: float,
                    duration_s: float) -> dict[str, float]:
-    """Simulate, label and write frames [start_s, start_s + duration_s) as a bag.
+    """
+    Simulate, label and write frames [start_s, start_s + duration_s) as a bag.
 
     Labels are computed on the whole run before cutting, so windows near the cut keep their
     true future.

@@ -1,4 +1,5 @@
-"""Generate the SUMO files of an I-80-like highway section with per-driver IDM parameters.
+"""
+Generate the SUMO files of an I-80-like highway section with per-driver IDM parameters.
 
 The section is a straight road along +x: a warm-up stretch of ``n_lanes`` mainline lanes, then
 the observed area (about 500 m, like the 503 m I-80 study area) in which an on-ramp adds an
@@ -30,9 +31,8 @@ import shutil
 import subprocess
 from xml.sax.saxutils import quoteattr
 
-import numpy as np
-
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M
+import numpy as np
 
 MAINLINE_EDGES = ('warmup', 'observed_up', 'merge', 'observed_down', 'exit')
 RAMP_EDGE = 'ramp'
@@ -96,7 +96,8 @@ class ScenarioFiles:
 
 
 def find_sumo_binary(name: str) -> str:
-    """Return the path of a SUMO binary (from the ``sumo`` wheel, SUMO_HOME or PATH).
+    """
+    Return the path of a SUMO binary (from the ``sumo`` wheel, SUMO_HOME or PATH).
 
     :param name: binary name, e.g. ``'netconvert'``
     :return: an executable path
@@ -136,7 +137,8 @@ def _poisson_departures(rng: np.random.Generator, rate_vph, horizon_s: float) ->
 
 
 def draw_drivers(rng: np.random.Generator, n: int, truck_share: float) -> dict[str, np.ndarray]:
-    """Draw per-driver IDM parameters and vehicle sizes.
+    """
+    Draw per-driver IDM parameters and vehicle sizes.
 
     Cars: T ~ lognormal(median 1.2 s), a ~ lognormal(median 1.2 m/s^2), delta ~ U(2, 6),
     b ~ U(1.5, 3) m/s^2, s0 ~ U(1, 3.5) m, v0 ~ N(31, 3) m/s, length ~ N(4.6, 0.5) m.
@@ -219,7 +221,8 @@ def _write_plain_network(config: ScenarioConfig, folder: Path) -> tuple[Path, Pa
 
 
 def write_network(config: ScenarioConfig, folder: Path) -> Path:
-    """Write the plain network files and convert them with netconvert.
+    """
+    Write the plain network files and convert them with netconvert.
 
     :param config: the scenario
     :param folder: work folder (created if needed)
@@ -255,7 +258,8 @@ def _vtype_xml(index: int, drivers: dict[str, np.ndarray], config: ScenarioConfi
 
 
 def write_routes(config: ScenarioConfig, folder: Path) -> tuple[Path, dict[str, np.ndarray]]:
-    """Draw the demand and the drivers and write the route file.
+    """
+    Draw the demand and the drivers and write the route file.
 
     Vehicle ids are 1, 2, ... in departure order; driver ``i`` has vType ``d<i>``.
 
@@ -344,7 +348,8 @@ def build_scenario(config: ScenarioConfig, folder: Path) -> ScenarioFiles:
 
 def write_ground_truth_csv(ground_truth: dict[str, np.ndarray], path: Path,
                            vehicle_ids: np.ndarray | None = None) -> Path:
-    """Write one row per vehicle with its drawn IDM parameters (``GROUND_TRUTH_COLUMNS``).
+    """
+    Write one row per vehicle with its drawn IDM parameters (``GROUND_TRUTH_COLUMNS``).
 
     :param ground_truth: columns from ``write_routes``
     :param path: output CSV

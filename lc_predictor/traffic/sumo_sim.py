@@ -1,4 +1,5 @@
-"""Run a generated SUMO highway scenario with libsumo and record it as NGSIM-like trajectories.
+"""
+Run a generated SUMO highway scenario with libsumo and record it as NGSIM-like trajectories.
 
 Every 0.1 s step, each vehicle inside the observed area is recorded from its SUMO lane and its
 positions on it (not from x/y and the heading: SUMO turns a car that moves sideways at low speed
@@ -29,15 +30,13 @@ import tempfile
 import time
 from typing import Callable
 
+from lc_predictor.traffic import ngsim
+from lc_predictor.traffic.sumo_scenario import (build_scenario, find_sumo_binary, RAMP_EDGE,
+                                                RAMP_LANE, ScenarioConfig, write_ground_truth_csv)
+from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, Trajectories
 import libsumo
 import numpy as np
 from traci import constants as tc
-
-from lc_predictor.traffic import ngsim
-from lc_predictor.traffic.sumo_scenario import (
-    build_scenario, find_sumo_binary, RAMP_EDGE, RAMP_LANE, ScenarioConfig,
-    write_ground_truth_csv)
-from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, Trajectories
 
 _SUBSCRIBED = (tc.VAR_LANE_ID, tc.VAR_LANEPOSITION, tc.VAR_LANEPOSITION_LAT, tc.VAR_SPEED,
                tc.VAR_ACCELERATION)
@@ -86,7 +85,8 @@ def _runs(keys: np.ndarray) -> list[tuple[int, int]]:
 
 def simulate(config: ScenarioConfig, work_dir: Path | None = None,
              progress: Callable[[float, int], None] | None = None) -> SimulationResult:
-    """Generate the scenario, run it to the end and record the observed area.
+    """
+    Generate the scenario, run it to the end and record the observed area.
 
     :param config: scenario (its seed seeds both SUMO and the driver draws)
     :param work_dir: folder for the SUMO files (a temporary folder if None)
@@ -161,7 +161,8 @@ def _record(config: ScenarioConfig, progress: Callable[[float, int], None] | Non
 
 
 def lane_change_counts(traj: Trajectories) -> dict[str, int]:
-    """Count lane changes in recorded trajectories, NGSIM style.
+    """
+    Count lane changes in recorded trajectories, NGSIM style.
 
     A change is a step where a vehicle's lane number differs from its previous recorded frame.
     7 -> 6 is an on-ramp merge and counted apart; otherwise a lower lane number is a change to the
@@ -199,7 +200,8 @@ def summarize(result: SimulationResult) -> dict:
 
 
 def export(result: SimulationResult, out_dir: Path) -> dict[str, Path]:
-    """Write trajectories.txt (NGSIM), ground_truth.csv and summary.json into ``out_dir``.
+    """
+    Write trajectories.txt (NGSIM), ground_truth.csv and summary.json into ``out_dir``.
 
     The summary leaves out the wall time so that the same seed gives byte-identical files.
     """

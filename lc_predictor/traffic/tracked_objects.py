@@ -11,9 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M, Trajectories
+import numpy as np
 
 MAX_SPEED_MPS = 90.0  # 324 km/h: anything faster is a tracker fault, not a car
 MAX_ACCELERATION_MPS2 = 15.0  # beyond any road vehicle's braking or traction limit
