@@ -25,3 +25,22 @@ def require_shared(*parts: str) -> Path:
 def shared_path():
     """Give tests the require_shared function."""
     return require_shared
+
+
+@pytest.fixture(scope='session')
+def tiny_model_path(tmp_path_factory) -> Path:
+    """Write a tiny untrained P_A checkpoint (the node's layout) and return its path."""
+    import numpy as np
+
+    from lc_predictor.model.checkpoint import LoadedModel, save_checkpoint
+    from lc_predictor.model.features import layout_features, Normalisation
+    from lc_predictor.model.lstm import LaneChangeLSTM, set_deterministic
+    set_deterministic(0)
+    names = layout_features('P_A')
+    loaded = LoadedModel(LaneChangeLSTM(len(names), hidden_size=16).eval(),
+                         Normalisation(np.zeros(len(names), np.float32),
+                                       np.ones(len(names), np.float32)),
+                         names, 'P_A', 3.0, 30, {}, {})
+    path = tmp_path_factory.mktemp('model') / 'tiny.pt'
+    save_checkpoint(path, loaded)
+    return path

@@ -18,11 +18,10 @@ from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimato
 from lc_predictor.estimation.history import VehicleHistory
 from lc_predictor.estimation.idm import LOWER_BOUNDS, UPPER_BOUNDS
 from lc_predictor.estimation.mobil import mobil_incentives
-from lc_predictor.model.checkpoint import load_checkpoint, LoadedModel, ModelError
+from lc_predictor.model.checkpoint import load_checkpoint, ModelError
 from lc_predictor.model.checkpoint import save_checkpoint
-from lc_predictor.model.features import layout_features, Normalisation, row_features
+from lc_predictor.model.features import layout_features, row_features
 from lc_predictor.model.inference import Predictor
-from lc_predictor.model.lstm import LaneChangeLSTM, set_deterministic
 from lc_predictor.model.online import FeatureHistory
 from lc_predictor.traffic import ngsim
 from lc_predictor.traffic.neighbourhood import build_neighbourhoods, NUM_SLOTS, TARGET
@@ -245,17 +244,9 @@ def test_feature_history_bounded_under_jumps_and_duplicate_ids(pushes):
 
 
 @pytest.fixture(scope='module')
-def predictor(tmp_path_factory) -> Predictor:
+def predictor(tiny_model_path) -> Predictor:
     """Return an untrained but well-formed P_A model (the node's default layout)."""
-    set_deterministic(0)
-    names = layout_features('P_A')
-    loaded = LoadedModel(LaneChangeLSTM(len(names), hidden_size=16).eval(),
-                         Normalisation(np.zeros(len(names), np.float32),
-                                       np.ones(len(names), np.float32)),
-                         names, 'P_A', 3.0, 30, {}, {})
-    path = tmp_path_factory.mktemp('model') / 'tiny.pt'
-    save_checkpoint(path, loaded)
-    return Predictor.from_checkpoint(path)
+    return Predictor.from_checkpoint(tiny_model_path)
 
 
 @FUZZ

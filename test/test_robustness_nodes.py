@@ -16,9 +16,6 @@ import math
 
 from hypothesis import given, HealthCheck, settings, strategies as st
 from lc_predictor.bag.convert import write_traffic_bag
-from lc_predictor.model.checkpoint import LoadedModel, save_checkpoint
-from lc_predictor.model.features import layout_features, Normalisation
-from lc_predictor.model.lstm import LaneChangeLSTM, set_deterministic
 from lc_predictor.nodes.estimator import Estimator
 from lc_predictor.nodes.launcher import NodeProcess
 from lc_predictor.nodes.predictor import LaneChangePredictorNode
@@ -96,17 +93,9 @@ class InProcess:
 
 
 @pytest.fixture(scope='module')
-def model_path(tmp_path_factory) -> str:
-    """Write a tiny untrained P_A checkpoint (the node's layout) and return its path."""
-    set_deterministic(0)
-    names = layout_features('P_A')
-    loaded = LoadedModel(LaneChangeLSTM(len(names), hidden_size=16).eval(),
-                         Normalisation(np.zeros(len(names), np.float32),
-                                       np.ones(len(names), np.float32)),
-                         names, 'P_A', 3.0, 30, {}, {})
-    path = tmp_path_factory.mktemp('model') / 'tiny.pt'
-    save_checkpoint(path, loaded)
-    return str(path)
+def model_path(tiny_model_path) -> str:
+    """Return the tiny untrained checkpoint as a parameter string."""
+    return str(tiny_model_path)
 
 
 @pytest.fixture(scope='module')
@@ -419,3 +408,19 @@ def test_adapter_restarted_mid_stream_recovers():
             graph.spin_until(lambda: publisher.get_subscription_count() == 0, 5.0)
     finally:
         graph.close()
+
+
+def test_estimator_answers_two_inputs_in_one_frame_without_reset(estimator):
+    rows = [(1, 100.0, 20.0, 130.0, 20.0)]
+    for k in range(5):
+        estimator.node.neighbourhoods_callback(_neighbourhoods(500.0 + 0.1 * k, rows))
+    resets = estimator.node._resets
+    estimator.node.neighbourhoods_callback(_neighbourhoods(500.42, rows))  # jitter: frame 5004
+    estimator.node.neighbourhoods_callback(_neighbourhoods(500.44, rows))  # same frame again
+    sent = estimator.take()
+    assert len(sent) == 7  # every input answered
+    assert [m.header.stamp.nanosec for m in sent[-2:]] == [420_000_000, 440_000_000]
+    assert estimator.node._resets == resets
+    estimator.node.neighbourhoods_callback(_neighbourhoods(400.0, rows))  # a bag that loops
+    estimator.take()
+    assert estimator.node._resets == resets + 1

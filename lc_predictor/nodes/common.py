@@ -6,11 +6,14 @@ from collections.abc import Callable
 import sys
 
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
+                             SingleThreadedExecutor)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -99,25 +102,53 @@ def ns_to_stamp(ns: int) -> Time:
     return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
 
 
-def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
-    """
-    Init rclpy, build the node, spin until Ctrl-C or shutdown, and clean up (Jazzy pattern).
+def cycle_diagnostics(node: Node, name: str, cycle_ms: list[float], message: str,
+                      values: dict[str, object], level: bytes = DiagnosticStatus.OK
+                      ) -> DiagnosticArray:
+    """Return a diagnostics message with a node's cycle time (median, max) and counters."""
+    cycles = np.array(cycle_ms) if cycle_ms else np.zeros(1)
+    status = DiagnosticStatus(level=level, name=f'lc_predictor: {name}', message=message,
+                              hardware_id='lc_predictor')
+    status.values = [KeyValue(key='cycle_ms_median', value=f'{np.median(cycles):.2f}'),
+                     KeyValue(key='cycle_ms_max', value=f'{cycles.max():.2f}')]
+    status.values += [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+    out = DiagnosticArray(status=[status])
+    out.header.stamp = node.get_clock().now().to_msg()
+    return out
 
-    A ValueError from the node's constructor (a parameter outside its valid range) is reported
-    as one line on stderr and exit code 2, without a traceback.
+
+def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None) -> int:
+    """
+    Init rclpy, build the nodes, spin until Ctrl-C or shutdown, and clean up (Jazzy pattern).
+
+    One node spins on a single-threaded executor. Several run on a multi-threaded executor: each
+    node's callbacks stay mutually exclusive within the node (its default callback group), and
+    the nodes run in parallel on the executor's threads, as separate processes would. A
+    ValueError from a constructor (a parameter outside its valid range) is reported as one line
+    on stderr and exit code 2, without a traceback.
     """
     rclpy.init(args=args)
-    node = None
+    nodes: list[Node] = []
+    executor = (SingleThreadedExecutor() if len(factories) == 1
+                else MultiThreadedExecutor(num_threads=len(factories)))
     try:
-        node = factory()
-        rclpy.spin(node)
+        for factory in factories:
+            nodes.append(factory())
+            executor.add_node(nodes[-1])
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException) as err:
         print(f'error: {err}', file=sys.stderr)
         return 2
     finally:
-        if node is not None:
+        executor.shutdown()
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """Run one node until Ctrl-C (see :func:`run_nodes`)."""
+    return run_nodes([factory], args)

@@ -6,17 +6,18 @@ all targets at once (GA with eTS-guided bounds over each vehicle's last 3 s, the
 incentives), publishing ``driving_characteristics`` (reliable) with the input's stamp. State of
 a vehicle unseen for ``forget_after_s`` is dropped, so memory stays bounded. Time going back (a
 bag that loops) or jumping forward by more than ``reset_after_gap_s`` restarts all state; a
-second input within the same 0.1 s frame is dropped with a warning.
+second input within the same 0.1 s frame replaces that frame's step (tracker jitter).
 """
 
 from __future__ import annotations
 
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from lc_predictor.estimation.characteristics import CharacteristicsTracker
 from lc_predictor.estimation.estimator import EstimatorConfig
-from lc_predictor.nodes.common import float_param, int_param, RELIABLE_QOS, run_node
+from lc_predictor.nodes.common import (cycle_diagnostics, float_param, int_param, RELIABLE_QOS,
+                                       run_node)
 from lc_predictor.nodes.conversions import (characteristics_to_msg, frame_index,
                                             neighbourhoods_from_msg)
 from lc_predictor_msgs.msg import DrivingCharacteristicsArray, NeighbourhoodArray
@@ -78,11 +79,6 @@ class Estimator(Node):
         nbh = neighbourhoods_from_msg(msg)
         frame = frame_index(msg.header)
         gap_frames = int(round(self._reset_after_gap_s / 0.1))
-        if frame == self._last_frame:
-            self.get_logger().warning(
-                f'a second input in 0.1 s frame {frame} dropped (stamps closer than a frame)',
-                throttle_duration_sec=5.0)
-            return
         if self._last_frame is not None and (
                 frame < self._last_frame or frame - self._last_frame > gap_frames):
             self.get_logger().warning(
@@ -113,19 +109,11 @@ class Estimator(Node):
 
     def diagnostics_callback(self) -> None:
         """Publish the cycle time, vehicle count and resets."""
-        cycles = np.array(self._cycle_ms) if self._cycle_ms else np.zeros(1)
-        status = DiagnosticStatus(level=DiagnosticStatus.OK, name='lc_predictor: estimator',
-                                  message='estimating' if self._cycles else 'waiting for input',
-                                  hardware_id='lc_predictor')
-        status.values = [
-            KeyValue(key='cycle_ms_median', value=f'{np.median(cycles):.2f}'),
-            KeyValue(key='cycle_ms_max', value=f'{cycles.max():.2f}'),
-            KeyValue(key='cycles', value=str(self._cycles)),
-            KeyValue(key='vehicles_tracked', value=str(len(self._tracker))),
-            KeyValue(key='resets', value=str(self._resets))]
-        message = DiagnosticArray(status=[status])
-        message.header.stamp = self.get_clock().now().to_msg()
-        self._diagnostics.publish(message)
+        self._diagnostics.publish(cycle_diagnostics(
+            self, 'estimator', self._cycle_ms,
+            'estimating' if self._cycles else 'waiting for input',
+            {'cycles': self._cycles, 'vehicles_tracked': len(self._tracker),
+             'resets': self._resets}))
 
 
 def main(args: list[str] | None = None) -> int:

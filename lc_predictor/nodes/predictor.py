@@ -17,12 +17,13 @@ from collections import OrderedDict
 from pathlib import Path
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lc_predictor.model.checkpoint import ModelError
 from lc_predictor.model.features import CHARACTERISTICS, row_features
 from lc_predictor.model.inference import Predictor
 from lc_predictor.model.online import FeatureHistory
-from lc_predictor.nodes.common import float_param, int_param, RELIABLE_QOS, run_node, stamp_to_ns
+from lc_predictor.nodes.common import (cycle_diagnostics, float_param, int_param, RELIABLE_QOS,
+                                       run_node, stamp_to_ns)
 from lc_predictor.nodes.conversions import (characteristics_from_msg, frame_index,
                                             neighbourhoods_from_msg, predictions_to_msg)
 from lc_predictor_msgs.msg import (DrivingCharacteristicsArray, LaneChangePredictionArray,
@@ -192,24 +193,16 @@ class LaneChangePredictorNode(Node):
         return markers
 
     def diagnostics_callback(self) -> None:
-        """Publish the cycle time and counters."""
-        cycles = np.array(self._cycle_ms) if self._cycle_ms else np.zeros(1)
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.OK, name='lc_predictor: predictor',
-            message='predicting' if self._cycle_ms else 'waiting for input',
-            hardware_id='lc_predictor')
+        """Publish the cycle time and counters; WARN when frames went unpredicted."""
+        message = 'predicting' if self._cycle_ms else 'waiting for input'
+        level = DiagnosticStatus.OK
         if self._skipped:
-            status.level = DiagnosticStatus.WARN
-            status.message = f'{self._skipped} frame(s) without characteristics not predicted'
-        status.values = [
-            KeyValue(key='cycle_ms_median', value=f'{np.median(cycles):.2f}'),
-            KeyValue(key='cycle_ms_max', value=f'{cycles.max():.2f}'),
-            KeyValue(key='frames_predicted', value=str(self._published)),
-            KeyValue(key='frames_skipped', value=str(self._skipped)),
-            KeyValue(key='vehicles_tracked', value=str(len(self._history)))]
-        message = DiagnosticArray(status=[status])
-        message.header.stamp = self.get_clock().now().to_msg()
-        self._diagnostics.publish(message)
+            message = f'{self._skipped} frame(s) without characteristics not predicted'
+            level = DiagnosticStatus.WARN
+        self._diagnostics.publish(cycle_diagnostics(
+            self, 'predictor', self._cycle_ms, message,
+            {'frames_predicted': self._published, 'frames_skipped': self._skipped,
+             'vehicles_tracked': len(self._history)}, level))
 
 
 def main(args: list[str] | None = None) -> int:
