@@ -1,10 +1,9 @@
 """Tests of the Autoware-style time-to-boundary rule."""
 
-import numpy as np
-import pytest
-
 from lc_predictor.maneuvers import LANE_CHANGE_LEFT, LANE_CHANGE_RIGHT, LANE_KEEP
 from lc_predictor.model.baseline import baseline_probabilities, BaselineParams, low_pass
+import numpy as np
+import pytest
 
 
 def _constant(values, steps=30):

@@ -2,15 +2,14 @@
 
 import json
 
-import numpy as np
-import pytest
-import torch
-
 from lc_predictor.model.checkpoint import load_checkpoint, LoadedModel, ModelError
 from lc_predictor.model.checkpoint import save_checkpoint
 from lc_predictor.model.features import layout_features, Normalisation
 from lc_predictor.model.inference import Predictor
 from lc_predictor.model.lstm import LaneChangeLSTM, set_deterministic
+import numpy as np
+import pytest
+import torch
 
 
 def _loaded(layout='P_A'):

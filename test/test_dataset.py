@@ -1,13 +1,12 @@
 """Tests of the window dataset: contiguity, labels, shapes, split, weights, cache."""
 
-import numpy as np
-import pytest
-
 from lc_predictor.maneuvers import LANE_KEEP, UNDEFINED
 from lc_predictor.model.dataset import build_windows, cached_dataset, class_weights
 from lc_predictor.model.dataset import contiguous_windows, split_vehicles, WindowDataset
 from lc_predictor.model.features import layout_features
 from lc_predictor.model.synthetic import synthetic_scene
+import numpy as np
+import pytest
 
 
 def test_contiguous_windows_skip_gaps_and_other_vehicles():

@@ -1,10 +1,9 @@
 """Tests of the feature layouts and the normalisation."""
 
-import numpy as np
-import pytest
-
 from lc_predictor.model.features import layout_features, LAYOUTS, Normalisation, row_features
 from lc_predictor.model.synthetic import synthetic_scene
+import numpy as np
+import pytest
 
 
 def _one_row_nbh():

@@ -1,15 +1,14 @@
 """Tests of the LSTM: padding, streaming versus batch, determinism, a tiny end-to-end run."""
 
-import numpy as np
-import pytest
-import torch
-
 from lc_predictor.model.checkpoint import LoadedModel
 from lc_predictor.model.dataset import split_vehicles
 from lc_predictor.model.features import layout_features, Normalisation
 from lc_predictor.model.inference import pad_histories, Predictor, StreamingPredictor
 from lc_predictor.model.lstm import LaneChangeLSTM, set_deterministic
 from lc_predictor.model.train import synthetic_dataset, train_model, TrainConfig
+import numpy as np
+import pytest
+import torch
 
 
 def _predictor(n_features=5, seed=0):
@@ -73,7 +72,8 @@ def test_streaming_equals_batch_up_to_30_steps_then_differs():
 def test_seeded_training_is_deterministic_and_beats_chance():
     data = synthetic_dataset(140, 'P_A', seed=7, frames=90, lk_stride=3)
     train_mask, test_mask = split_vehicles(data.vehicle_id, 0.75, seed=0)
-    config = TrainConfig(seed=3, epochs=6, patience=3, batch_size=64, class_weighting='inverse')
+    config = TrainConfig(seed=3, epochs=6, patience=3, batch_size=64, class_weighting='inverse',
+                         short_fraction=0.0, dropout=0.0)
     loaded, log = train_model(data.select(train_mask), 'P_A', config, progress=False)
     again, log_again = train_model(data.select(train_mask), 'P_A', config, progress=False)
     assert log == log_again

@@ -1,12 +1,11 @@
 """Tests of the numpy metrics against hand-computed values."""
 
-import numpy as np
-import pytest
-
 from lc_predictor.model.metrics import auc, bootstrap_interval, brier_score
 from lc_predictor.model.metrics import classification_scores, confusion_matrix
 from lc_predictor.model.metrics import false_alarm_rate, recall_by_time_to_lane_change
 from lc_predictor.model.metrics import reliability, roc_auc, roc_curve
+import numpy as np
+import pytest
 
 
 def test_confusion_and_scores_hand_computed():

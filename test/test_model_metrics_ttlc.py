@@ -1,8 +1,7 @@
 """Tests of the per-time-to-lane-change AUC against hand-computed values."""
 
-import numpy as np
-
 from lc_predictor.model.metrics import auc_by_time_to_lane_change
+import numpy as np
 
 
 def test_auc_per_bin_against_lane_keep_windows():

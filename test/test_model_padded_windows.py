@@ -1,8 +1,5 @@
 """Tests of padded (short-history) windows: indices, dataset round trips, batched prediction."""
 
-import numpy as np
-import pytest
-
 from lc_predictor.maneuvers import LANE_KEEP
 from lc_predictor.model.checkpoint import LoadedModel
 from lc_predictor.model.dataset import build_windows, padded_windows, WindowDataset
@@ -11,6 +8,8 @@ from lc_predictor.model.features import layout_features, Normalisation
 from lc_predictor.model.inference import pad_histories, Predictor
 from lc_predictor.model.lstm import LaneChangeLSTM, set_deterministic
 from lc_predictor.model.synthetic import synthetic_scene
+import numpy as np
+import pytest
 
 
 def test_padded_windows_repeat_the_first_row_and_count_the_history():

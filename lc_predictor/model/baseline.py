@@ -21,10 +21,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from lc_predictor.maneuvers import LANE_CHANGE_LEFT, LANE_CHANGE_RIGHT, LANE_KEEP
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M
+import numpy as np
 
 
 @dataclass

@@ -14,11 +14,10 @@ from dataclasses import dataclass
 import json
 from pathlib import Path
 
-import torch
-
 from lc_predictor.maneuvers import CLASS_NAMES
 from lc_predictor.model.features import Normalisation
 from lc_predictor.model.lstm import LaneChangeLSTM
+import torch
 
 FORMAT = 'lc_predictor.lane_change_lstm'
 VERSION = 1

@@ -30,13 +30,12 @@ import os
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-import numpy as np
-
 from lc_predictor.maneuvers import LANE_CHANGE_LEFT, LANE_CHANGE_RIGHT, LANE_KEEP, NUM_CLASSES
 from lc_predictor.maneuvers import UNDEFINED
 from lc_predictor.model.features import row_features
 from lc_predictor.shared_data import cache_dir
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
+import numpy as np
 
 WINDOW_STEPS = 30  # 3 s at FRAME_PERIOD_S
 

@@ -26,8 +26,6 @@ from pathlib import Path
 import time
 from typing import Sequence
 
-import numpy as np
-
 from lc_predictor.maneuvers import CLASS_NAMES, LANE_KEEP, NUM_CLASSES
 from lc_predictor.model import metrics
 from lc_predictor.model.baseline import baseline_probabilities
@@ -38,6 +36,7 @@ from lc_predictor.model.inference import Predictor
 from lc_predictor.model.train import synthetic_dataset, train_model, TrainConfig
 from lc_predictor.shared_data import PROJECT_ROOT
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
+import numpy as np
 
 
 def score(probabilities: np.ndarray, predicted: np.ndarray, data: WindowDataset, *,

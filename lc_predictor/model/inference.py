@@ -21,11 +21,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Sequence
 
-import numpy as np
-import torch
-
 from lc_predictor.maneuvers import NUM_CLASSES
 from lc_predictor.model.checkpoint import load_checkpoint, LoadedModel, ModelError
+import numpy as np
+import torch
 
 
 def pad_histories(histories: Sequence[np.ndarray], steps: int) -> tuple[np.ndarray, np.ndarray]:

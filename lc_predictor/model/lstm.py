@@ -14,11 +14,10 @@ gives exactly what the LSTM gives after its first ``h`` steps (:meth:`LaneChange
 
 from __future__ import annotations
 
+from lc_predictor.maneuvers import NUM_CLASSES
 import torch
 from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence
-
-from lc_predictor.maneuvers import NUM_CLASSES
 
 HIDDEN_SIZE = 150
 

@@ -16,9 +16,8 @@ from __future__ import annotations
 
 from typing import Callable
 
-import numpy as np
-
 from lc_predictor.maneuvers import LANE_KEEP, NUM_CLASSES
+import numpy as np
 
 SECONDS_PER_HOUR = 3600.0
 

@@ -14,12 +14,11 @@ from __future__ import annotations
 from dataclasses import asdict
 from pathlib import Path
 
-import numpy as np
-from tqdm import tqdm
-
 from lc_predictor.model.dataset import build_windows, cached_dataset, WindowDataset
 from lc_predictor.model.features import CHARACTERISTICS, layout_features
 from lc_predictor.traffic.trajectories import Trajectories
+import numpy as np
+from tqdm import tqdm
 
 
 def row_lookup(vehicle_id: np.ndarray, frame: np.ndarray, query_vehicle: np.ndarray,

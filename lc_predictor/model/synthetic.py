@@ -12,10 +12,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from lc_predictor.maneuvers import LANE_CHANGE_LEFT, LANE_CHANGE_RIGHT, LANE_KEEP, UNDEFINED
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
+import numpy as np
 
 
 @dataclass

@@ -10,6 +10,15 @@ training batches is cut to a random history of ``min_history``..30 steps (the LS
 state over the last h steps, as the node runs a vehicle seen for less than 3 s), so that short
 histories are in-distribution.
 
+Lateral-noise augmentation (layouts with ``target.lateral_offset`` and ``target.vd``: P_C):
+SUMO vehicles keep their lane exactly on its centre line (offset and lateral speed 0 in over 90 %
+of lane-keeping rows), real vehicles do not (CommonRoad US-101 dev: per-vehicle mean offset
+spread 0.5 m, median |v_d| 0.12 m/s), so a model trained on raw SUMO reads any offset as a
+change. Each training and validation window therefore gets, in SI units before normalisation, a
+constant offset bias ~ N(0, ``lateral_bias_m``), a sinusoidal wobble of amplitude
+U(0, ``lateral_wobble_m``) and period U(4, 12) s with its consistent lateral speed, plus white
+lateral-speed noise ~ N(0, ``lateral_speed_noise_mps``).
+
 Class balance: ``class_weighting='none'`` (default) trains on the windows as sampled (LK
 subsampled with the dataset's stride, every lane-change window kept), so the probabilities are
 calibrated for windows sampled that way; ``'inverse'`` weighs the loss by inverse class
@@ -34,11 +43,6 @@ from pathlib import Path
 import time
 from typing import Sequence
 
-import numpy as np
-import torch
-from torch import nn
-from tqdm import tqdm
-
 from lc_predictor.maneuvers import NUM_CLASSES
 from lc_predictor.model.checkpoint import LoadedModel, save_checkpoint
 from lc_predictor.model.dataset import build_windows, class_weights, split_vehicles
@@ -47,6 +51,13 @@ from lc_predictor.model.features import layout_features, LAYOUTS, Normalisation
 from lc_predictor.model.lstm import HIDDEN_SIZE, LaneChangeLSTM, set_deterministic
 from lc_predictor.model.synthetic import synthetic_scene
 from lc_predictor.shared_data import PROJECT_ROOT
+from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
+import numpy as np
+import torch
+from torch import nn
+from tqdm import tqdm
+
+_LATERAL_FEATURES = ('target.lateral_offset', 'target.vd')
 
 
 @dataclass
@@ -68,11 +79,48 @@ class TrainConfig:
     min_history: int = 10
     max_epoch_windows: int = 0  # > 0: each epoch draws this many fit windows (time budget)
     max_val_windows: int = 0  # > 0: a fixed seeded sample of this many validation windows
+    lateral_bias_m: float = 0.45
+    lateral_wobble_m: float = 0.3
+    lateral_speed_noise_mps: float = 0.1
     threads: int = 1
 
 
+def lateral_noise(rng: np.random.Generator, n: int, steps: int,
+                  config: TrainConfig) -> np.ndarray:
+    """
+    Return lateral-offset and lateral-speed perturbations of ``n`` windows (SI units).
+
+    :param rng: random generator.
+    :param n: windows.
+    :param steps: steps per window.
+    :param config: the noise magnitudes.
+    :return: float32 (n, steps, 2): offset (m) and lateral speed (m/s), oldest step first.
+    """
+    t = np.arange(steps) * FRAME_PERIOD_S
+    bias = rng.normal(0.0, config.lateral_bias_m, n)[:, None]
+    amplitude = rng.uniform(0.0, config.lateral_wobble_m, n)[:, None]
+    omega = (2.0 * np.pi / rng.uniform(4.0, 12.0, n))[:, None]
+    phase = rng.uniform(0.0, 2.0 * np.pi, n)[:, None] + omega * t[None, :]
+    offset = bias + amplitude * np.sin(phase)
+    speed = amplitude * omega * np.cos(phase) + rng.normal(
+        0.0, config.lateral_speed_noise_mps, (n, steps))
+    return np.stack([offset, speed], axis=2).astype(np.float32)
+
+
+def _perturb(x: torch.Tensor, noise: np.ndarray | None, columns: list[int],
+             std: np.ndarray) -> torch.Tensor:
+    """Add SI lateral noise (n, steps, 2) to the normalised lateral columns of windows."""
+    if noise is None or not columns:
+        return x
+    x = x.clone()
+    x[:, :, columns] += torch.from_numpy(noise[:, -x.shape[1]:] / std[columns])
+    return x
+
+
 def _loss(model: LaneChangeLSTM, rows: torch.Tensor, windows: torch.Tensor,
-          labels: torch.Tensor, lengths: torch.Tensor, weights: torch.Tensor) -> float:
+          labels: torch.Tensor, lengths: torch.Tensor, weights: torch.Tensor,
+          noise: np.ndarray | None = None, columns: list[int] | None = None,
+          std: np.ndarray | None = None) -> float:
     """Return the (class-weighted) mean cross-entropy over a set of windows, no gradients."""
     if len(labels) == 0:
         return float('nan')
@@ -82,7 +130,10 @@ def _loss(model: LaneChangeLSTM, rows: torch.Tensor, windows: torch.Tensor,
         for start in range(0, len(labels), 2048):
             batch = slice(start, start + 2048)
             short = bool((lengths[batch] < windows.shape[1]).any())
-            logits = model(rows[windows[batch]], lengths[batch] if short else None)
+            x = rows[windows[batch]]
+            if noise is not None:
+                x = _perturb(x, noise[batch], columns, std)
+            logits = model(x, lengths[batch] if short else None)
             total += float(criterion(logits, labels[batch]))
             norm += float(weights[labels[batch]].sum())
     return total / max(norm, 1e-12)
@@ -138,6 +189,12 @@ def train_model(data: WindowDataset, layout: str, config: TrainConfig | None = N
     optimiser = torch.optim.AdamW(model.parameters(), lr=config.learning_rate,
                                   weight_decay=config.weight_decay)
     rng = np.random.default_rng(config.seed)
+    columns = [data.feature_names.index(n) for n in _LATERAL_FEATURES
+               if n in data.feature_names]
+    noisy = len(columns) == len(_LATERAL_FEATURES) and config.lateral_bias_m + \
+        config.lateral_wobble_m + config.lateral_speed_noise_mps > 0
+    val_noise = lateral_noise(np.random.default_rng(config.seed + 3), len(val), data.steps,
+                              config) if noisy else None
     best_loss, best_state, best_epoch, stale = float('inf'), None, -1, 0
     log = []
     epochs = tqdm(range(config.epochs), desc=f'train {layout}', disable=not progress,
@@ -154,14 +211,19 @@ def train_model(data: WindowDataset, layout: str, config: TrainConfig | None = N
             optimiser.zero_grad()
             # one length per batch: the last h steps from a zero state, as packing would give
             h = _history_length(rng, data.steps, config)
-            loss = criterion(model(rows[fit_windows[batch][:, -h:]]), fit_labels[batch])
+            x = rows[fit_windows[batch][:, -h:]]
+            if noisy:
+                x = _perturb(x, lateral_noise(rng, len(batch), data.steps, config), columns,
+                             norm.std)
+            loss = criterion(model(x), fit_labels[batch])
             loss.backward()
             nn.utils.clip_grad_norm_(model.parameters(), config.clip_norm)
             optimiser.step()
             running += float(loss.detach()) * len(batch)
         model.eval()
         train_loss = running / max(len(order), 1)
-        val_loss = _loss(model, rows, val_windows, val_labels, val_lengths, weights)
+        val_loss = _loss(model, rows, val_windows, val_labels, val_lengths, weights,
+                         val_noise, columns, norm.std)
         monitored = val_loss if np.isfinite(val_loss) else train_loss
         log.append({'epoch': epoch, 'train_loss': train_loss, 'val_loss': val_loss})
         epochs.set_postfix(train=f'{train_loss:.3f}', val=f'{val_loss:.3f}')
