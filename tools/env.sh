@@ -6,6 +6,10 @@ export PATH=$VIRTUAL_ENV/bin:$PATH
 export AMENT_PREFIX_PATH=$VIRTUAL_ENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}
 export CMAKE_PREFIX_PATH=$VIRTUAL_ENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
+# colcon's setup scripts read unset variables: relax nounset (set -u) while sourcing them.
+case $- in *u*) _lc_nounset=1; set +u ;; *) _lc_nounset= ;; esac
 # shellcheck disable=SC1091
 source "$_lc_root/install/setup.bash"
+[ -n "$_lc_nounset" ] && set -u
+unset _lc_nounset
 unset _lc_root
