@@ -66,3 +66,20 @@ def test_out_of_range_parameter_is_refused_with_its_range():
     assert rc == 2
     assert 'lane_width_m' in stderr and '6.0' in stderr
     assert 'Traceback' not in stderr
+
+
+def test_replay_gives_up_when_nothing_answers():
+    import time
+
+    from lc_predictor.demo import DEFAULT_BAG
+    started = time.monotonic()
+    process = NodeProcess('replay', [str(DEFAULT_BAG), '--rate', '0', '--topics',
+                                     '/tracked_objects', '--wait-for', '/lane_change_predictions',
+                                     '--subscriber-timeout', '1', '--settle', '0'],
+                          domain_id=BASE_DOMAIN + 3)
+    rc = process.wait(120.0)
+    _, stderr = process.output()
+    assert rc == 1
+    assert 'no answer on /lane_change_predictions' in stderr
+    assert 'Traceback' not in stderr
+    assert time.monotonic() - started < 60.0  # not 400 frames x the wait timeout

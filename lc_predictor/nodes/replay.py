@@ -33,6 +33,10 @@ REPLAY_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 
 
+class ReplayAborted(Exception):
+    """Playback stopped because the graph stopped answering."""
+
+
 class BagReplay(Node):
     """Publish a bag's messages; optionally wait for an answer per frame."""
 
@@ -43,6 +47,7 @@ class BagReplay(Node):
         self._clock = self.create_publisher(Clock, '/clock', 10)
         self._topic_publishers = {}
         self._answered: set[int] = set()
+        self._missed_in_a_row = 0
         if args.wait_for:
             self._wait_type = message_class(args.wait_for_type)
             self.create_subscription(self._wait_type, args.wait_for, self._answer_callback,
@@ -72,10 +77,21 @@ class BagReplay(Node):
         self.get_logger().warning('not every topic has its subscribers; playing anyway')
 
     def _wait_answer(self, stamp_ns: int) -> bool:
+        """Wait for the answer to a frame; give up at once if nobody publishes the answer."""
         deadline = time.monotonic() + self._args.wait_timeout
         while stamp_ns not in self._answered and time.monotonic() < deadline and rclpy.ok():
+            if self.count_publishers(self._args.wait_for) == 0:
+                break
             rclpy.spin_once(self, timeout_sec=0.01)
-        return stamp_ns in self._answered
+        if stamp_ns in self._answered:
+            self._missed_in_a_row = 0
+            return True
+        self._missed_in_a_row += 1
+        if self._missed_in_a_row >= self._args.max_missed:
+            raise ReplayAborted(
+                f'{self._missed_in_a_row} frames in a row got no answer on '
+                f'{self._args.wait_for}: is the node that publishes it running?')
+        return False
 
     def play(self) -> int:
         """Play the bag once; return the number of messages published."""
@@ -149,6 +165,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument('--require', nargs='*', default=[], type=_topic_count,
                         metavar='TOPIC:N',
                         help='before playing, wait until TOPIC has N subscribers')
+    parser.add_argument('--max-missed', type=int, default=10,
+                        help='with --wait-for: stop (exit 1) after this many unanswered frames '
+                             'in a row (default 10)')
     parser.add_argument('--settle', type=float, default=1.0,
                         help='seconds to let discovery settle once the graph is ready')
     parser.add_argument('--subscriber-timeout', type=float, default=10.0,
@@ -170,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
         node.play()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (BagError, ValueError) as err:
+    except (BagError, ValueError, ReplayAborted) as err:
         print(f'replay: error: {err}', file=sys.stderr)
         return 1
     except Exception as err:  # noqa: B902 - rosbags/mcap raise many types for a bad file
