@@ -459,6 +459,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     lines += ['`+prior`: the same models with the LK logit raised by log(LK stride) '
               '(calibrated for every frame, as the node runs; on these stride-sampled test '
               'windows it trades change recall for fewer false alarms).', '']
+    lines += [
+        '## Caveats', '',
+        '- Trajectories come through the NGSIM loader, which smooths positions with a centred '
+        '1.5 s Savitzky-Golay window: the features of a step see up to 0.75 s of its future. '
+        'A causal tracker gives the node its lateral cues later, so the lateral figures (P_C, '
+        'rule), above all in the 0-1 s bin, are optimistic.',
+        '- In SUMO a lane change is a fixed lateral manoeuvre of the LC2013 model, so within '
+        '1 s of the crossing the lateral offset gives it away (P_C 0-1 s recall 1.000); the '
+        'useful differences are at 1-3 s.',
+        '- P_A and P_B are within their seed spread of each other: on this simulation the '
+        'IDM / MOBIL characteristics add little to the relative sensing (SUMO drivers change '
+        'lanes by LC2013, not MOBIL).',
+        '- The test windows keep one LK window in 10; FA/veh-h counts each such window for 10 '
+        'frames. Bootstrap intervals are computed for the first training seed of each layout.',
+        '']
     lines += ['## Shipped model in detail', ''] + detail_lines(
         f'LSTM {prior_name} seed {seed}', results[prior_name][args.seeds.index(seed)])
     lines += [f'![ROC and reliability](roc_reliability_{layout}.png)', '', '## Rule baseline',
