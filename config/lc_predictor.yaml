@@ -26,3 +26,4 @@ predictor:
     forget_after_s: 2.0
     max_pending_frames: 20        # frames waiting for their characteristics
     predict_without_characteristics: false
+    torch_threads: 1              # intra-op threads of the LSTM (more spin-wait on a busy CPU)

@@ -25,6 +25,7 @@ from lc_predictor.traffic.tracked_objects import (LaneGeometry, ObjectFrame, san
                                                   to_trajectories)
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, Trajectories
 import numpy as np
+import torch
 
 DEFAULT_MODEL = Path(__file__).resolve().parent / 'models' / 'lane_change_lstm.pt'
 
@@ -99,6 +100,7 @@ class OfflinePipeline:
 def predict_traffic(traj: Trajectories, model_path: Path = DEFAULT_MODEL,
                     geometry: LaneGeometry = LaneGeometry()) -> PredictionTable:
     """Run the whole method over a table of traffic, frame by frame, as the nodes would."""
+    torch.set_num_threads(1)  # as the predictor node does (see its torch_threads parameter)
     pipeline = OfflinePipeline(Predictor.from_checkpoint(model_path), geometry)
     parts: list[tuple] = []
     for frame, rows in frame_slices(traj):

@@ -5,8 +5,9 @@ Publishes synthetic highway traffic (100 vehicles on 6 lanes, some changing lane
 TrackedObjectArray at a real 10 Hz, with stamps on the 0.1 s grid, and records the wall time each
 stage's output for a stamp arrives: per-stage and end-to-end latency (input publish -> prediction
 received) median and p99, CPU use of each node process and dropped frames (inputs with no
-prediction). Runs the three nodes as separate processes and then the one-process pipeline, side
-by side in one run. Anchor: Autoware's map_based_prediction averages 3-6 ms per cycle for about
+prediction). Runs the three nodes as separate processes, then the one-process pipeline with its
+default single-threaded executor and with a three-thread MultiThreadedExecutor, side by side in
+one run. Anchor: Autoware's map_based_prediction averages 3-6 ms per cycle for about
 12 objects.
 
     source tools/env.sh && python tools/bench_nodes.py [--vehicles 100] [--seconds 60]
@@ -76,11 +77,11 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
-def run_case(name: str, executables: list[str], args: argparse.Namespace,
+def run_case(name: str, executables: list[tuple[str, list[str]]], args: argparse.Namespace,
              domain_id: int) -> dict:
     """Run one configuration and return its figures."""
     os.environ['ROS_DOMAIN_ID'] = str(domain_id)
-    processes = [NodeProcess(e, domain_id=domain_id) for e in executables]
+    processes = [NodeProcess(e, extra, domain_id=domain_id) for e, extra in executables]
     context = Context()
     rclpy.init(context=context, domain_id=domain_id)
     node = Node('bench_driver', context=context)
@@ -154,8 +155,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--seconds', type=float, default=60.0)
     args = parser.parse_args(argv)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    results = [run_case('3 processes', ['tracker_adapter', 'estimator', 'predictor'], args, 91),
-               run_case('1 process', ['pipeline'], args, 92)]
+    results = [
+        run_case('3 processes', [('tracker_adapter', []), ('estimator', []), ('predictor', [])],
+                 args, 91),
+        run_case('1 process', [('pipeline', [])], args, 92),
+        run_case('1 proc, MT', [('pipeline', ['--threads', '3'])], args, 93)]
     print(f'{args.vehicles} vehicles at 10 Hz for {args.seconds:.0f} s; latency from input '
           'publish to each output received (ms), after the first 5 s')
     print(f"{'case':12s}{'stage':18s}{'median':>9s}{'p99':>9s}")
@@ -166,9 +170,8 @@ def main(argv: list[str] | None = None) -> int:
         cpu = ', '.join(f'{k} {v:.0f} %' for k, v in r['cpu_percent'].items())
         print(f"{r['case']:12s}dropped frames {r['dropped']} of {r['frames']}; CPU {cpu}; "
               f"exit codes {r['exit_codes']}")
-    e2e = [r['predictions'][1] for r in results]
-    print(f'end-to-end p99 / 100 ms budget: 3 processes {e2e[0] / 100:.2f}, '
-          f'1 process {e2e[1] / 100:.2f}')
+    print('end-to-end p99 / 100 ms budget: ' + ', '.join(
+        f"{r['case']} {r['predictions'][1] / 100:.2f}" for r in results))
     print('anchor: Autoware map_based_prediction averages 3-6 ms per cycle for ~12 objects')
     return 0
 

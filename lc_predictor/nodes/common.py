@@ -16,15 +16,18 @@ from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
                              SingleThreadedExecutor)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 # Tracker input: the newest frame matters most, so best effort like qos_profile_sensor_data, but
 # with a deeper queue so a short CPU stall does not lose frames. Override from YAML.
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                         reliability=ReliabilityPolicy.BEST_EFFORT)
-# Outputs a planner (or the next node) must not miss.
+# Outputs a planner (or the next node) must not miss: reliable, and transient-local so that a
+# subscriber matched a moment after the first message (DDS discovery is not instantaneous, and
+# a node may restart) still receives the last 10 frames. Volatile subscribers stay compatible.
 RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                          reliability=ReliabilityPolicy.RELIABLE)
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def refuse_runtime_changes(node: Node) -> None:
@@ -117,7 +120,8 @@ def cycle_diagnostics(node: Node, name: str, cycle_ms: list[float], message: str
     return out
 
 
-def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None) -> int:
+def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None,
+              threads: int | None = None) -> int:
     """
     Init rclpy, build the nodes, spin until Ctrl-C or shutdown, and clean up (Jazzy pattern).
 
@@ -129,8 +133,9 @@ def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None
     """
     rclpy.init(args=args)
     nodes: list[Node] = []
-    executor = (SingleThreadedExecutor() if len(factories) == 1
-                else MultiThreadedExecutor(num_threads=len(factories)))
+    threads = len(factories) if threads is None else threads
+    executor = (SingleThreadedExecutor() if threads == 1
+                else MultiThreadedExecutor(num_threads=threads))
     try:
         for factory in factories:
             nodes.append(factory())

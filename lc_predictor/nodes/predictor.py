@@ -32,6 +32,7 @@ import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos_overriding_options import QoSOverridingOptions
+import torch
 from visualization_msgs.msg import Marker, MarkerArray
 
 DEFAULT_MODEL = Path(__file__).resolve().parents[1] / 'models' / 'lane_change_lstm.pt'
@@ -76,6 +77,10 @@ class LaneChangePredictorNode(Node):
             'predict_without_characteristics', False,
             ParameterDescriptor(description='predict frames whose characteristics never came '
                                             '(flagged characteristics_valid=false)')).value)
+        # torch's default of one intra-op thread per core spin-waits when the machine is busy:
+        # measured 436 ms against 6.5 ms for 100 windows on 2 loaded cores. One thread is best.
+        torch.set_num_threads(int_param(self, 'torch_threads', 1, 1, 64,
+                                        'intra-op threads of the LSTM inference'))
         path = Path(model_path) if model_path else DEFAULT_MODEL
         try:
             self._predictor = Predictor.from_checkpoint(path)

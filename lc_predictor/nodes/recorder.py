@@ -21,7 +21,7 @@ from lc_predictor.nodes.common import stamp_to_ns
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -34,13 +34,17 @@ DEFAULT_TOPICS = (
 class Recorder(Node):
     """Subscribe to topics and write every message to a bag."""
 
-    def __init__(self, writer: Writer, topics: list[tuple[str, str]]) -> None:
-        """Subscribe (reliable, deep queue) to each (topic, type)."""
+    def __init__(self, writer: Writer, topics: list[tuple[str, str]],
+                 durability: DurabilityPolicy = DurabilityPolicy.TRANSIENT_LOCAL) -> None:
+        """Subscribe (reliable, deep queue, the given durability) to each (topic, type)."""
         super().__init__('recorder')
         self._writer = writer
         self.count = 0
         self.last_message = time.monotonic()
-        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        # transient-local (default) also receives what was published just before this reader
+        # matched; it needs transient-local publishers, as the lc_predictor nodes' outputs are.
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=durability)
         store = typestore()
         for topic, msgtype in topics:
             cls = message_class(msgtype)
@@ -91,6 +95,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--topics', nargs='*', default=list(DEFAULT_TOPICS),
                         help='topic:package/msg/Type items (default: predictions and '
                              'characteristics)')
+    parser.add_argument('--durability', choices=('transient_local', 'volatile'),
+                        default='transient_local',
+                        help='subscription durability: transient_local (default, for the '
+                             'lc_predictor outputs) or volatile (any publisher)')
     parser.add_argument('--duration', type=float, default=0.0, help='stop after seconds')
     parser.add_argument('--idle', type=float, default=0.0,
                         help='stop after this many seconds without a message (after the first)')
@@ -107,7 +115,9 @@ def main(argv: list[str] | None = None) -> int:
     node = None
     try:
         with Writer(output, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-            node = Recorder(writer, topics)
+            durability = (DurabilityPolicy.TRANSIENT_LOCAL if args.durability == 'transient_local'
+                          else DurabilityPolicy.VOLATILE)
+            node = Recorder(writer, topics, durability)
             # Ctrl-C must end the loop inside the with block: rosbags aborts a bag (no
             # metadata.yaml) when the block is left by an exception.
             try:
