@@ -18,6 +18,7 @@ estimator:
     politeness: 0.35              # MOBIL p
     b_safe_mps2: 4.0              # MOBIL safety: new follower's deceleration limit
     forget_after_s: 1.0           # drop a vehicle unseen for this long
+    reset_after_gap_s: 10.0       # restart all state after a jump forward in time
 
 predictor:
   ros__parameters:

@@ -1,0 +1,77 @@
+"""
+The launch file and the params YAML agree with what the nodes declare.
+
+``launch`` has no wheel here, so the launch file cannot run; this checks what can go wrong
+without it: every executable it starts is registered in setup.py, every YAML key is a parameter
+the node declares, with the same default, and the YAML values start the nodes.
+"""
+
+import ast
+from pathlib import Path
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.parameter import Parameter
+import yaml
+
+from lc_predictor.nodes.estimator import Estimator
+from lc_predictor.nodes.predictor import LaneChangePredictorNode
+from lc_predictor.nodes.tracker_adapter import TrackerAdapter
+from ros_helpers import BASE_DOMAIN
+
+ROOT = Path(__file__).resolve().parents[1]
+PARAMS = yaml.safe_load((ROOT / 'config' / 'lc_predictor.yaml').read_text())
+NODES = {'tracker_adapter': TrackerAdapter, 'estimator': Estimator,
+         'predictor': LaneChangePredictorNode}
+
+pytestmark = pytest.mark.ros
+
+
+def _console_scripts() -> set[str]:
+    tree = ast.parse((ROOT / 'setup.py').read_text())
+    scripts = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) and ' = ' in node.value:
+            scripts.add(node.value.split(' = ')[0])
+    return scripts
+
+
+def test_launch_file_starts_registered_executables_with_the_params_file():
+    text = (ROOT / 'launch' / 'lc_predictor.launch.py').read_text()
+    tree = ast.parse(text)
+    executables = {kw.value.value for node in ast.walk(tree) if isinstance(node, ast.Call)
+                   for kw in node.keywords if kw.arg == 'executable'}
+    assert executables == set(NODES)
+    assert executables <= _console_scripts()
+    assert "'lc_predictor.yaml'" in text and 'params_file' in text
+
+
+@pytest.fixture
+def context():
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=BASE_DOMAIN + 21)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+@pytest.mark.parametrize('name', sorted(NODES))
+def test_yaml_keys_are_declared_with_the_same_defaults(name, context):
+    node = NODES[name](context=context)
+    try:
+        builtin = ('use_sim_time', 'start_type_description_service')  # declared by rclpy
+        declared = {p: node.get_parameter(p).value for p in node._parameters
+                    if p not in builtin and not p.startswith('qos_overrides.')}
+        yaml_params = PARAMS[name]['ros__parameters']
+        assert set(yaml_params) == set(declared), name
+        for key, value in yaml_params.items():
+            assert declared[key] == value, f'{name}.{key}: code {declared[key]!r}, yaml {value!r}'
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize('name', sorted(NODES))
+def test_yaml_values_start_the_nodes(name, context):
+    overrides = [Parameter(k, value=v) for k, v in PARAMS[name]['ros__parameters'].items()]
+    node = NODES[name](context=context, parameter_overrides=overrides)
+    node.destroy_node()
