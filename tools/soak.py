@@ -45,7 +45,7 @@ def rss_mb(pid: int) -> float:
 def make_bag(minutes: float, seed: int) -> tuple[Path, dict[str, int]]:
     """Simulate and write the bag once per (minutes, seed); return it and its size."""
     from lc_predictor.bag.convert import write_traffic_bag
-    from lc_predictor.traffic.sumo_bag import simulated_traffic
+    from lc_predictor.traffic.traffic_bag import simulated_traffic
     folder = ROOT / '.cache' / 'soak'
     folder.mkdir(parents=True, exist_ok=True)
     bag = folder / f'sumo_{minutes:g}min_seed{seed}'

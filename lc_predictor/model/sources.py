@@ -137,7 +137,7 @@ def dataset_from_sumo(minutes: float, seed: int, layout: str, *, horizon_s: floa
     Simulate one seeded SUMO run and build (or load from the cache) its dataset.
 
     The run goes SUMO -> NGSIM export -> :func:`lc_predictor.traffic.ngsim.read_txt`
-    (:func:`lc_predictor.traffic.sumo_bag.simulated_traffic`), so it is read like real NGSIM
+    (:func:`lc_predictor.traffic.traffic_bag.simulated_traffic`), so it is read like real NGSIM
     data. Vehicle ids are offset by ``seed * SUMO_VEHICLE_ID_STRIDE`` so that runs of several
     seeds can be concatenated without two vehicles sharing an id. The cache key is the run
     (minutes, seed) and every build setting; a hit skips the simulation.
@@ -152,7 +152,7 @@ def dataset_from_sumo(minutes: float, seed: int, layout: str, *, horizon_s: floa
     :return: the dataset.
     """
     from lc_predictor.traffic.ngsim import I80_LANE_COUNT
-    from lc_predictor.traffic.sumo_bag import simulated_traffic
+    from lc_predictor.traffic.traffic_bag import simulated_traffic
     config = asdict(estimator_config) if estimator_config is not None else 'default'
     settings = {'kind': 'sumo', 'minutes': float(minutes), 'seed': int(seed),
                 'lane_count': I80_LANE_COUNT, 'layout': layout, 'horizon_s': horizon_s,
