@@ -9,16 +9,15 @@ the node declares, with the same default, and the YAML values start the nodes.
 import ast
 from pathlib import Path
 
+from lc_predictor.nodes.estimator import Estimator
+from lc_predictor.nodes.predictor import LaneChangePredictorNode
+from lc_predictor.nodes.tracker_adapter import TrackerAdapter
 import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.parameter import Parameter
-import yaml
-
-from lc_predictor.nodes.estimator import Estimator
-from lc_predictor.nodes.predictor import LaneChangePredictorNode
-from lc_predictor.nodes.tracker_adapter import TrackerAdapter
 from ros_helpers import BASE_DOMAIN
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = yaml.safe_load((ROOT / 'config' / 'lc_predictor.yaml').read_text())

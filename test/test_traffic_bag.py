@@ -1,12 +1,11 @@
 """traffic_bag CLI: NGSIM .txt and sequential recordings to a labelled bag; clear errors."""
 
-import numpy as np
-
 from lc_predictor.bag.convert import read_traffic_bag
 from lc_predictor.maneuvers import LANE_CHANGE_LEFT
 from lc_predictor.traffic import ngsim
 from lc_predictor.traffic.traffic_bag import main, one_after_another
 from lc_predictor.traffic.trajectories import Trajectories
+import numpy as np
 
 
 def _lane_changer(vid: int, frames: int = 80) -> Trajectories:
