@@ -160,3 +160,12 @@ def test_export_is_reproducible_and_seed_dependent(tmp_path):
     assert len(first) == 18
     # Local_Y in feet: within the 500 m observed area
     assert all(0.0 <= float(line.split()[5]) <= 500.0 / 0.3048 + 1e-3 for line in lines[:500])
+
+
+def test_lane_drop_bottleneck_makes_stop_and_go_traffic():
+    from dataclasses import replace
+
+    free = simulate(replace(ScenarioConfig(), minutes=4.0, seed=2))
+    jam = simulate(replace(ScenarioConfig(), minutes=4.0, seed=2, exit_lanes=4))
+    assert np.mean(free.trajectories.v < 10.0) < 0.1
+    assert np.mean(jam.trajectories.v < 10.0) > 0.3

@@ -58,6 +58,11 @@ class ScenarioConfig:
     ramp_m: float = 250.0
     speed_limit_mps: float = 45.0  # above every v0, so that v0 alone sets the desired speed
     exit_speed_mps: float = 45.0  # speed limit of the exit stretch; lower it for a bottleneck
+    # lanes of the exit stretch; fewer than n_lanes = a lane-drop bottleneck. Measured, 10 min,
+    # seed 1: 6 lanes mean speed 23.9 m/s, 2 % of rows below 10 m/s; 4 lanes 11.0 m/s, 56 %
+    # (stop-and-go backs up through the observed area), but the forced merges make left changes
+    # 11 times as frequent as right ones (I-80: 2.95).
+    exit_lanes: int = 6
     # demand per mainline lane, veh/h, raised cosine from high (t = 0) to low (t = period / 2)
     lane_flow_high_vph: float = 1700.0
     lane_flow_low_vph: float = 700.0
@@ -194,7 +199,7 @@ def _write_plain_network(config: ScenarioConfig, folder: Path) -> tuple[Path, Pa
     edges = folder / 'highway.edg.xml'
     spec = [('warmup', 'n0', 'n1', n), ('observed_up', 'n1', 'n2', n),
             ('merge', 'n2', 'n3', n + 1), ('observed_down', 'n3', 'n4', n),
-            ('exit', 'n4', 'n5', n)]
+            ('exit', 'n4', 'n5', min(config.exit_lanes, n))]
     lines = ['<edges>']
     for name, a, b, lanes in spec:
         speed = config.exit_speed_mps if name == 'exit' else v

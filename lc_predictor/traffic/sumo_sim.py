@@ -223,11 +223,14 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--minutes', type=float, default=10.0, help='demand duration')
     parser.add_argument('--seed', type=int, default=1)
+    parser.add_argument('--exit-lanes', type=int, default=6,
+                        help='lanes after the observed area; 4 = a lane-drop bottleneck with '
+                             'stop-and-go traffic (default 6: free flow to near capacity)')
     parser.add_argument('--out', type=Path, required=True, help='output folder')
     parser.add_argument('--work-dir', type=Path, default=None,
                         help='keep the generated SUMO files here (default: a temp folder)')
     args = parser.parse_args(argv)
-    config = ScenarioConfig(minutes=args.minutes, seed=args.seed)
+    config = ScenarioConfig(minutes=args.minutes, seed=args.seed, exit_lanes=args.exit_lanes)
 
     def report(now: float, count: int) -> None:
         print(f'  simulated {now / 60.0:5.1f} min, {count} vehicles in the network', flush=True)
