@@ -149,6 +149,25 @@ class WindowDataset:
         return WindowDataset(**merged)
 
 
+def _consecutive_runs(vehicle_id: np.ndarray, frame: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Sort rows by (vehicle, frame) and count each row's run of consecutive frames.
+
+    :return: the sorting order and, per sorted row, how many consecutive frames of its vehicle
+        end there (1 at the start of a track or after a gap).
+    """
+    vehicle_id = np.asarray(vehicle_id, dtype=np.int64)
+    frame = np.asarray(frame, dtype=np.int64)
+    order = np.lexsort((frame, vehicle_id))
+    v, f = vehicle_id[order], frame[order]
+    step_ok = np.zeros(len(order), dtype=bool)
+    step_ok[1:] = (v[1:] == v[:-1]) & (f[1:] == f[:-1] + 1)
+    breaks = np.flatnonzero(~step_ok)
+    run_start = np.repeat(breaks, np.diff(np.append(breaks, len(order))))
+    return order, np.arange(len(order)) - run_start + 1
+
+
 def contiguous_windows(vehicle_id: np.ndarray, frame: np.ndarray,
                        steps: int = WINDOW_STEPS) -> np.ndarray:
     """
@@ -159,16 +178,7 @@ def contiguous_windows(vehicle_id: np.ndarray, frame: np.ndarray,
     :param steps: window length.
     :return: int64 array (N, steps), oldest row first, windows ordered by (vehicle, end frame).
     """
-    vehicle_id = np.asarray(vehicle_id, dtype=np.int64)
-    frame = np.asarray(frame, dtype=np.int64)
-    order = np.lexsort((frame, vehicle_id))
-    v, f = vehicle_id[order], frame[order]
-    # run_start[i]: length of the run of consecutive frames of one vehicle ending at sorted row i
-    step_ok = np.zeros(len(order), dtype=bool)
-    step_ok[1:] = (v[1:] == v[:-1]) & (f[1:] == f[:-1] + 1)
-    breaks = np.flatnonzero(~step_ok)
-    run_start = np.repeat(breaks, np.diff(np.append(breaks, len(order))))
-    run_length = np.arange(len(order)) - run_start + 1
+    order, run_length = _consecutive_runs(vehicle_id, frame)
     ends = np.flatnonzero(run_length >= steps)
     if ends.size == 0:
         return np.zeros((0, steps), dtype=np.int64)
@@ -188,15 +198,7 @@ def padded_windows(vehicle_id: np.ndarray, frame: np.ndarray, steps: int = WINDO
         its first row; and the history length (N,) (at most ``steps``). Windows are ordered by
         (vehicle, end frame).
     """
-    vehicle_id = np.asarray(vehicle_id, dtype=np.int64)
-    frame = np.asarray(frame, dtype=np.int64)
-    order = np.lexsort((frame, vehicle_id))
-    v, f = vehicle_id[order], frame[order]
-    step_ok = np.zeros(len(order), dtype=bool)
-    step_ok[1:] = (v[1:] == v[:-1]) & (f[1:] == f[:-1] + 1)
-    breaks = np.flatnonzero(~step_ok)
-    run_start = np.repeat(breaks, np.diff(np.append(breaks, len(order))))
-    run_length = np.arange(len(order)) - run_start + 1
+    order, run_length = _consecutive_runs(vehicle_id, frame)
     ends = np.flatnonzero(run_length >= max(int(min_steps), 1))
     if ends.size == 0:
         return np.zeros((0, steps), dtype=np.int64), np.zeros(0, dtype=np.int64)
