@@ -104,6 +104,7 @@ class NodeProcess:
 PREDICTIONS = ('/lane_change_predictions', 'lc_predictor_msgs/msg/LaneChangePredictionArray')
 CHARACTERISTICS = ('/driving_characteristics',
                    'lc_predictor_msgs/msg/DrivingCharacteristicsArray')
+MARKERS = ('/lane_change_markers', 'visualization_msgs/msg/MarkerArray')
 
 
 def replay_through_nodes(bag: Path, record_to: Path, *, domain_id: int,
@@ -130,7 +131,7 @@ def replay_through_nodes(bag: Path, record_to: Path, *, domain_id: int,
                  NodeProcess('estimator', domain_id=domain_id)]
         if with_predictor:
             nodes.append(NodeProcess('predictor', domain_id=domain_id, ros_args=model))
-    recorded = [PREDICTIONS, CHARACTERISTICS] if with_predictor else [CHARACTERISTICS]
+    recorded = [PREDICTIONS, CHARACTERISTICS, MARKERS] if with_predictor else [CHARACTERISTICS]
     answer = recorded[0]
     # subscribers before playing: the next stage(s), the recorder and the replay itself
     require = (['/neighbourhoods:2', '/driving_characteristics:2', '/lane_change_predictions:2']

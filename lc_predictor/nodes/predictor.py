@@ -99,7 +99,7 @@ class LaneChangePredictorNode(Node):
         self._publisher = self.create_publisher(LaneChangePredictionArray,
                                                 'lane_change_predictions', RELIABLE_QOS,
                                                 qos_overriding_options=overrides)
-        self._markers = self.create_publisher(MarkerArray, 'lane_change_markers', 10)
+        self._markers = self.create_publisher(MarkerArray, 'lane_change_markers', RELIABLE_QOS)
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(NeighbourhoodArray, 'neighbourhoods',
                                  self.neighbourhoods_callback, RELIABLE_QOS,
