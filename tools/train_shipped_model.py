@@ -41,11 +41,11 @@ from typing import Sequence
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the source tree, not install/
 
 from lc_predictor.maneuvers import CLASS_NAMES, LANE_KEEP, NUM_CLASSES  # noqa: E402
-from lc_predictor.model import metrics  # noqa: E402
 from lc_predictor.model.checkpoint import load_checkpoint, LoadedModel  # noqa: E402
 from lc_predictor.model.checkpoint import save_checkpoint  # noqa: E402
 from lc_predictor.model.dataset import split_vehicles, WindowDataset  # noqa: E402
-from lc_predictor.model.evaluate import baseline_prediction, predict_dataset  # noqa: E402
+from lc_predictor.model.evaluate import baseline_prediction, plot_roc_reliability  # noqa: E402
+from lc_predictor.model.evaluate import predict_dataset  # noqa: E402
 from lc_predictor.model.evaluate import score  # noqa: E402
 from lc_predictor.model.features import layout_features  # noqa: E402
 from lc_predictor.model.inference import Predictor  # noqa: E402
@@ -164,34 +164,6 @@ def detail_lines(name: str, s: dict) -> list[str]:
     lines += ['', f'False alarms: {fa["alarms"]} onsets in {fa["lk_hours"]:.2f} vehicle-hours '
               f'of lane keeping.', '']
     return lines
-
-
-def plot_roc_reliability(path: Path, title: str, p: np.ndarray, data: WindowDataset,
-                         extra: dict[str, np.ndarray] | None = None) -> None:
-    """Write ROC curves and the reliability of P(change) (optionally of other models)."""
-    import matplotlib
-    matplotlib.use('Agg')
-    from matplotlib import pyplot as plt
-    fig, (ax_roc, ax_rel) = plt.subplots(1, 2, figsize=(8, 3.6))
-    for c in range(NUM_CLASSES):
-        positive = data.label == c
-        if positive.any() and not positive.all():
-            fpr, tpr, _ = metrics.roc_curve(p[:, c], positive)
-            ax_roc.plot(fpr, tpr, label=f'{CLASS_NAMES[c]} AUC {metrics.auc(fpr, tpr):.3f}')
-    ax_roc.plot([0, 1], [0, 1], 'k:', lw=0.8)
-    ax_roc.set(xlabel='false-positive rate', ylabel='true-positive rate', title=f'ROC {title}')
-    ax_roc.legend(loc='lower right', fontsize=8)
-    ax_rel.plot([0, 1], [0, 1], 'k:', lw=0.8)
-    for label, probs in {title: p, **(extra or {})}.items():
-        rel = metrics.reliability(1.0 - probs[:, LANE_KEEP], data.label != LANE_KEEP)
-        ax_rel.plot(rel['mean_predicted'], rel['observed'], 'o-', ms=3,
-                    label=f'{label} ECE {rel["ece"]:.3f}')
-    ax_rel.set(xlabel='predicted P(lane change)', ylabel='observed frequency',
-               title='reliability', xlim=(0, 1), ylim=(0, 1))
-    ax_rel.legend(loc='upper left', fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=72)
-    plt.close(fig)
 
 
 def plot_ttlc(path: Path, results: dict, baseline: dict | None) -> None:

@@ -116,30 +116,37 @@ def baseline_prediction(data: WindowDataset) -> tuple[np.ndarray, np.ndarray]:
         data.row_left_lane_exists[rows[:, -1]], data.row_right_lane_exists[rows[:, -1]])
 
 
-def _plots(out_dir: Path, name: str, probabilities: np.ndarray, data: WindowDataset) -> None:
-    """Write the ROC and reliability plots of one predictor."""
+def plot_roc_reliability(path: Path, title: str, p: np.ndarray, data: WindowDataset,
+                         extra: dict[str, np.ndarray] | None = None) -> None:
+    """Write ROC curves and the reliability of P(change) (optionally of other models)."""
     import matplotlib
     matplotlib.use('Agg')
     from matplotlib import pyplot as plt
-    fig, (ax_roc, ax_rel) = plt.subplots(1, 2, figsize=(10, 4.5))
+    fig, (ax_roc, ax_rel) = plt.subplots(1, 2, figsize=(8, 3.6))
     for c in range(NUM_CLASSES):
         positive = data.label == c
         if positive.any() and not positive.all():
-            fpr, tpr, _ = metrics.roc_curve(probabilities[:, c], positive)
-            ax_roc.plot(fpr, tpr, label=f'{CLASS_NAMES[c]} (AUC {metrics.auc(fpr, tpr):.3f})')
+            fpr, tpr, _ = metrics.roc_curve(p[:, c], positive)
+            ax_roc.plot(fpr, tpr, label=f'{CLASS_NAMES[c]} AUC {metrics.auc(fpr, tpr):.3f}')
     ax_roc.plot([0, 1], [0, 1], 'k:', lw=0.8)
-    ax_roc.set(xlabel='false-positive rate', ylabel='true-positive rate', title=f'ROC {name}')
-    ax_roc.legend(loc='lower right')
-    rel = metrics.reliability(1.0 - probabilities[:, LANE_KEEP], data.label != LANE_KEEP)
-    mean_p = np.array(rel['mean_predicted'], dtype=float)
-    observed = np.array(rel['observed'], dtype=float)
+    ax_roc.set(xlabel='false-positive rate', ylabel='true-positive rate', title=f'ROC {title}')
+    ax_roc.legend(loc='lower right', fontsize=8)
     ax_rel.plot([0, 1], [0, 1], 'k:', lw=0.8)
-    ax_rel.plot(mean_p, observed, 'o-')
+    for label, probs in {title: p, **(extra or {})}.items():
+        rel = metrics.reliability(1.0 - probs[:, LANE_KEEP], data.label != LANE_KEEP)
+        ax_rel.plot(rel['mean_predicted'], rel['observed'], 'o-', ms=3,
+                    label=f'{label} ECE {rel["ece"]:.3f}')
     ax_rel.set(xlabel='predicted P(lane change)', ylabel='observed frequency',
-               title=f'reliability {name} (ECE {rel["ece"]:.3f})', xlim=(0, 1), ylim=(0, 1))
+               title='reliability', xlim=(0, 1), ylim=(0, 1))
+    ax_rel.legend(loc='upper left', fontsize=8)
     fig.tight_layout()
-    fig.savefig(out_dir / f'{name}.png', dpi=100)
+    fig.savefig(path, dpi=72)
     plt.close(fig)
+
+
+def _plots(out_dir: Path, name: str, probabilities: np.ndarray, data: WindowDataset) -> None:
+    """Write the ROC and reliability plots of one predictor to ``out_dir/name.png``."""
+    plot_roc_reliability(out_dir / f'{name}.png', name, probabilities, data)
 
 
 def _fmt(x: float) -> str:
