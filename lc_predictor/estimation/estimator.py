@@ -87,13 +87,14 @@ class EstimatorConfig:
     """
 
     window_steps: int = 30
-    population: int = 24
-    generations: int = 6
-    elite: int = 2
-    tournament_size: int = 2
-    crossover_alpha: float = 0.3
-    mutation_rate: float = 0.2
-    mutation_scale: float = 0.1
+    # the GA's settings, flat so that nodes and tools set them by name; defaults from GaSettings
+    population: int = GaSettings.population
+    generations: int = GaSettings.generations
+    elite: int = GaSettings.elite
+    tournament_size: int = GaSettings.tournament_size
+    crossover_alpha: float = GaSettings.crossover_alpha
+    mutation_rate: float = GaSettings.mutation_rate
+    mutation_scale: float = GaSettings.mutation_scale
     seed_fraction: float = 0.25
     seed: int = 0
     use_clustering: bool = True
