@@ -137,6 +137,25 @@ def characteristics_from_msg(msg: DrivingCharacteristicsArray
                  CHARACTERISTIC_FIELDS}
 
 
+def align_characteristics(target_ids: np.ndarray, char_ids: np.ndarray,
+                          values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Return characteristic arrays aligned with target_ids; targets without one are invalid."""
+    position = {int(v): i for i, v in enumerate(char_ids.tolist())}
+    index = np.array([position.get(int(v), -1) for v in target_ids], dtype=np.int64)
+    found = index >= 0
+    out = {}
+    for name, column in values.items():
+        column = np.asarray(column)
+        picked = column[np.where(found, index, 0)] if column.size else \
+            np.zeros(len(target_ids), dtype=column.dtype)
+        out[name] = np.where(found, picked, False if column.dtype == bool else 0)
+    # an empty message gives float64 columns: cast, so that an empty frame does not raise
+    out['idm_valid'] = np.asarray(out.get('idm_valid', np.zeros(len(target_ids), bool)),
+                                  dtype=bool) & found
+    out['found'] = found
+    return out
+
+
 def predictions_to_msg(vehicle_ids: Sequence[int], probabilities: np.ndarray,
                        history_length: np.ndarray, characteristics_valid: np.ndarray,
                        header: Header) -> LaneChangePredictionArray:

@@ -24,8 +24,9 @@ from lc_predictor.model.inference import Predictor
 from lc_predictor.model.online import FeatureHistory
 from lc_predictor.nodes.common import (cycle_diagnostics, float_param, int_param, RELIABLE_QOS,
                                        run_node, stamp_to_ns)
-from lc_predictor.nodes.conversions import (characteristics_from_msg, frame_index,
-                                            neighbourhoods_from_msg, predictions_to_msg)
+from lc_predictor.nodes.conversions import (align_characteristics, characteristics_from_msg,
+                                            frame_index, neighbourhoods_from_msg,
+                                            predictions_to_msg)
 from lc_predictor_msgs.msg import (DrivingCharacteristicsArray, LaneChangePredictionArray,
                                    NeighbourhoodArray)
 import numpy as np
@@ -38,25 +39,6 @@ from visualization_msgs.msg import Marker, MarkerArray
 DEFAULT_MODEL = Path(__file__).resolve().parents[1] / 'models' / 'lane_change_lstm.pt'
 _LOOP_BACK_NS = 5_000_000_000  # a stamp this far behind the last frame means time restarted
 _COLOURS = ((0.1, 0.4, 1.0), (1.0, 0.2, 0.1), (0.2, 0.8, 0.2))  # LCL blue, LCR red, LK green
-
-
-def align_characteristics(target_ids: np.ndarray, char_ids: np.ndarray,
-                          values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """Return characteristic arrays aligned with target_ids; targets without one are invalid."""
-    position = {int(v): i for i, v in enumerate(char_ids.tolist())}
-    index = np.array([position.get(int(v), -1) for v in target_ids], dtype=np.int64)
-    found = index >= 0
-    out = {}
-    for name, column in values.items():
-        column = np.asarray(column)
-        picked = column[np.where(found, index, 0)] if column.size else \
-            np.zeros(len(target_ids), dtype=column.dtype)
-        out[name] = np.where(found, picked, False if column.dtype == bool else 0)
-    # an empty message gives float64 columns: cast, so that an empty frame does not raise
-    out['idm_valid'] = np.asarray(out.get('idm_valid', np.zeros(len(target_ids), bool)),
-                                  dtype=bool) & found
-    out['found'] = found
-    return out
 
 
 class LaneChangePredictorNode(Node):
