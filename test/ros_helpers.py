@@ -10,8 +10,9 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-# Each test module that starts nodes uses its own ROS domain so tests never see each other.
-BASE_DOMAIN = 40 + (os.getpid() % 50)
+# Each test module that starts nodes uses its own ROS domain so tests never see each other;
+# LC_TEST_DOMAIN_BASE pins the base, so that test runs started side by side stay apart too.
+BASE_DOMAIN = int(os.environ.get('LC_TEST_DOMAIN_BASE', 40 + (os.getpid() % 50)))
 
 
 class RosGraph:
