@@ -1,4 +1,6 @@
-"""Tests of the numpy metrics against hand-computed values."""
+"""Tests of the metrics (scikit-learn wrappers and our own) against hand-computed values."""
+
+import warnings
 
 from lc_predictor.model.metrics import auc, bootstrap_interval, brier_score
 from lc_predictor.model.metrics import classification_scores, confusion_matrix
@@ -32,7 +34,13 @@ def test_roc_and_auc_hand_computed():
     # ties count one half: P(pos > neg) with one tie out of four pairs
     assert roc_auc(np.array([0.5, 0.5, 0.9, 0.1]), np.array([1, 0, 1, 0])) == pytest.approx(
         (1 + 1 + 1 + 0.5) / 4)
-    assert np.isnan(roc_auc(np.array([0.1, 0.2]), np.array([1, 1])))
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        assert np.isnan(roc_auc(np.array([0.1, 0.2]), np.array([1, 1])))
+    # every distinct score is a point, collinear ones included (the plots and AUC bins use them)
+    fpr, tpr, _ = roc_curve(np.array([0.9, 0.8, 0.7, 0.1]), np.array([1, 1, 1, 0]))
+    np.testing.assert_allclose(tpr, [0, 1 / 3, 2 / 3, 1, 1])
+    np.testing.assert_allclose(fpr, [0, 0, 0, 0, 1])
 
 
 def test_auc_equals_mann_whitney_on_random_scores():
@@ -54,6 +62,22 @@ def test_brier_and_reliability_hand_computed():
     assert r['ece'] == pytest.approx((0.05 + 0.85 + 2 * 0.065) / 4)
 
 
+def test_absent_class_keeps_its_row_and_bins_are_right_closed():
+    # class 1 is never true: its confusion row is zeros, the Brier score still has 3 columns
+    cm = confusion_matrix(np.array([0, 2]), np.array([0, 2]))
+    np.testing.assert_array_equal(cm, [[1, 0, 0], [0, 0, 0], [0, 0, 1]])
+    p = np.array([[0.2, 0.8, 0.0], [0.0, 0.0, 1.0]])
+    assert brier_score(p, np.array([0, 2])) == pytest.approx((0.64 + 0.64 + 0) / 2)
+    # 0 and 0.1 fall into the first bin (0, 0.1], 0.1000001 into the second, 1 into the last
+    r = reliability(np.array([0.0, 0.1, 0.1000001, 1.0]), np.array([0, 1, 0, 1]), bins=10)
+    assert r['count'] == [2, 1, 0, 0, 0, 0, 0, 0, 0, 1]
+    assert r['observed'][0] == 0.5 and r['mean_predicted'][0] == pytest.approx(0.05)
+    empty = reliability(np.array([]), np.array([], dtype=bool))
+    assert empty['count'] == [0] * 10 and empty['ece'] == 0.0
+    fpr, tpr, _ = roc_curve(np.array([0.1, 0.2]), np.array([1, 1]))
+    assert np.isnan(fpr).all() and tpr[-1] == 1.0
+
+
 def test_bootstrap_interval_by_cluster():
     value = np.array([1.0, 1.0, 3.0, 3.0])
     cluster = np.array([7, 7, 8, 8])
@@ -73,6 +97,16 @@ def test_false_alarm_rate_counts_onsets():
     assert out['alarms'] == 2
     assert out['lk_hours'] == pytest.approx(6 * 1.0 / 3600)
     assert out['per_hour'] == pytest.approx(2 / (6 / 3600))
+
+
+def test_false_alarm_episode_ends_at_a_new_vehicle_or_a_gap():
+    # vehicle 1 ends in an alarm and vehicle 2 starts with one: two onsets; vehicle 2's alarms at
+    # 0 and 50 are more than one stride apart: a third onset
+    vehicle = np.array([1, 1, 2, 2])
+    frame = np.array([0, 10, 0, 50])
+    out = false_alarm_rate(vehicle, frame, np.full(4, 2), np.array([2, 0, 1, 1]),
+                           stride_frames=10, frame_period_s=0.1)
+    assert out['alarms'] == 3
 
 
 def test_recall_by_time_to_lane_change_bins():

@@ -1,23 +1,28 @@
 """
-Classification metrics of lane-change predictions, in numpy (sklearn is not installed).
+Classification metrics of lane-change predictions: scikit-learn plus what it lacks.
 
-Per class c (one-vs-rest): precision = TP / (TP + FP), recall = TP / (TP + FN),
-F1 = 2 P R / (P + R) (0 when undefined); macro-F1 is their unweighted mean. ROC curves sweep a
-threshold over the class probability; AUC is the trapezoidal area under (FPR, TPR), which equals
-the Mann-Whitney probability that a random positive scores above a random negative (ties 1/2).
-The multi-class Brier score is mean_i sum_c (p_ic - [y_i = c])^2 (0 perfect, 2 worst).
-Confidence intervals are percentile intervals of a cluster bootstrap over vehicles (windows of
-one vehicle are strongly correlated, and lane-change events are few).
-The false-alarm rate counts alarm onsets (a window of true LK predicted LCL/LCR whose previous
-window of the same vehicle was not an alarm) per hour of lane keeping.
+Confusion matrix, precision / recall / F1 (0 when undefined), ROC curve and AUC, the Brier score
+and the calibration curve are scikit-learn's (:mod:`sklearn.metrics`,
+:func:`sklearn.calibration.calibration_curve`); these wrappers fix the class labels, so a class
+absent from a test set still gets its row, and return NaN instead of warning when a metric is
+undefined. The multi-class Brier score is mean_i sum_c (p_ic - [y_i = c])^2 (0 perfect, 2 worst).
+Written here because no library has them: the expected calibration error, percentile intervals of
+a cluster bootstrap over vehicles (windows of one vehicle are strongly correlated, and lane-change
+events are few), false alarms per vehicle-hour (alarm onsets: a window of true LK predicted
+LCL/LCR whose previous window of the same vehicle was not an alarm) and recall / AUC by time to
+the lane change.
 """
 
 from __future__ import annotations
 
 from typing import Callable
+import warnings
 
 from lc_predictor.maneuvers import LANE_KEEP, NUM_CLASSES
 import numpy as np
+from sklearn import metrics as skm
+from sklearn.calibration import calibration_curve
+from sklearn.exceptions import UndefinedMetricWarning
 
 SECONDS_PER_HOUR = 3600.0
 
@@ -25,15 +30,7 @@ SECONDS_PER_HOUR = 3600.0
 def confusion_matrix(y_true: np.ndarray, y_pred: np.ndarray,
                      n_classes: int = NUM_CLASSES) -> np.ndarray:
     """Return counts (n_classes, n_classes): row = true class, column = predicted class."""
-    y_true = np.asarray(y_true, dtype=np.int64)
-    y_pred = np.asarray(y_pred, dtype=np.int64)
-    return np.bincount(y_true * n_classes + y_pred,
-                       minlength=n_classes * n_classes).reshape(n_classes, n_classes)
-
-
-def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
-    num = np.asarray(num, dtype=np.float64)
-    return np.divide(num, den, out=np.zeros_like(num), where=np.asarray(den) > 0)
+    return skm.confusion_matrix(y_true, y_pred, labels=np.arange(n_classes))
 
 
 def classification_scores(y_true: np.ndarray, y_pred: np.ndarray,
@@ -44,19 +41,19 @@ def classification_scores(y_true: np.ndarray, y_pred: np.ndarray,
     :param y_true: (N,) true classes.
     :param y_pred: (N,) predicted classes.
     :param n_classes: number of classes.
-    :return: a JSON-ready dict of floats and lists.
+    :return: a JSON-ready dict of floats and lists; scores of a class that is neither true nor
+        predicted are 0, and macro-F1 averages over all ``n_classes``.
     """
+    labels = np.arange(n_classes)
+    precision, recall, f1, support = skm.precision_recall_fscore_support(
+        y_true, y_pred, labels=labels, zero_division=0.0)
     cm = confusion_matrix(y_true, y_pred, n_classes)
-    tp = np.diag(cm).astype(np.float64)
-    precision = _ratio(tp, cm.sum(axis=0))
-    recall = _ratio(tp, cm.sum(axis=1))
-    f1 = _ratio(2 * precision * recall, precision + recall)
     return {
-        'accuracy': float(tp.sum() / max(cm.sum(), 1)),
+        'accuracy': float(np.trace(cm) / max(cm.sum(), 1)),
         'precision': precision.tolist(),
         'recall': recall.tolist(),
         'f1': f1.tolist(),
-        'support': cm.sum(axis=1).tolist(),
+        'support': support.tolist(),
         'macro_f1': float(f1.mean()),
         'confusion': cm.tolist(),
     }
@@ -68,39 +65,32 @@ def roc_curve(score: np.ndarray, positive: np.ndarray
     Return the ROC curve (fpr, tpr, thresholds) of scores against binary truth.
 
     Thresholds are the distinct scores in decreasing order after a leading +inf; point k
-    classifies ``score >= thresholds[k]`` as positive.
+    classifies ``score >= thresholds[k]`` as positive. A rate whose side is empty is NaN.
     """
-    score = np.asarray(score, dtype=np.float64)
-    positive = np.asarray(positive, dtype=bool)
-    order = np.argsort(-score, kind='stable')
-    s, pos = score[order], positive[order]
-    last_of_value = np.flatnonzero(np.append(np.diff(s) != 0, True))
-    tps = np.concatenate([[0], np.cumsum(pos)[last_of_value]])
-    fps = np.concatenate([[0], np.cumsum(~pos)[last_of_value]])
-    n_pos, n_neg = pos.sum(), (~pos).sum()
-    tpr = tps / n_pos if n_pos else np.full(tps.shape, np.nan)
-    fpr = fps / n_neg if n_neg else np.full(fps.shape, np.nan)
-    return fpr, tpr, np.concatenate([[np.inf], s[last_of_value]])
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', UndefinedMetricWarning)
+        return skm.roc_curve(np.asarray(positive, dtype=bool), np.asarray(score, dtype=np.float64),
+                             drop_intermediate=False)
 
 
 def auc(fpr: np.ndarray, tpr: np.ndarray) -> float:
-    """Return the trapezoidal area under a curve given by increasing x = fpr."""
-    return float(np.trapezoid(tpr, fpr))
+    """Return the trapezoidal area under a curve given by monotonic x = fpr."""
+    return float(skm.auc(fpr, tpr))
 
 
 def roc_auc(score: np.ndarray, positive: np.ndarray) -> float:
-    """Return the ROC AUC (NaN when one side is empty)."""
+    """Return the ROC AUC, ties counting one half (NaN when one side is empty)."""
     positive = np.asarray(positive, dtype=bool)
     if positive.all() or not positive.any():
         return float('nan')
-    return auc(*roc_curve(score, positive)[:2])
+    return float(skm.roc_auc_score(positive, np.asarray(score, dtype=np.float64)))
 
 
 def brier_score(probabilities: np.ndarray, y_true: np.ndarray) -> float:
-    """Return the multi-class Brier score of (N, C) probabilities."""
+    """Return the multi-class Brier score of (N, C) probabilities (0 perfect, 2 worst)."""
     p = np.asarray(probabilities, dtype=np.float64)
-    onehot = np.eye(p.shape[1])[np.asarray(y_true, dtype=np.int64)]
-    return float(np.mean(np.sum((p - onehot) ** 2, axis=1)))
+    return float(skm.brier_score_loss(np.asarray(y_true, dtype=np.int64), p,
+                                      labels=np.arange(p.shape[1]), scale_by_half=False))
 
 
 def reliability(probability: np.ndarray, positive: np.ndarray,
@@ -108,24 +98,25 @@ def reliability(probability: np.ndarray, positive: np.ndarray,
     """
     Return the reliability diagram data of one class's probabilities.
 
-    :param probability: (N,) predicted probability of the class.
+    :param probability: (N,) predicted probability of the class, in [0, 1].
     :param positive: (N,) whether the class is true.
-    :param bins: equal-width probability bins on [0, 1].
+    :param bins: equal-width probability bins on [0, 1], each (low, high] except the first,
+        which also holds 0 (scikit-learn's binning).
     :return: per bin the mean predicted probability, the observed frequency (NaN when empty)
         and the count, plus the expected calibration error (count-weighted mean gap).
     """
     p = np.asarray(probability, dtype=np.float64)
-    y = np.asarray(positive, dtype=np.float64)
-    which = np.clip((p * bins).astype(np.int64), 0, bins - 1)
-    count = np.bincount(which, minlength=bins).astype(np.float64)
-    mean_p = _ratio(np.bincount(which, weights=p, minlength=bins), count)
-    observed = _ratio(np.bincount(which, weights=y, minlength=bins), count)
-    mean_p[count == 0] = np.nan
-    observed[count == 0] = np.nan
+    y = np.asarray(positive, dtype=bool)
+    which = np.searchsorted(np.linspace(0.0, 1.0, bins + 1)[1:-1], p)
+    count = np.bincount(which, minlength=bins)
     used = count > 0
+    mean_p = np.full(bins, np.nan)
+    observed = np.full(bins, np.nan)
+    if len(p):
+        observed[used], mean_p[used] = calibration_curve(y, p, n_bins=bins, strategy='uniform')
     ece = float(np.sum(count[used] * np.abs(mean_p[used] - observed[used])) / max(len(p), 1))
     return {'mean_predicted': mean_p.tolist(), 'observed': observed.tolist(),
-            'count': count.astype(int).tolist(), 'ece': ece}
+            'count': count.tolist(), 'ece': ece}
 
 
 def bootstrap_interval(metric: Callable[[np.ndarray], float], cluster: np.ndarray, *,
