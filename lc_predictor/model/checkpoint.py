@@ -6,6 +6,10 @@ the training split, the label horizon, the window length and, as JSON strings, t
 data description and the metrics; a ``.json`` file beside the checkpoint repeats everything but
 the tensors for people. Loading needs no training code state. A checkpoint whose layout is not
 the one the caller feeds is refused with :class:`ModelError`.
+
+Version 2 adds the optional time-to-lane-change head: ``ttlc_edges`` (bin edges, s) and its
+weights in the state dict. Version 1 checkpoints (no such head) still load, with
+``ttlc_edges = None``.
 """
 
 from __future__ import annotations
@@ -20,7 +24,8 @@ from lc_predictor.model.lstm import LaneChangeLSTM
 import torch
 
 FORMAT = 'lc_predictor.lane_change_lstm'
-VERSION = 1
+VERSION = 2
+READABLE_VERSIONS = (1, 2)
 
 
 class ModelError(Exception):
@@ -39,6 +44,7 @@ class LoadedModel:
     steps: int
     training: dict
     metrics: dict
+    ttlc_edges: tuple[float, ...] | None = None  # bin edges (s) of the TTLC head, if any
 
 
 def save_checkpoint(path: Path, loaded: LoadedModel) -> Path:
@@ -67,6 +73,11 @@ def save_checkpoint(path: Path, loaded: LoadedModel) -> Path:
         'training_json': json.dumps(loaded.training, sort_keys=True, default=str),
         'metrics_json': json.dumps(loaded.metrics, sort_keys=True, default=str),
     }
+    if loaded.ttlc_edges is not None:
+        if len(loaded.ttlc_edges) - 1 != loaded.model.ttlc_bins:
+            raise ModelError(f'{len(loaded.ttlc_edges)} TTLC edges for a head of '
+                             f'{loaded.model.ttlc_bins} bins')
+        payload['ttlc_edges'] = [float(e) for e in loaded.ttlc_edges]
     torch.save(payload, path)
     description = {k: v for k, v in payload.items()
                    if k not in ('state_dict', 'norm_mean', 'norm_std', 'training_json',
@@ -97,9 +108,9 @@ def load_checkpoint(path: Path,
                          f'checkpoint ({type(error).__name__}: {detail})') from error
     if not isinstance(payload, dict) or payload.get('format') != FORMAT:
         raise ModelError(f'{path} is not a {FORMAT} checkpoint')
-    if payload.get('version') != VERSION:
+    if payload.get('version') not in READABLE_VERSIONS:
         raise ModelError(f'{path} has checkpoint version {payload.get("version")}, '
-                         f'this code reads version {VERSION}')
+                         f'this code reads versions {READABLE_VERSIONS}')
     stored = tuple(payload['feature_names'])
     if feature_names is not None and tuple(feature_names) != stored:
         missing = [n for n in stored if n not in feature_names]
@@ -110,8 +121,14 @@ def load_checkpoint(path: Path,
             f'{", different order" if not missing and not extra else ""})')
     if list(payload['class_names']) != list(CLASS_NAMES):
         raise ModelError(f'{path} predicts classes {payload["class_names"]}, not {CLASS_NAMES}')
-    model = LaneChangeLSTM(payload['n_features'], payload['hidden_size'])
-    model.load_state_dict(payload['state_dict'])
+    edges = payload.get('ttlc_edges')
+    model = LaneChangeLSTM(payload['n_features'], payload['hidden_size'],
+                           ttlc_bins=len(edges) - 1 if edges else 0)
+    try:
+        model.load_state_dict(payload['state_dict'])
+    except RuntimeError as error:
+        detail = ' '.join(str(error).split())[:160]
+        raise ModelError(f'{path}: weights do not fit the stored model ({detail})') from error
     model.eval()
     return LoadedModel(
         model=model,
@@ -122,4 +139,5 @@ def load_checkpoint(path: Path,
         steps=int(payload['steps']),
         training=json.loads(payload['training_json']),
         metrics=json.loads(payload['metrics_json']),
+        ttlc_edges=tuple(float(e) for e in edges) if edges else None,
     )

@@ -103,6 +103,37 @@ class Predictor:
             logits = self.model(x, lengths)
         return torch.softmax(logits.double(), dim=1).numpy()
 
+    @property
+    def has_ttlc(self) -> bool:
+        """Return whether the model has a time-to-lane-change head."""
+        return self.loaded.ttlc_edges is not None
+
+    def predict_with_ttlc(self, windows: np.ndarray, history_length: np.ndarray | None = None
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """
+        Return :meth:`predict`'s probabilities and the expected time to lane change with spread.
+
+        :param windows: raw features (N, T, F), T <= steps, newest step last.
+        :param history_length: (N,) valid trailing steps per window; ``None`` means all T.
+        :return: probabilities (N, 3), expected time (N,) and its standard deviation (N,) in s
+            (the time if a change happens within the horizon, see :mod:`.ttlc`).
+        :raises ModelError: when the checkpoint has no time-to-lane-change head.
+        """
+        from lc_predictor.model.ttlc import expected_time
+        if not self.has_ttlc:
+            raise ModelError(f'model {self.loaded.layout} has no time-to-lane-change head')
+        p = self.predict(windows, history_length)  # validates the input
+        if len(p) == 0:
+            return p, np.zeros(0), np.zeros(0)
+        x = torch.from_numpy(self.loaded.normalisation.apply(np.asarray(windows, np.float32)))
+        lengths = None if history_length is None else torch.as_tensor(
+            np.asarray(history_length), dtype=torch.int64)
+        with torch.no_grad():
+            _, ttlc_logits = self.model.forward_heads(x, lengths)
+        bins = torch.softmax(ttlc_logits.double(), dim=1).numpy()
+        mean, spread = expected_time(bins, np.asarray(self.loaded.ttlc_edges))
+        return p, mean, spread
+
 
 class StreamingPredictor:
     """Per-vehicle LSTM state advanced by one step per cycle (see the module docstring)."""

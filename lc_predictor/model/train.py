@@ -19,6 +19,14 @@ constant offset bias ~ N(0, ``lateral_bias_m``), a sinusoidal wobble of amplitud
 U(0, ``lateral_wobble_m``) and period U(4, 12) s with its consistent lateral speed, plus white
 lateral-speed noise ~ N(0, ``lateral_speed_noise_mps``).
 
+Time to lane change (``ttlc_weight > 0``, the default): a second head over 0.5 s bins of the
+time to the crossing (:mod:`lc_predictor.model.ttlc`) is trained jointly; its cross-entropy,
+over the windows of a batch that have a true change only, is added to the class loss with weight
+``ttlc_weight`` (and to the validation loss that early stopping watches).
+
+Fine-tuning (``initial``): training starts from the weights of a loaded model and keeps its
+normalisation, e.g. a model pre-trained on simulation tuned on real recordings.
+
 Class balance: ``class_weighting='none'`` (default) trains on the windows as sampled (LK
 subsampled with the dataset's stride, every lane-change window kept), so the probabilities are
 calibrated for windows sampled that way; ``'inverse'`` weighs the loss by inverse class
@@ -50,6 +58,7 @@ from lc_predictor.model.dataset import WindowDataset
 from lc_predictor.model.features import layout_features, LAYOUTS, Normalisation
 from lc_predictor.model.lstm import HIDDEN_SIZE, LaneChangeLSTM, set_deterministic
 from lc_predictor.model.synthetic import synthetic_scene
+from lc_predictor.model.ttlc import bin_edges, bin_targets, TTLC_BIN_S
 from lc_predictor.shared_data import PROJECT_ROOT
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
 import numpy as np
@@ -83,6 +92,8 @@ class TrainConfig:
     lateral_wobble_m: float = 0.3
     lateral_speed_noise_mps: float = 0.1
     threads: int = 1
+    ttlc_weight: float = 0.5  # 0: no time-to-lane-change head
+    ttlc_bin_s: float = TTLC_BIN_S
 
 
 def lateral_noise(rng: np.random.Generator, n: int, steps: int,
@@ -117,14 +128,29 @@ def _perturb(x: torch.Tensor, noise: np.ndarray | None, columns: list[int],
     return x
 
 
+def _ttlc_loss(ttlc_logits: torch.Tensor | None, target: torch.Tensor,
+               reduction: str = 'mean') -> torch.Tensor:
+    """Return the cross-entropy of the TTLC bins over the windows with a target (>= 0)."""
+    valid = target >= 0
+    if ttlc_logits is None or not bool(valid.any()):
+        return torch.zeros(())
+    return nn.functional.cross_entropy(ttlc_logits[valid], target[valid], reduction=reduction)
+
+
 def _loss(model: LaneChangeLSTM, rows: torch.Tensor, windows: torch.Tensor,
           labels: torch.Tensor, lengths: torch.Tensor, weights: torch.Tensor,
           noise: np.ndarray | None = None, columns: list[int] | None = None,
-          std: np.ndarray | None = None) -> float:
-    """Return the (class-weighted) mean cross-entropy over a set of windows, no gradients."""
+          std: np.ndarray | None = None, ttlc_target: torch.Tensor | None = None,
+          ttlc_weight: float = 0.0) -> float:
+    """
+    Return the validation objective, no gradients.
+
+    The (class-weighted) mean cross-entropy over the windows plus ``ttlc_weight`` times the
+    mean TTLC cross-entropy over the windows with a true change.
+    """
     if len(labels) == 0:
         return float('nan')
-    total, norm = 0.0, 0.0
+    total, norm, ttlc_total = 0.0, 0.0, 0.0
     criterion = nn.CrossEntropyLoss(weight=weights, reduction='sum')
     with torch.no_grad():
         for start in range(0, len(labels), 2048):
@@ -133,10 +159,15 @@ def _loss(model: LaneChangeLSTM, rows: torch.Tensor, windows: torch.Tensor,
             x = rows[windows[batch]]
             if noise is not None:
                 x = _perturb(x, noise[batch], columns, std)
-            logits = model(x, lengths[batch] if short else None)
+            logits, ttlc_logits = model.forward_heads(x, lengths[batch] if short else None)
             total += float(criterion(logits, labels[batch]))
             norm += float(weights[labels[batch]].sum())
-    return total / max(norm, 1e-12)
+            if ttlc_target is not None:
+                ttlc_total += float(_ttlc_loss(ttlc_logits, ttlc_target[batch], 'sum'))
+    loss = total / max(norm, 1e-12)
+    if ttlc_target is not None and ttlc_weight > 0 and bool((ttlc_target >= 0).any()):
+        loss += ttlc_weight * ttlc_total / float((ttlc_target >= 0).sum())
+    return loss
 
 
 def _history_length(rng: np.random.Generator, steps: int, config: TrainConfig) -> int:
@@ -149,7 +180,8 @@ def _history_length(rng: np.random.Generator, steps: int, config: TrainConfig) -
 
 
 def train_model(data: WindowDataset, layout: str, config: TrainConfig | None = None, *,
-                progress: bool = True) -> tuple[LoadedModel, list[dict]]:
+                progress: bool = True,
+                initial: LoadedModel | None = None) -> tuple[LoadedModel, list[dict]]:
     """
     Fit an LSTM on the training windows.
 
@@ -157,6 +189,8 @@ def train_model(data: WindowDataset, layout: str, config: TrainConfig | None = N
     :param layout: name of the feature layout of ``data`` (checked against its features).
     :param config: hyper-parameters.
     :param progress: show a tqdm bar over the epochs.
+    :param initial: start from this model's weights and normalisation (fine-tuning); its
+        layout must be ``layout``; a TTLC head is added (freshly initialised) if it has none.
     :return: the best model (lowest validation loss) with its metadata, and the per-epoch log.
     """
     config = config or TrainConfig()
@@ -170,14 +204,19 @@ def train_model(data: WindowDataset, layout: str, config: TrainConfig | None = N
         pick = np.random.default_rng(config.seed + 2).choice(len(val), config.max_val_windows,
                                                              replace=False)
         val = val.select(np.sort(pick))
-    fit_rows = np.unique(fit.window_rows)
-    norm = Normalisation.fit(data.features[fit_rows])
+    if initial is not None:
+        if tuple(initial.feature_names) != tuple(data.feature_names):
+            raise ValueError(f'the initial model is not layout {layout!r}')
+        norm = initial.normalisation
+    else:
+        norm = Normalisation.fit(data.features[np.unique(fit.window_rows)])
     rows = torch.from_numpy(norm.apply(data.features))
     fit_windows = torch.from_numpy(fit.window_rows)
     val_windows = torch.from_numpy(val.window_rows)
     fit_labels = torch.from_numpy(fit.label)
     val_labels = torch.from_numpy(val.label)
     val_lengths = torch.from_numpy(val.lengths())
+    fit_lengths = torch.from_numpy(fit.lengths())
     if config.class_weighting == 'inverse':
         weights = torch.from_numpy(class_weights(fit.label))
     elif config.class_weighting == 'none':
@@ -185,7 +224,18 @@ def train_model(data: WindowDataset, layout: str, config: TrainConfig | None = N
     else:
         raise ValueError(f'unknown class weighting {config.class_weighting!r}')
     criterion = nn.CrossEntropyLoss(weight=weights)
-    model = LaneChangeLSTM(len(data.feature_names), config.hidden_size, config.dropout)
+    edges = bin_edges(data.horizon_s, config.ttlc_bin_s) if config.ttlc_weight > 0 else None
+    ttlc_bins = len(edges) - 1 if edges is not None else 0
+    hidden = initial.model.hidden_size if initial is not None else config.hidden_size
+    model = LaneChangeLSTM(len(data.feature_names), hidden, config.dropout, ttlc_bins)
+    if initial is not None:
+        state = {k: v for k, v in initial.model.state_dict().items()
+                 if ttlc_bins > 0 or not k.startswith('ttlc.')}
+        model.load_state_dict(state, strict=False)
+    fit_ttlc = val_ttlc = None
+    if edges is not None:
+        fit_ttlc = torch.from_numpy(bin_targets(fit.time_to_lane_change, fit.label, edges))
+        val_ttlc = torch.from_numpy(bin_targets(val.time_to_lane_change, val.label, edges))
     optimiser = torch.optim.AdamW(model.parameters(), lr=config.learning_rate,
                                   weight_decay=config.weight_decay)
     rng = np.random.default_rng(config.seed)
@@ -212,10 +262,15 @@ def train_model(data: WindowDataset, layout: str, config: TrainConfig | None = N
             # one length per batch: the last h steps from a zero state, as packing would give
             h = _history_length(rng, data.steps, config)
             x = rows[fit_windows[batch][:, -h:]]
+            lengths = fit_lengths[batch].clamp(max=h)
             if noisy:
                 x = _perturb(x, lateral_noise(rng, len(batch), data.steps, config), columns,
                              norm.std)
-            loss = criterion(model(x), fit_labels[batch])
+            short = bool((lengths < h).any())  # padded windows of short tracks (real data)
+            logits, ttlc_logits = model.forward_heads(x, lengths if short else None)
+            loss = criterion(logits, fit_labels[batch])
+            if fit_ttlc is not None:
+                loss = loss + config.ttlc_weight * _ttlc_loss(ttlc_logits, fit_ttlc[batch])
             loss.backward()
             nn.utils.clip_grad_norm_(model.parameters(), config.clip_norm)
             optimiser.step()
@@ -223,7 +278,7 @@ def train_model(data: WindowDataset, layout: str, config: TrainConfig | None = N
         model.eval()
         train_loss = running / max(len(order), 1)
         val_loss = _loss(model, rows, val_windows, val_labels, val_lengths, weights,
-                         val_noise, columns, norm.std)
+                         val_noise, columns, norm.std, val_ttlc, config.ttlc_weight)
         monitored = val_loss if np.isfinite(val_loss) else train_loss
         log.append({'epoch': epoch, 'train_loss': train_loss, 'val_loss': val_loss})
         epochs.set_postfix(train=f'{train_loss:.3f}', val=f'{val_loss:.3f}')
@@ -245,9 +300,12 @@ def train_model(data: WindowDataset, layout: str, config: TrainConfig | None = N
         'class_weights': weights.tolist(), 'lk_stride': data.lk_stride,
         'data': data.description,
     }
+    if initial is not None:
+        training['initial'] = {'layout': initial.layout, 'training': initial.training}
     loaded = LoadedModel(model=model, normalisation=norm, feature_names=data.feature_names,
                          layout=layout, horizon_s=data.horizon_s, steps=data.steps,
-                         training=training, metrics={})
+                         training=training, metrics={},
+                         ttlc_edges=tuple(edges.tolist()) if edges is not None else None)
     return loaded, log
 
 
