@@ -1,6 +1,7 @@
 """Tests of the Savitzky-Golay smoothing of trajectories."""
 
-from lc_predictor.traffic.smoothing import smooth_kinematics, window_samples
+from lc_predictor.traffic.smoothing import savgol_matrices, smooth_kinematics
+from lc_predictor.traffic.smoothing import window_samples
 from lc_predictor.traffic.trajectories import Trajectories
 import numpy as np
 import pytest
@@ -22,6 +23,19 @@ def test_window_samples_is_odd():
     assert window_samples(1.5) == 15
     assert window_samples(1.0) == 11
     assert window_samples(0.05) == 3
+
+
+@pytest.mark.parametrize('window, polyorder', [(15, 3), (11, 2), (4, 3), (2, 1), (5, 0)])
+def test_weights_evaluate_the_least_squares_polynomial(window, polyorder):
+    """Row j of the weights gives the fitted polynomial and its derivatives at sample j."""
+    period = 0.1
+    x = np.random.default_rng(window).normal(size=window)
+    t = np.arange(window) * period
+    fit = np.polynomial.Polynomial.fit(t, x, polyorder)
+    value, deriv1, deriv2 = savgol_matrices(window, polyorder, period)
+    np.testing.assert_allclose(value @ x, fit(t), atol=1e-9)
+    np.testing.assert_allclose(deriv1 @ x, fit.deriv(1)(t), atol=1e-7)
+    np.testing.assert_allclose(deriv2 @ x, fit.deriv(2)(t), atol=1e-5)
 
 
 def test_cubic_motion_is_reproduced_exactly():

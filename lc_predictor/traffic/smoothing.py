@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, Trajectories
 import numpy as np
+from scipy.signal import savgol_coeffs
 
 DEFAULT_WINDOW_S = 1.5
 DEFAULT_POLYORDER = 3
@@ -39,22 +40,18 @@ def savgol_matrices(window: int, polyorder: int,
     """
     Return the weights of value, first and second derivative for every window position.
 
+    The weights are scipy's (:func:`scipy.signal.savgol_coeffs` evaluated at each position).
+
     :param window: number of samples of the window.
     :param polyorder: degree of the local polynomial (below ``window``).
     :param period_s: sample period.
     :return: three ``(window, window)`` arrays; row j gives the weights of the window samples
         for the fitted value (derivatives) at the window's j-th sample.
     """
-    t = np.arange(window, dtype=np.float64) - (window - 1) / 2.0
-    powers = np.arange(polyorder + 1)
-    vander = t[:, None] ** powers  # (W, p+1)
-    pinv = np.linalg.pinv(vander)  # (p+1, W)
-    d1 = np.zeros_like(vander)
-    d2 = np.zeros_like(vander)
-    d1[:, 1:] = powers[1:] * t[:, None] ** (powers[1:] - 1)
-    if polyorder >= 2:
-        d2[:, 2:] = powers[2:] * (powers[2:] - 1) * t[:, None] ** (powers[2:] - 2)
-    return vander @ pinv, (d1 @ pinv) / period_s, (d2 @ pinv) / period_s ** 2
+    return tuple(
+        np.array([savgol_coeffs(window, polyorder, deriv=deriv, delta=period_s, pos=j,
+                                use='dot') for j in range(window)])
+        for deriv in (0, 1, 2))
 
 
 def segment_starts(traj: Trajectories) -> np.ndarray:
