@@ -7,6 +7,11 @@ estimator ``estimate_characteristics`` (skipped for sensing-only layouts) -> win
 ``.txt`` files are read by :func:`lc_predictor.traffic.ngsim.read_txt`, which converts feet
 to metres; nothing here sees feet. Datasets built from a file are cached on disk under a hash of
 the file bytes and every setting (:func:`lc_predictor.model.dataset.cached_dataset`).
+
+``input_mode`` of the file, SUMO and CommonRoad builders says what the model sees
+(:mod:`lc_predictor.traffic.causal_kinematics`): ``'tracker'`` (default: raw positions, reported
+speed, causal lateral speed, nothing from later samples) or ``'as-recorded'`` (the loaders' centred
+smoothing, for comparison). Labels always come from the lanes and may look ahead.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from pathlib import Path
 
 from lc_predictor.model.dataset import build_windows, cached_dataset, WindowDataset
 from lc_predictor.model.features import CHARACTERISTICS, layout_features
+from lc_predictor.traffic.causal_kinematics import check_input_mode, DEFAULT_INPUT_MODE
 from lc_predictor.traffic.trajectories import Trajectories
 import numpy as np
 from tqdm import tqdm
@@ -99,7 +105,8 @@ def dataset_from_trajectories(traj: Trajectories, lane_count: int, layout: str, 
 def dataset_from_ngsim_txt(path: Path, lane_count: int, layout: str, *,
                            horizon_s: float = 3.0, lk_stride: int = 10,
                            estimator_config: object | None = None,
-                           progress: bool = True) -> WindowDataset:
+                           progress: bool = True,
+                           input_mode: str = DEFAULT_INPUT_MODE) -> WindowDataset:
     """
     Build (or load from the cache) the dataset of an NGSIM-format ``.txt`` file.
 
@@ -110,19 +117,21 @@ def dataset_from_ngsim_txt(path: Path, lane_count: int, layout: str, *,
     :param lk_stride: LK subsampling stride in frames.
     :param estimator_config: ``EstimatorConfig`` (a dataclass; part of the cache key).
     :param progress: show progress.
+    :param input_mode: ``'tracker'`` or ``'as-recorded'`` (part of the cache key).
     :return: the dataset.
     """
     from lc_predictor.traffic.ngsim import read_txt
     config = asdict(estimator_config) if estimator_config is not None else 'default'
     settings = {'kind': 'ngsim_txt', 'lane_count': lane_count, 'layout': layout,
                 'horizon_s': horizon_s, 'lk_stride': lk_stride, 'estimator': config,
-                'features': list(layout_features(layout))}
+                'features': list(layout_features(layout)),
+                'input_mode': check_input_mode(input_mode)}
 
     def build() -> WindowDataset:
         return dataset_from_trajectories(
-            read_txt(path), lane_count, layout, horizon_s=horizon_s, lk_stride=lk_stride,
-            estimator_config=estimator_config, progress=progress,
-            description={'source': str(Path(path).name)})
+            read_txt(path, input_mode=input_mode), lane_count, layout, horizon_s=horizon_s,
+            lk_stride=lk_stride, estimator_config=estimator_config, progress=progress,
+            description={'source': str(Path(path).name), 'input_mode': input_mode})
 
     return cached_dataset(Path(path), settings, build)
 
@@ -132,7 +141,8 @@ SUMO_VEHICLE_ID_STRIDE = 1_000_000  # vehicle ids of SUMO run ``seed`` are offse
 
 def dataset_from_sumo(minutes: float, seed: int, layout: str, *, horizon_s: float = 3.0,
                       lk_stride: int = 10, estimator_config: object | None = None,
-                      progress: bool = True) -> WindowDataset:
+                      progress: bool = True,
+                      input_mode: str = DEFAULT_INPUT_MODE) -> WindowDataset:
     """
     Simulate one seeded SUMO run and build (or load from the cache) its dataset.
 
@@ -149,25 +159,47 @@ def dataset_from_sumo(minutes: float, seed: int, layout: str, *, horizon_s: floa
     :param lk_stride: LK subsampling stride in frames.
     :param estimator_config: ``EstimatorConfig`` (default settings when ``None``).
     :param progress: show progress.
+    :param input_mode: ``'tracker'`` or ``'as-recorded'`` (part of the cache key).
     :return: the dataset.
     """
     from lc_predictor.traffic.ngsim import I80_LANE_COUNT
-    from lc_predictor.traffic.traffic_bag import simulated_traffic
     config = asdict(estimator_config) if estimator_config is not None else 'default'
     settings = {'kind': 'sumo', 'minutes': float(minutes), 'seed': int(seed),
                 'lane_count': I80_LANE_COUNT, 'layout': layout, 'horizon_s': horizon_s,
                 'lk_stride': lk_stride, 'estimator': config, 'id_stride': SUMO_VEHICLE_ID_STRIDE,
-                'features': list(layout_features(layout))}
+                'features': list(layout_features(layout)),
+                'input_mode': check_input_mode(input_mode)}
 
     def build() -> WindowDataset:
         data = dataset_from_trajectories(
-            simulated_traffic(minutes, seed), I80_LANE_COUNT, layout, horizon_s=horizon_s,
-            lk_stride=lk_stride, estimator_config=estimator_config, progress=progress,
-            description={'source': 'sumo', 'minutes': float(minutes), 'seed': int(seed)})
+            sumo_traffic(minutes, seed, input_mode), I80_LANE_COUNT, layout,
+            horizon_s=horizon_s, lk_stride=lk_stride, estimator_config=estimator_config,
+            progress=progress, description={'source': 'sumo', 'minutes': float(minutes),
+                                            'seed': int(seed), 'input_mode': input_mode})
         data.vehicle_id = data.vehicle_id + int(seed) * SUMO_VEHICLE_ID_STRIDE
         return data
 
     return cached_dataset(None, settings, build)
+
+
+def sumo_traffic(minutes: float, seed: int, input_mode: str = DEFAULT_INPUT_MODE
+                 ) -> Trajectories:
+    """
+    Run the SUMO scenario; return its traffic read back from the NGSIM export in ``input_mode``.
+
+    As :func:`lc_predictor.traffic.traffic_bag.simulated_traffic` (which always smooths), with
+    the input mode applied by the NGSIM loader.
+    """
+    from dataclasses import replace
+    import tempfile
+
+    from lc_predictor.traffic.ngsim import read_txt
+    from lc_predictor.traffic.sumo_scenario import ScenarioConfig
+    from lc_predictor.traffic.sumo_sim import export, simulate
+    result = simulate(replace(ScenarioConfig(), minutes=minutes, seed=seed))
+    with tempfile.TemporaryDirectory(prefix='lc_sumo_export_') as tmp:
+        paths = export(result, Path(tmp))
+        return read_txt(paths['trajectories'], input_mode=input_mode)
 
 
 RECORDING_VEHICLE_ID_STRIDE = 1_000_000  # vehicle ids of recording k are offset by k * this
@@ -184,7 +216,9 @@ def dataset_from_recordings(recordings: list, layout: str, *, horizon_s: float =
     windows are padded and carry their ``history_length``. Vehicle ids of recording ``k`` are
     offset by ``k * RECORDING_VEHICLE_ID_STRIDE``; the estimator uses the node's settings.
 
-    :param recordings: ``commonroad_import.Recording`` items (``trajectories``, ``lane_count``).
+    :param recordings: ``commonroad_import.Recording`` items (``trajectories``, ``lane_count``),
+        loaded in the wanted input mode (e.g. ``load_dev_set(input_mode='tracker')``, or
+        :func:`dataset_from_commonroad`).
     :param layout: feature layout name.
     :param horizon_s: label horizon H.
     :param lk_stride: LK subsampling stride in frames (1 keeps every window).
@@ -202,3 +236,28 @@ def dataset_from_recordings(recordings: list, layout: str, *, horizon_s: float =
         if len(data):
             parts.append(data)
     return WindowDataset.concatenate(parts)
+
+
+def dataset_from_commonroad(source: str | Path, layout: str, *,
+                            input_mode: str = DEFAULT_INPUT_MODE, horizon_s: float = 3.0,
+                            lk_stride: int = 1, min_steps: int = 10,
+                            progress: bool = True) -> WindowDataset:
+    """
+    Load a CommonRoad scenario tarball in ``input_mode`` and build its recordings' dataset.
+
+    :param source: ``'dev'`` (``commonroad_import.load_dev_set``) or the path of a
+        ``*.tar.xz`` of scenario files (``load_tarball``); acceptance is for final figures only.
+    :param layout: feature layout name.
+    :param input_mode: ``'tracker'`` or ``'as-recorded'``.
+    :param horizon_s: label horizon H.
+    :param lk_stride: LK subsampling stride in frames.
+    :param min_steps: fewest steps of history per window.
+    :param progress: show progress.
+    :return: the dataset (:func:`dataset_from_recordings`).
+    """
+    from lc_predictor.traffic.commonroad_import import load_dev_set, load_tarball
+    check_input_mode(input_mode)
+    recordings = load_dev_set(input_mode=input_mode) if str(source) == 'dev' else \
+        load_tarball(source, input_mode=input_mode)
+    return dataset_from_recordings(recordings, layout, horizon_s=horizon_s,
+                                   lk_stride=lk_stride, min_steps=min_steps, progress=progress)

@@ -45,6 +45,7 @@ from commonroad.common.file_reader import CommonRoadFileReader
 from commonroad.prediction.prediction import TrajectoryPrediction
 from commonroad.scenario.lanelet import LaneletNetwork
 from lc_predictor.shared_data import cache_dir, shared_file
+from lc_predictor.traffic.causal_kinematics import apply_input_mode
 from lc_predictor.traffic.smoothing import smooth_kinematics
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M, Trajectories
 import numpy as np
@@ -346,7 +347,7 @@ def _scenario_files(paths_or_folder: str | Path | list[str | Path]) -> list[Path
 
 
 def import_recordings(paths_or_folder: str | Path | list[str | Path], *,
-                      smooth: bool = True) -> list[Recording]:
+                      smooth: bool = True, input_mode: str | None = None) -> list[Recording]:
     """
     Read CommonRoad scenario files and return one de-duplicated ``Recording`` per recording.
 
@@ -354,6 +355,9 @@ def import_recordings(paths_or_folder: str | Path | list[str | Path], *,
         names must follow ``<map>-<recording>_<variant>_<kind>-<n>.xml``
     :param smooth: smooth s and d and re-derive v, a, vd (:func:`smooth_kinematics`); else v
         and a are the reported ones and vd is the central difference of d
+    :param input_mode: when given, replaces ``smooth``: ``'tracker'`` (raw positions, causal
+        lateral speed) or ``'as-recorded'`` (smoothed), see
+        :func:`lc_predictor.traffic.causal_kinematics.apply_input_mode`
     :return: recordings sorted by recording number
     :raises ValueError: on an unexpected file name, time step, lanelet network or id clash
     """
@@ -379,7 +383,9 @@ def import_recordings(paths_or_folder: str | Path | list[str | Path], *,
             if road is None:  # the variants of a recording share their lanelet network
                 road = RoadFrame.from_lanelet_network(network)
         trajectories = _build(number, _merge_variants(variants), road)
-        if smooth:
+        if input_mode is not None:
+            trajectories = apply_input_mode(trajectories, input_mode)
+        elif smooth:
             trajectories = smooth_kinematics(trajectories)
         recordings.append(Recording(name=name, trajectories=trajectories,
                                     lane_count=road.lane_count,
@@ -447,11 +453,14 @@ def _load(path: Path) -> list[Recording]:
             source_files=tuple(item['source_files'])) for i, item in enumerate(header)]
 
 
-def load_tarball(tarball: str | Path, *, smooth: bool = True) -> list[Recording]:
+def load_tarball(tarball: str | Path, *, smooth: bool = True,
+                 input_mode: str | None = None) -> list[Recording]:
     """
     Unpack and import a scenario tarball, cached as ``.npz`` keyed by its size and mtime.
 
-    The cache holds the unsmoothed import; smoothing (fast) is applied on every load.
+    The cache holds the unsmoothed import; smoothing (fast) or, when ``input_mode`` is given
+    (it replaces ``smooth``, see :func:`import_recordings`), the input mode is applied on every
+    load.
     """
     tarball = Path(tarball)
     stem = tarball.name.split('.')[0]
@@ -461,17 +470,20 @@ def load_tarball(tarball: str | Path, *, smooth: bool = True) -> list[Recording]
     else:
         recordings = import_recordings(unpack(tarball), smooth=False)
         _save(cached, recordings)
-    if smooth:
-        for rec in recordings:
+    for rec in recordings:
+        if input_mode is not None:
+            rec.trajectories = apply_input_mode(rec.trajectories, input_mode)
+        elif smooth:
             rec.trajectories = smooth_kinematics(rec.trajectories)
     return recordings
 
 
-def load_dev_set(*, smooth: bool = True) -> list[Recording]:
+def load_dev_set(*, smooth: bool = True, input_mode: str | None = None) -> list[Recording]:
     """Return the recordings of ``../shared/commonroad/commonroad_us101_dev.tar.xz``."""
-    return load_tarball(shared_file(*DEV_TARBALL), smooth=smooth)
+    return load_tarball(shared_file(*DEV_TARBALL), smooth=smooth, input_mode=input_mode)
 
 
-def load_acceptance_set(*, smooth: bool = True) -> list[Recording]:
+def load_acceptance_set(*, smooth: bool = True,
+                        input_mode: str | None = None) -> list[Recording]:
     """Return the acceptance recordings: for final figures only, never for tuning."""
-    return load_tarball(shared_file(*ACCEPTANCE_TARBALL), smooth=smooth)
+    return load_tarball(shared_file(*ACCEPTANCE_TARBALL), smooth=smooth, input_mode=input_mode)

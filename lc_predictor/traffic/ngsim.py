@@ -30,6 +30,7 @@ import csv
 import os
 from pathlib import Path
 
+from lc_predictor.traffic.causal_kinematics import apply_input_mode
 from lc_predictor.traffic.neighbourhood import build_neighbourhoods, OLD_FOLLOWING, OLD_PRECEDING
 from lc_predictor.traffic.smoothing import smooth_kinematics
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, Trajectories
@@ -66,23 +67,27 @@ def source_vehicle_id(vehicle_id: np.ndarray) -> np.ndarray:
     return np.asarray(vehicle_id, dtype=np.int64) % SEGMENT_ID_STRIDE
 
 
-def read_txt(path: PathLike, *, smooth: bool = True) -> Trajectories:
+def read_txt(path: PathLike, *, smooth: bool = True,
+             input_mode: str | None = None) -> Trajectories:
     """
     Read an original 18-column NGSIM highway ``.txt`` file.
 
     :param path: the file.
     :param smooth: smooth positions and re-derive v, a, vd (:func:`smooth_kinematics`);
         otherwise v, a are the reported ones and vd is 0.
+    :param input_mode: when given, replaces ``smooth``: ``'tracker'`` (raw positions, causal
+        lateral speed) or ``'as-recorded'`` (smoothed), see
+        :func:`lc_predictor.traffic.causal_kinematics.apply_input_mode`.
     :return: the trajectories in SI units, sorted by (vehicle_id, frame).
     :raises NgsimFormatError: on missing or extra columns, non-numeric fields or duplicates.
     """
     values, line_numbers = _parse_txt(Path(path).read_bytes(), str(path))
     columns = {name: values[:, i] for i, name in enumerate(TXT_COLUMNS)}
-    return _to_trajectories(columns, line_numbers, str(path), smooth)
+    return _to_trajectories(columns, line_numbers, str(path), smooth, input_mode)
 
 
 def read_export_csv(path: PathLike, *, location: str | None = None,
-                    smooth: bool = True) -> Trajectories:
+                    smooth: bool = True, input_mode: str | None = None) -> Trajectories:
     """
     Read the data.transportation.gov CSV export (25 columns with a header).
 
@@ -90,6 +95,7 @@ def read_export_csv(path: PathLike, *, location: str | None = None,
     :param location: site to keep (e.g. ``'peachtree'``, ``'i-80'``); may be omitted when the
         file holds a single site.
     :param smooth: as for :func:`read_txt`.
+    :param input_mode: as for :func:`read_txt`.
     :return: the trajectories of that site in SI units, sorted by (vehicle_id, frame).
     :raises NgsimFormatError: on a malformed file or when the site is absent.
     """
@@ -135,7 +141,8 @@ def read_export_csv(path: PathLike, *, location: str | None = None,
                 _parse_field(row[index], name, line, column)
     columns['Frame_ID'] = columns['Frame_ID'] + RECORDING_FRAME_STRIDE * recording_index(
         columns['Global_Time'], columns['Frame_ID'])
-    return _to_trajectories(columns, np.array(line_numbers, dtype=np.int64), name, smooth)
+    return _to_trajectories(columns, np.array(line_numbers, dtype=np.int64), name, smooth,
+                            input_mode)
 
 
 def recording_index(global_time_ms: np.ndarray, frame: np.ndarray) -> np.ndarray:
@@ -256,8 +263,8 @@ def _parse_field(token: str, name: str, line: int, column: str) -> float:
 
 
 def _to_trajectories(columns: dict[str, np.ndarray], line_numbers: np.ndarray, name: str,
-                     smooth: bool) -> Trajectories:
-    """Check ids, split vehicles at frame gaps, convert feet to SI and optionally smooth."""
+                     smooth: bool, input_mode: str | None = None) -> Trajectories:
+    """Check ids, split vehicles at frame gaps, convert feet to SI, apply the input mode."""
     for column in _INTEGER_COLUMNS:
         values = columns[column]
         fractional = np.flatnonzero(values != np.round(values))
@@ -309,6 +316,8 @@ def _to_trajectories(columns: dict[str, np.ndarray], line_numbers: np.ndarray, n
     )
     if gap.any():
         traj = traj.sorted_by_vehicle()
+    if input_mode is not None:
+        return apply_input_mode(traj, input_mode)
     if smooth:
         traj = smooth_kinematics(traj)
     return traj
