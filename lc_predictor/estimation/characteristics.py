@@ -28,7 +28,16 @@ import numpy as np
 
 @dataclass
 class Characteristics:
-    """Per-row driving characteristics aligned with the Neighbourhoods rows; all finite."""
+    """
+    Per-row driving characteristics aligned with the Neighbourhoods rows; all finite.
+
+    ``time_headway`` and ``max_acceleration`` are the driver's combined estimate over its
+    identifiable windows (:mod:`lc_predictor.estimation.driver_memory`) with standard deviations
+    ``time_headway_std`` and ``max_acceleration_std``; ``idm_valid`` says the driver has one
+    (else the values are the last window fit or defaults, the std the prior's). ``validity`` is
+    the reason code of this frame's window (:data:`~lc_predictor.estimation.identifiability.
+    VALIDITY_NAMES`); ``exponent`` and ``fitting_error`` belong to the last window fit.
+    """
 
     time_headway: np.ndarray
     max_acceleration: np.ndarray
@@ -44,6 +53,9 @@ class Characteristics:
     right_valid: np.ndarray
     safe_left: np.ndarray
     safe_right: np.ndarray
+    time_headway_std: np.ndarray
+    max_acceleration_std: np.ndarray
+    validity: np.ndarray
 
 
 def car_following_step(nbh: Neighbourhoods) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -98,7 +110,8 @@ class CharacteristicsTracker:
         gap, v_lead, step_valid = car_following_step(nbh)
         ids = nbh.ids[:, TARGET]
         self._history.push(frame, ids, nbh.v[:, TARGET], None, gap, v_lead, step_valid)
-        estimate = self._estimator.update(ids, *self._history.windows(ids, frame))
+        estimate = self._estimator.update(ids, *self._history.windows(ids, frame),
+                                          self._history.observed(ids, frame))
         params, _ = self._estimator.parameters(nbh.ids)
         mobil = mobil_incentives(nbh.s, nbh.v, nbh.length, nbh.present, nbh.left_lane_exists,
                                  nbh.right_lane_exists, params, politeness=self.politeness,
@@ -107,19 +120,21 @@ class CharacteristicsTracker:
             self._estimator.forget(self._history.drop_stale(frame, self.stale_after_s))
         self._cycles += 1
         return Characteristics(
-            time_headway=estimate.time_headway, max_acceleration=estimate.max_acceleration,
+            time_headway=estimate.driver[:, 0], max_acceleration=estimate.driver[:, 1],
             exponent=estimate.exponent, fitting_error=estimate.fitting_error,
-            window_length=estimate.window_length, idm_valid=estimate.valid,
+            window_length=estimate.window_length, idm_valid=estimate.driver_valid,
             cluster_index=estimate.cluster_index, cluster_count=estimate.cluster_count,
             incentive_left=mobil.left, incentive_right=mobil.right,
             left_valid=mobil.left_valid, right_valid=mobil.right_valid,
-            safe_left=mobil.safe_left, safe_right=mobil.safe_right)
+            safe_left=mobil.safe_left, safe_right=mobil.safe_right,
+            time_headway_std=estimate.driver_std[:, 0],
+            max_acceleration_std=estimate.driver_std[:, 1], validity=estimate.validity)
 
 
 def _empty(n: int) -> Characteristics:
     floats = ('time_headway', 'max_acceleration', 'exponent', 'fitting_error',
-              'incentive_left', 'incentive_right')
-    ints = ('window_length', 'cluster_index', 'cluster_count')
+              'incentive_left', 'incentive_right', 'time_headway_std', 'max_acceleration_std')
+    ints = ('window_length', 'cluster_index', 'cluster_count', 'validity')
     values = {name: np.zeros(n) for name in floats}
     values.update({name: np.zeros(n, dtype=np.int64) for name in ints})
     values.update({name: np.zeros(n, dtype=bool) for name in

@@ -91,3 +91,19 @@ class IdmWindows:
         jac[..., 2] = -a * free * self._log_x
         jac *= m[..., None]
         return residual, jac
+
+    def nuisance_jacobian(self, params: np.ndarray) -> np.ndarray:
+        """
+        Return the masked (N, W, 3) derivative of the modelled acceleration by [v0, s0, b].
+
+        :param params: (N, 3) [T, a, delta] at which to take it.
+        """
+        _, a, delta, _, positive, s_ratio, free = self._terms(params, 0)
+        jac = np.empty(free.shape + (3,))
+        jac[..., 0] = a * delta * free / self._fixed.v0_mps
+        d_s_star = -2.0 * a * s_ratio * self._inv_gap  # d acc / d s*; d s* / d s0 = 1
+        jac[..., 1] = d_s_star
+        # d s* / d b of the term v dv / (2 sqrt(a b)) = approach / sqrt(a) is -0.5 of it / b
+        jac[..., 2] = d_s_star * positive * self._approach * (-0.5) / (
+            np.sqrt(a) * self._fixed.b_mps2)
+        return jac * self.mask[..., None]

@@ -49,8 +49,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from lc_predictor.estimation.cost import IdmWindows
+from lc_predictor.estimation.driver_memory import DriverMemory, MemorySettings
 from lc_predictor.estimation.ets_clustering import EtsClusters
 from lc_predictor.estimation.ga import evolve, GaSettings, random_population
+from lc_predictor.estimation.identifiability import (data_reasons, fit_reasons,
+                                                     IdentifiabilitySettings, parameter_sd,
+                                                     PRIOR_SD, VALIDITY_NO_DATA, VALIDITY_OK)
 from lc_predictor.estimation.idm import (DEFAULT_PARAMETERS, IdmFixedParameters, LOWER_BOUNDS,
                                          MIN_GAP_M, UPPER_BOUNDS)
 from lc_predictor.estimation.slots import grow_rows, SlotMap
@@ -83,6 +87,18 @@ class EstimatorConfig:
     :param min_valid_steps: fewest usable steps for an estimate.
     :param min_speed_mps: steps slower than this are left out (standstill).
     :param lm_iterations: Levenberg-Marquardt iterations per cycle (least-squares estimator).
+    :param max_time_gap_s: median time gap above which a window is free road.
+    :param max_fitting_error_mps2: mean fitting error above which a window is a poor fit.
+    :param max_time_headway_sd_s: sd(T) of a window above which T is not identifiable.
+    :param max_acceleration_sd: sd(a) of an OK window above which it does not update the
+        driver's a (m/s^2).
+    :param noise_floor_mps2: smallest residual scale of the window uncertainty.
+    :param memory_kind: per-driver memory, ``'kalman'`` or ``'ewma'``
+        (:mod:`lc_predictor.estimation.driver_memory`).
+    :param memory_drift: per-cycle random-walk sd of the driver's [T, a].
+    :param memory_change_sigma: innovation (sd) that counts as a regime change.
+    :param memory_change_steps: regime-change innovations in a row before a restart.
+    :param memory_ewma_rate: weight of a new window in the EWMA memory.
     :param fixed: fixed IDM parameters.
     """
 
@@ -106,6 +122,16 @@ class EstimatorConfig:
     min_valid_steps: int = 10
     min_speed_mps: float = 0.5
     lm_iterations: int = 8
+    max_time_gap_s: float = IdentifiabilitySettings.max_time_gap_s
+    max_fitting_error_mps2: float = IdentifiabilitySettings.max_fitting_error_mps2
+    max_time_headway_sd_s: float = IdentifiabilitySettings.max_time_headway_sd_s
+    max_acceleration_sd: float = 0.3
+    noise_floor_mps2: float = IdentifiabilitySettings.noise_floor_mps2
+    memory_kind: str = MemorySettings.kind
+    memory_drift: tuple[float, float] = MemorySettings.drift
+    memory_change_sigma: float = MemorySettings.change_sigma
+    memory_change_steps: int = MemorySettings.change_steps
+    memory_ewma_rate: float = MemorySettings.ewma_rate
     fixed: IdmFixedParameters = field(default_factory=IdmFixedParameters)
 
     def validate(self) -> None:
@@ -137,11 +163,36 @@ class EstimatorConfig:
             (self.min_speed_mps >= 0.0,
              f'min_speed_mps must be >= 0, got {self.min_speed_mps}'),
             (self.lm_iterations >= 1, f'lm_iterations must be >= 1, got {self.lm_iterations}'),
+            (self.max_time_gap_s > 0.0, f'max_time_gap_s must be > 0, got {self.max_time_gap_s}'),
+            (self.max_fitting_error_mps2 > 0.0,
+             f'max_fitting_error_mps2 must be > 0, got {self.max_fitting_error_mps2}'),
+            (self.max_time_headway_sd_s > 0.0,
+             f'max_time_headway_sd_s must be > 0, got {self.max_time_headway_sd_s}'),
+            (self.noise_floor_mps2 > 0.0,
+             f'noise_floor_mps2 must be > 0, got {self.noise_floor_mps2}'),
         )
         for ok, message in checks:
             if not ok:
                 raise ValueError(message)
         self.fixed.validate()
+        self.memory_settings().validate()
+
+    def identifiability_settings(self) -> IdentifiabilitySettings:
+        """Return the thresholds of the window reason codes."""
+        return IdentifiabilitySettings(
+            min_valid_steps=self.min_valid_steps, min_speed_mps=self.min_speed_mps,
+            max_time_gap_s=self.max_time_gap_s,
+            max_fitting_error_mps2=self.max_fitting_error_mps2,
+            max_time_headway_sd_s=self.max_time_headway_sd_s,
+            noise_floor_mps2=self.noise_floor_mps2)
+
+    def memory_settings(self) -> MemorySettings:
+        """Return the settings of the per-driver memory."""
+        return MemorySettings(kind=self.memory_kind, window_steps=self.window_steps,
+                              drift=tuple(self.memory_drift),
+                              change_sigma=self.memory_change_sigma,
+                              change_steps=self.memory_change_steps,
+                              ewma_rate=self.memory_ewma_rate)
 
     def ga_settings(self) -> GaSettings:
         """Return the GA part of the configuration."""
@@ -153,7 +204,13 @@ class EstimatorConfig:
 
 @dataclass
 class IdmEstimate:
-    """Estimates of one cycle, one entry per vehicle of the call; all values finite."""
+    """
+    Estimates of one cycle, one entry per vehicle of the call; all values finite.
+
+    ``time_headway``, ``max_acceleration``, ``exponent`` are the fit of this cycle's window (the
+    last fit where ``valid`` is False); ``driver`` and ``driver_std`` the per-driver memory
+    (:mod:`lc_predictor.estimation.driver_memory`), usable where ``driver_valid``.
+    """
 
     vehicle_id: np.ndarray  # (N,) int64
     time_headway: np.ndarray  # (N,) T, s
@@ -164,6 +221,11 @@ class IdmEstimate:
     valid: np.ndarray  # (N,) bool, estimated in this cycle from a usable window
     cluster_index: np.ndarray  # (N,) int64, eTS centre that set this cycle's bounds, -1 none
     cluster_count: np.ndarray  # (N,) int64, eTS centres of the vehicle
+    validity: np.ndarray  # (N,) int64 reason code of this window (identifiability.VALIDITY_*)
+    window_sd: np.ndarray  # (N, 2) sd of this window's [T, a] (prior sd if not fitted)
+    driver: np.ndarray  # (N, 2) per-driver [T, a] (this window's fit if no memory yet)
+    driver_std: np.ndarray  # (N, 2) its sd (prior sd if no memory yet)
+    driver_valid: np.ndarray  # (N,) bool, the driver has a T from OK windows (a: see std)
 
     def parameters(self) -> np.ndarray:
         """Return the (N, 3) [T, a, delta] array."""
@@ -173,7 +235,9 @@ class IdmEstimate:
 # Plausibility limits: steps outside them are bad data (and would overflow the IDM terms).
 MAX_SPEED_MPS = 100.0
 MAX_ABS_ACCELERATION_MPS2 = 30.0
-MAX_GAP_M = 1000.0
+# Farther leaders are free road: at 200 m and 30 m/s the interaction term of T = 2 s, s0 = 2 m
+# is (62 / 200)^2 = 0.1 of a; the time-gap rule (identifiability) is the finer test.
+MAX_GAP_M = 200.0
 
 
 def usable_steps(v: np.ndarray, a: np.ndarray, gap: np.ndarray, v_lead: np.ndarray,
@@ -205,6 +269,9 @@ class EstimatorBase:
         self._params = np.tile(DEFAULT_PARAMETERS, (cap, 1))
         self._known = np.zeros(cap, dtype=bool)
         self._error = np.zeros(cap)
+        self._window_sd = np.tile(PRIOR_SD[:2], (cap, 1))
+        self._memory = DriverMemory(cap, config.memory_settings())
+        self._quality = config.identifiability_settings()
 
     def __len__(self) -> int:
         """Return the number of vehicles with state."""
@@ -220,11 +287,17 @@ class EstimatorBase:
         self._params = grow_rows(self._params, capacity)
         self._known = grow_rows(self._known, capacity, False)
         self._error = grow_rows(self._error, capacity)
+        if capacity > self._window_sd.shape[0]:
+            extra = capacity - self._window_sd.shape[0]
+            self._window_sd = np.concatenate([self._window_sd, np.tile(PRIOR_SD[:2], (extra, 1))])
+        self._memory.resize(capacity)
 
     def _reset(self, slots: np.ndarray) -> None:
         self._params[slots] = DEFAULT_PARAMETERS
         self._known[slots] = False
         self._error[slots] = 0.0
+        self._window_sd[slots] = PRIOR_SD[:2]
+        self._memory.reset(slots)
 
     def forget(self, vehicle_ids: np.ndarray) -> None:
         """Drop the state of the given vehicles (unknown ids are ignored)."""
@@ -234,22 +307,31 @@ class EstimatorBase:
         """
         Return the current [T, a, delta] (N, 3) and whether each vehicle has an estimate.
 
-        Vehicles without an estimate get :data:`~lc_predictor.estimation.idm.DEFAULT_PARAMETERS`.
+        T and a are the per-driver memory where it exists, else the last window fit; vehicles
+        without any get :data:`~lc_predictor.estimation.idm.DEFAULT_PARAMETERS`.
         """
         ids = np.asarray(vehicle_ids, dtype=np.int64)
-        slots = self._slots.lookup(ids)
+        slots = self._slots.lookup(ids).reshape(-1)
         have = slots >= 0
-        params = np.where(have[:, None], self._params[np.maximum(slots, 0)], DEFAULT_PARAMETERS)
-        known = have & self._known[np.maximum(slots, 0)]
+        safe = np.maximum(slots, 0)
+        own = self._params[safe].copy()
+        own[:, :2] = np.where(self._memory.known(safe), self._memory.mean[safe], own[:, :2])
+        params = np.where(have[:, None], own, DEFAULT_PARAMETERS)
+        known = have & self._known[safe]
         return params.reshape(ids.shape + (3,)), known.reshape(ids.shape)
 
     def _prepare(self, vehicle_ids: np.ndarray, v: np.ndarray, a: np.ndarray, gap: np.ndarray,
-                 v_lead: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, ...]:
+                 v_lead: np.ndarray, valid: np.ndarray, observed: np.ndarray | None
+                 ) -> tuple[np.ndarray, ...]:
         ids = np.asarray(vehicle_ids, dtype=np.int64).reshape(-1)
         arrays = [np.asarray(x, dtype=np.float64) for x in (v, a, gap, v_lead)]
         valid = np.asarray(valid, dtype=bool)
         expected = (ids.shape[0], self.config.window_steps)
-        for name, x in zip(('v', 'a', 'gap', 'v_lead', 'valid'), arrays + [valid]):
+        named = list(zip(('v', 'a', 'gap', 'v_lead', 'valid'), arrays + [valid]))
+        if observed is not None:
+            observed = np.asarray(observed, dtype=bool)
+            named.append(('observed', observed))
+        for name, x in named:
             if x.shape != expected:
                 raise ValueError(f'{name} has shape {x.shape}, expected {expected}')
         if np.unique(ids).shape[0] != ids.shape[0]:
@@ -258,7 +340,36 @@ class EstimatorBase:
         slots, _ = self._acquire(ids)
         count = mask.sum(axis=1)
         usable = count >= self.config.min_valid_steps
-        return ids, slots, arrays, mask, count, usable
+        reason = data_reasons(observed, valid, arrays[0], arrays[2], mask, self._quality)
+        return ids, slots, arrays, mask, count, usable, reason
+
+    def _finish(self, ids: np.ndarray, slots: np.ndarray, count: np.ndarray,
+                usable: np.ndarray, reason: np.ndarray, windows: IdmWindows | None,
+                cluster_index: np.ndarray, cluster_count: np.ndarray) -> IdmEstimate:
+        """Judge the fitted windows, feed the driver memory and assemble the estimate."""
+        run = slots[usable]
+        reason = reason.copy()
+        if windows is not None and run.size:
+            sd = parameter_sd(windows, self._params[run], self._quality.noise_floor_mps2)
+            self._window_sd[run] = sd[:, :2]
+            reason[usable] = fit_reasons(reason[usable], self._error[run], sd, self._quality)
+        reason[~usable & (reason == VALIDITY_OK)] = VALIDITY_NO_DATA
+        ok = usable & (reason == VALIDITY_OK)
+        ok = np.stack([ok, ok & (self._window_sd[slots, 1] <= self.config.max_acceleration_sd)],
+                      axis=1)
+        self._memory.update(slots, self._params[slots, :2], self._window_sd[slots], ok)
+        params = self._params[slots]
+        remembered = self._memory.known(slots)
+        driver = np.where(remembered, self._memory.mean[slots], params[:, :2])
+        driver_std = np.where(remembered, self._memory.std(slots), PRIOR_SD[:2])
+        window_sd = np.where(usable[:, None], self._window_sd[slots], PRIOR_SD[:2])
+        return IdmEstimate(
+            vehicle_id=ids, time_headway=params[:, 0].copy(),
+            max_acceleration=params[:, 1].copy(), exponent=params[:, 2].copy(),
+            fitting_error=self._error[slots].copy(), window_length=count.astype(np.int64),
+            valid=usable, cluster_index=cluster_index, cluster_count=cluster_count,
+            validity=reason, window_sd=window_sd, driver=driver, driver_std=driver_std,
+            driver_valid=remembered[:, 0])
 
 
 class OnlineIdmEstimator(EstimatorBase):
@@ -335,7 +446,8 @@ class OnlineIdmEstimator(EstimatorBase):
         return pop
 
     def update(self, vehicle_ids: np.ndarray, v: np.ndarray, a: np.ndarray, gap: np.ndarray,
-               v_lead: np.ndarray, valid: np.ndarray) -> IdmEstimate:
+               v_lead: np.ndarray, valid: np.ndarray,
+               observed: np.ndarray | None = None) -> IdmEstimate:
         """
         Run one estimation cycle for the given vehicles.
 
@@ -345,14 +457,17 @@ class OnlineIdmEstimator(EstimatorBase):
         :param gap: (N, W) bumper-to-bumper gap (m).
         :param v_lead: (N, W) leader speed (m/s).
         :param valid: (N, W) bool, False where there was no leader or bad data.
+        :param observed: (N, W) bool, samples that exist (tells a short track from a missing
+            leader); None: unknown.
         :return: the estimates of this cycle, aligned with ``vehicle_ids``.
         :raises ValueError: on shapes that do not match (N, window_steps) or repeated ids.
         """
         cfg = self.config
-        ids, slots, (v, a, gap, v_lead), mask, count, usable = self._prepare(
-            vehicle_ids, v, a, gap, v_lead, valid)
+        ids, slots, (v, a, gap, v_lead), mask, count, usable, reason = self._prepare(
+            vehicle_ids, v, a, gap, v_lead, valid, observed)
         cluster_used = self._cluster[slots].copy()
         run = slots[usable]
+        windows = None
         if run.size:
             windows = IdmWindows(v[usable], a[usable], gap[usable], v_lead[usable],
                                  mask[usable], cfg.fixed)
@@ -377,10 +492,5 @@ class OnlineIdmEstimator(EstimatorBase):
                 self._lower[run] = np.clip(low * centre, LOWER_BOUNDS, UPPER_BOUNDS)
                 self._upper[run] = np.clip(high * centre, LOWER_BOUNDS, UPPER_BOUNDS)
                 self._cluster[run] = chosen
-        params = self._params[slots]
-        return IdmEstimate(
-            vehicle_id=ids, time_headway=params[:, 0].copy(),
-            max_acceleration=params[:, 1].copy(), exponent=params[:, 2].copy(),
-            fitting_error=self._error[slots].copy(), window_length=count.astype(np.int64),
-            valid=usable, cluster_index=np.where(usable, cluster_used, -1),
-            cluster_count=self._ets.n_centres[slots].copy())
+        return self._finish(ids, slots, count, usable, reason, windows,
+                            np.where(usable, cluster_used, -1), self._ets.n_centres[slots].copy())

@@ -173,6 +173,24 @@ class VehicleHistory:
                for name in self._FLOAT_BUFFERS]
         return out[0], out[1], out[2], out[3], valid
 
+    def observed(self, ids: np.ndarray, frame_or_time: float | int | None = None
+                 ) -> np.ndarray:
+        """
+        Return the (N, W) mask of samples pushed for the window ending at the given frame.
+
+        Unlike the ``valid`` of :meth:`windows` it ignores leader and acceleration, so that a
+        short track can be told from a missing leader.
+        """
+        ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+        w = self.window_steps
+        frame = self._latest_frame if frame_or_time is None else frame_of(frame_or_time)
+        if frame == _NO_FRAME:
+            return np.zeros((ids.shape[0], w), dtype=bool)
+        slots = self._slots(ids, create=False)
+        frames = frame - w + 1 + np.arange(w)
+        return (self._frames[np.maximum(slots, 0)][:, frames % w] == frames[None, :]) & (
+            slots >= 0)[:, None]
+
     def drop_stale(self, now: float | int, max_age_s: float) -> np.ndarray:
         """Forget vehicles not pushed within ``max_age_s`` before ``now``; return their ids."""
         limit = frame_of(now) - int(round(max_age_s / FRAME_PERIOD_S))

@@ -56,12 +56,14 @@ class LeastSquaresIdmEstimator(EstimatorBase):
         super().__init__(config)
 
     def update(self, vehicle_ids: np.ndarray, v: np.ndarray, a: np.ndarray, gap: np.ndarray,
-               v_lead: np.ndarray, valid: np.ndarray) -> IdmEstimate:
+               v_lead: np.ndarray, valid: np.ndarray,
+               observed: np.ndarray | None = None) -> IdmEstimate:
         """Run one estimation cycle; arguments and result as ``OnlineIdmEstimator.update``."""
         cfg = self.config
-        ids, slots, (v, a, gap, v_lead), mask, count, usable = self._prepare(
-            vehicle_ids, v, a, gap, v_lead, valid)
+        ids, slots, (v, a, gap, v_lead), mask, count, usable, reason = self._prepare(
+            vehicle_ids, v, a, gap, v_lead, valid, observed)
         run = slots[usable]
+        windows = None
         if run.size:
             windows = IdmWindows(v[usable], a[usable], gap[usable], v_lead[usable],
                                  mask[usable], cfg.fixed)
@@ -69,11 +71,6 @@ class LeastSquaresIdmEstimator(EstimatorBase):
             self._params[run] = theta
             self._error[run] = windows.errors(theta[:, None, :])[:, 0]
             self._known[run] = True
-        params = self._params[slots]
         n = ids.shape[0]
-        return IdmEstimate(
-            vehicle_id=ids, time_headway=params[:, 0].copy(),
-            max_acceleration=params[:, 1].copy(), exponent=params[:, 2].copy(),
-            fitting_error=self._error[slots].copy(), window_length=count.astype(np.int64),
-            valid=usable, cluster_index=np.full(n, -1, dtype=np.int64),
-            cluster_count=np.zeros(n, dtype=np.int64))
+        return self._finish(ids, slots, count, usable, reason, windows,
+                            np.full(n, -1, dtype=np.int64), np.zeros(n, dtype=np.int64))

@@ -25,7 +25,8 @@ class OnlineEstimator(Protocol):
     config: object
 
     def update(self, vehicle_ids: np.ndarray, v: np.ndarray, a: np.ndarray, gap: np.ndarray,
-               v_lead: np.ndarray, valid: np.ndarray) -> IdmEstimate:
+               v_lead: np.ndarray, valid: np.ndarray,
+               observed: np.ndarray | None = None) -> IdmEstimate:
         """Run one cycle."""
 
 
@@ -36,6 +37,10 @@ class ReplayResult:
     parameters: np.ndarray  # (K, N, 3) [T, a, delta]
     fitting_error: np.ndarray  # (K, N) m/s^2
     valid: np.ndarray  # (K, N) bool
+    validity: np.ndarray  # (K, N) int64 window reason code
+    driver: np.ndarray  # (K, N, 2) per-driver [T, a]
+    driver_std: np.ndarray  # (K, N, 2) its sd
+    driver_valid: np.ndarray  # (K, N) bool
     window_length: np.ndarray  # (K, N) int64
     cluster_count: np.ndarray  # (K, N) int64
     cycle_time_s: np.ndarray  # (K,) wall time of history + estimator per cycle
@@ -63,6 +68,9 @@ def replay(estimator: OnlineEstimator, v: np.ndarray, a: np.ndarray | None, gap:
     history = VehicleHistory(window_steps, capacity=n)
     out = ReplayResult(parameters=np.zeros((steps, n, 3)), fitting_error=np.zeros((steps, n)),
                        valid=np.zeros((steps, n), dtype=bool),
+                       validity=np.zeros((steps, n), dtype=np.int64),
+                       driver=np.zeros((steps, n, 2)), driver_std=np.zeros((steps, n, 2)),
+                       driver_valid=np.zeros((steps, n), dtype=bool),
                        window_length=np.zeros((steps, n), dtype=np.int64),
                        cluster_count=np.zeros((steps, n), dtype=np.int64),
                        cycle_time_s=np.zeros(steps))
@@ -74,11 +82,15 @@ def replay(estimator: OnlineEstimator, v: np.ndarray, a: np.ndarray | None, gap:
         start = time.perf_counter()
         history.push(k, ids, v[k, ids], None if a is None else a[k, ids], gap[k, ids],
                      v_lead[k, ids], valid[k, ids])
-        estimate = estimator.update(ids, *history.windows(ids, k))
+        estimate = estimator.update(ids, *history.windows(ids, k), history.observed(ids, k))
         out.cycle_time_s[k] = time.perf_counter() - start
         out.parameters[k, ids] = estimate.parameters()
         out.fitting_error[k, ids] = estimate.fitting_error
         out.valid[k, ids] = estimate.valid
+        out.validity[k, ids] = estimate.validity
+        out.driver[k, ids] = estimate.driver
+        out.driver_std[k, ids] = estimate.driver_std
+        out.driver_valid[k, ids] = estimate.driver_valid
         out.window_length[k, ids] = estimate.window_length
         out.cluster_count[k, ids] = estimate.cluster_count
     return out
