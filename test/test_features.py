@@ -71,3 +71,41 @@ def test_normalisation_hand_computed_and_constant_feature():
     np.testing.assert_allclose(norm.mean, [2.0, 5.0])
     np.testing.assert_allclose(norm.std, [1.0, 1.0])
     np.testing.assert_allclose(norm.apply(np.array([[4.0, 6.0]])), [[2.0, 1.0]])
+
+
+def _three_lane_traffic():
+    """Twelve cars on three lanes for 4 s, some with a car ahead, all lanes used."""
+    from lc_predictor.traffic.trajectories import Trajectories
+    frames = np.arange(40)
+    parts = []
+    for k in range(12):
+        lane = k % 3 + 1
+        s0 = 30.0 * (k // 3)
+        n = frames.size
+        parts.append(Trajectories(
+            vehicle_id=np.full(n, k + 1), frame=frames, time_s=frames * 0.1,
+            s=s0 + (20.0 + k) * frames * 0.1, d=np.full(n, (lane - 0.5) * 3.66),
+            v=np.full(n, 20.0 + k), a=np.zeros(n), length=np.full(n, 4.5),
+            width=np.full(n, 1.8), lane=np.full(n, lane)))
+    return Trajectories.concatenate(parts)
+
+
+def test_one_feature_path_for_estimator_message_and_offline_characteristics():
+    """Characteristics as the dataclass, as message arrays or without flags: the same rows."""
+    from lc_predictor.estimation.characteristics import estimate_characteristics
+    from lc_predictor.traffic.neighbourhood import build_neighbourhoods
+    nbh = build_neighbourhoods(_three_lane_traffic(), lane_count=3)
+    chars = estimate_characteristics(nbh)
+    names = layout_features('P_A')
+    training = row_features(nbh, chars, names)
+    message = {'time_headway': chars.time_headway, 'max_acceleration': chars.max_acceleration,
+               'incentive_left': chars.incentive_left, 'incentive_right': chars.incentive_right,
+               'idm_valid': chars.idm_valid, 'left_lane_exists': chars.left_valid,
+               'right_lane_exists': chars.right_valid}
+    no_flags = {k: v for k, v in message.items() if not k.endswith('_lane_exists')}
+    np.testing.assert_array_equal(row_features(nbh, message, names), training)
+    np.testing.assert_array_equal(row_features(nbh, no_flags, names), training)
+    left, right = names.index('I_lcl'), names.index('I_lcr')
+    assert (~nbh.left_lane_exists).any() and (~nbh.right_lane_exists).any()
+    np.testing.assert_array_equal(np.isnan(training[:, left]), ~nbh.left_lane_exists)
+    np.testing.assert_array_equal(np.isnan(training[:, right]), ~nbh.right_lane_exists)

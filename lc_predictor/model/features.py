@@ -18,7 +18,11 @@ refuses inputs of another layout. Layouts:
 - ``RAW_A`` (the paper's encoding: absolute s, v, lane of the seven slots + characteristics, 25).
 
 Characteristics that the estimator marks invalid (or that are not finite) become NaN here and
-are replaced by the training mean (0 after normalisation) by :class:`Normalisation`.
+are replaced by the training mean (0 after normalisation) by :class:`Normalisation`. An incentive
+towards a lane that does not exist is NaN whatever the characteristics say: the neighbourhood's
+``left_lane_exists``/``right_lane_exists`` decide, so the estimator's ``Characteristics`` (training,
+``left_valid``), the node's message arrays (``left_lane_exists``) and a dict without flags give the
+same row (issue 12: it was NaN in training and a raw 0 online).
 All inputs are SI (m, m/s, m/s^2); the NGSIM feet conversion happens in the readers.
 """
 
@@ -42,9 +46,13 @@ CHARACTERISTIC_SOURCES = {
     'I_lcl': 'incentive_left',
     'I_lcr': 'incentive_right',
 }
-# estimator validity flag of each characteristic feature (absent flags mean valid)
-CHARACTERISTIC_VALIDITY = {'T': 'idm_valid', 'a': 'idm_valid', 'I_lcl': 'left_valid',
-                           'I_lcr': 'right_valid'}
+# estimator validity flags of each characteristic feature, by the dataclass field name first and
+# then by the DrivingCharacteristics message name (an absent flag means valid)
+CHARACTERISTIC_VALIDITY = {'T': ('idm_valid',), 'a': ('idm_valid',),
+                           'I_lcl': ('left_valid', 'left_lane_exists'),
+                           'I_lcr': ('right_valid', 'right_lane_exists')}
+# neighbourhood column without which a characteristic is undefined (no lane, no incentive)
+CHARACTERISTIC_LANE = {'I_lcl': 'left_lane_exists', 'I_lcr': 'right_lane_exists'}
 
 _RELATIVE_SENSING = (
     ('target.v', 'target.left_lane_exists', 'target.right_lane_exists')
@@ -80,14 +88,20 @@ def _field(characteristics: Any, name: str) -> np.ndarray | None:
     return getattr(characteristics, name, None)
 
 
-def _characteristic(characteristics: Any, name: str, n: int) -> np.ndarray:
+def _characteristic(nbh: Any, characteristics: Any, name: str) -> np.ndarray:
     """Return one characteristic column with invalid entries as NaN."""
+    n = len(nbh)
     if characteristics is None:
         return np.full(n, np.nan)
     column = np.array(_field(characteristics, CHARACTERISTIC_SOURCES[name]), dtype=np.float64)
-    valid = _field(characteristics, CHARACTERISTIC_VALIDITY[name])
-    if valid is not None:
-        column[~np.asarray(valid, dtype=bool)] = np.nan
+    column = column.reshape(n)
+    for flag in CHARACTERISTIC_VALIDITY[name]:
+        valid = _field(characteristics, flag)
+        if valid is not None:
+            column[~np.asarray(valid, dtype=bool).reshape(n)] = np.nan
+            break
+    if name in CHARACTERISTIC_LANE:
+        column[~np.asarray(getattr(nbh, CHARACTERISTIC_LANE[name]), dtype=bool)] = np.nan
     column[~np.isfinite(column)] = np.nan
     return column
 
@@ -95,9 +109,8 @@ def _characteristic(characteristics: Any, name: str, n: int) -> np.ndarray:
 def _feature_column(nbh: Any, characteristics: Any,
                     name: str) -> np.ndarray:
     """Compute one named feature for every neighbourhood row."""
-    n = len(nbh)
     if name in CHARACTERISTICS:
-        return _characteristic(characteristics, name, n)
+        return _characteristic(nbh, characteristics, name)
     slot_name, quantity = name.split('.')
     k = SLOTS.index(slot_name)
     present = np.asarray(nbh.present[:, k], dtype=bool)
@@ -124,8 +137,9 @@ def row_features(nbh: Any, characteristics: Any,
     :param nbh: a ``Neighbourhoods`` table (or any object with its columns).
     :param characteristics: the estimator's per-row arrays (``time_headway``,
         ``max_acceleration``, ``incentive_left``, ``incentive_right`` and the validity flags
-        ``idm_valid``, ``left_valid``, ``right_valid``) as a ``Characteristics`` dataclass or
-        a mapping, or ``None`` when the layout needs none.
+        ``idm_valid``, ``left_valid``, ``right_valid``; the message names ``left_lane_exists``,
+        ``right_lane_exists`` are read too) as a ``Characteristics`` dataclass or a mapping,
+        or ``None`` when the layout needs none.
     :param features: the feature names, e.g. ``layout_features('P_A')``.
     :return: float32 array (N, len(features)); invalid characteristics are NaN.
     """
