@@ -19,10 +19,10 @@ refuses inputs of another layout. Layouts:
 
 Characteristics that the estimator marks invalid (or that are not finite) become NaN here and
 are replaced by the training mean (0 after normalisation) by :class:`Normalisation`. An incentive
-towards a lane that does not exist is NaN whatever the characteristics say: the neighbourhood's
-``left_lane_exists``/``right_lane_exists`` decide, so the estimator's ``Characteristics`` (training,
-``left_valid``), the node's message arrays (``left_lane_exists``) and a dict without flags give the
-same row (issue 12: it was NaN in training and a raw 0 online).
+towards a lane that does not exist is NaN whatever the characteristics say: the
+neighbourhood's ``left_lane_exists``/``right_lane_exists`` decide, so the estimator's
+``Characteristics`` (training, ``left_valid``), the node's message arrays (``left_lane_exists``)
+and a dict without flags give the same row (issue 12: it was NaN in training, a raw 0 online).
 All inputs are SI (m, m/s, m/s^2); the NGSIM feet conversion happens in the readers.
 """
 
