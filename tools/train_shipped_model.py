@@ -1,37 +1,47 @@
 r"""
 Train, evaluate and ship the lane-change LSTM in one command (``make train``).
 
-Pipeline: simulate ``--sim-seeds`` SUMO runs of ``--minutes`` each (SUMO -> NGSIM export ->
-``ngsim.read_txt``), build their window datasets once for the widest layout ``P_C`` with the
-node's estimator settings (``EstimatorConfig()``, politeness 0.35, b_safe 4.0, stale after 1 s;
-cached in ``.cache/model/datasets``), split the pooled vehicles 75/25 (one split for every
-layout), check the split (no vehicle on both sides), train every layout of ``--layouts`` with
-every seed of ``--seeds`` on the training vehicles (early stopping on held-out training
-vehicles), score all of them and the rule baseline on the test vehicles, compare the
-calibration of inverse-frequency class weights with none (``P_A``, first seed), choose the model
-to ship, write ``REPORT.md`` + PNGs + checkpoints to ``--out``. Optionally score every model on
-the CommonRoad US-101 dev set (``--commonroad-dev``, checks only) and, once for final figures,
-on the acceptance set (``--acceptance``); those figures go to ``--out`` only, never to the
-shipped report. ``--ship`` copies the chosen checkpoint, its JSON, ``REPORT.md`` and the PNGs
-into ``lc_predictor/models/``.
+Pipeline (every input in ``--input-mode``, default ``tracker``: raw positions and a causal
+lateral speed, as a tracker feeds the nodes; labels may look ahead):
 
-Choice rule: the layout with the highest mean macro-F1 over the seeds on the SUMO test vehicles
-(lower mean Brier breaks ties within 0.005); of its seeds, the one with the lowest validation
-loss (training vehicles only, so the test set does not pick the seed).
+1. Simulation: ``--sim-seeds`` SUMO runs of ``--minutes`` each (SUMO -> NGSIM export -> the
+   NGSIM loader), built in a process pool of ``--workers`` and cached in
+   ``.cache/model/datasets``; the pooled vehicles are split 75/25 (one split for every layout).
+2. Pre-training: every layout of ``--layouts`` with every seed of ``--seeds`` on the simulated
+   training vehicles, with the time-to-lane-change head (:mod:`lc_predictor.model.ttlc`);
+   early stopping on held-out training vehicles. Scored with the rule on the simulated test
+   vehicles (tables of the report). Per layout the seed with the lowest validation loss is kept
+   and moved to the every-frame prior (:mod:`lc_predictor.model.prior`).
+3. Real data, cross-validation over recordings: the US-101 dev recordings (dev + dev_extra
+   merged per recording, :mod:`lc_predictor.traffic.commonroad_sets`), every frame a window
+   (>= 10 steps of history, padded like the node). ``--folds`` groups of recordings; for each,
+   every pre-trained layout is fine-tuned on the other groups and predicts the held-out one. The
+   pooled out-of-fold predictions of "<layout> tuned" are scored beside the same layouts
+   without fine-tuning ("<layout> sim"), the model shipped before this run ("old") and the rule,
+   on the same windows.
+4. Choice: the candidate with the highest CV macro-F1 (lower Brier breaks ties within 0.005);
+   a tuned candidate is then fine-tuned once more on all dev recordings. ``--ship`` replaces
+   ``lc_predictor/models/lane_change_lstm.pt`` only if the choice beats the old model's CV
+   macro-F1 on the same windows.
+5. ``--acceptance``: scores the chosen model, its layout's simulation-only model, the old model
+   and the rule ONCE on the union of both acceptance archives (never used for a choice).
+
+Writes ``REPORT.md`` (+ ``metrics.json``, checkpoints, PNGs of simulated data) to ``--out``
+(default ``reports/train/``); ``--ship`` copies the model, its JSON, the report and the
+simulation PNGs into ``lc_predictor/models/``. PNGs of real data stay in ``--out``.
 
 Usage::
 
-    python tools/train_shipped_model.py                     # ~15 min on 2 cores
-    python tools/train_shipped_model.py --ship --commonroad-dev
-    python tools/train_shipped_model.py --reuse --acceptance   # score saved models once
+    python tools/train_shipped_model.py                     # ~25 min on 2 cores
+    python tools/train_shipped_model.py --acceptance --ship
+    python tools/train_shipped_model.py --reuse --acceptance   # reuse the pre-trained models
 """
 
 from __future__ import annotations
 
 import argparse
-import copy
+from concurrent.futures import ProcessPoolExecutor
 import json
-import math
 from pathlib import Path
 import shutil
 import sys
@@ -40,25 +50,32 @@ from typing import Sequence
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the source tree, not install/
 
-from lc_predictor.maneuvers import CLASS_NAMES, LANE_KEEP, NUM_CLASSES  # noqa: E402
+from lc_predictor.maneuvers import LANE_KEEP, NUM_CLASSES  # noqa: E402
+from lc_predictor.model import metrics  # noqa: E402
 from lc_predictor.model.checkpoint import load_checkpoint, LoadedModel  # noqa: E402
-from lc_predictor.model.checkpoint import save_checkpoint  # noqa: E402
-from lc_predictor.model.dataset import split_vehicles, WindowDataset  # noqa: E402
+from lc_predictor.model.checkpoint import ModelError, save_checkpoint  # noqa: E402
+from lc_predictor.model.dataset import cached_dataset, split_vehicles  # noqa: E402
+from lc_predictor.model.dataset import WindowDataset  # noqa: E402
 from lc_predictor.model.evaluate import baseline_prediction, plot_roc_reliability  # noqa: E402
-from lc_predictor.model.evaluate import predict_dataset  # noqa: E402
-from lc_predictor.model.evaluate import score  # noqa: E402
+from lc_predictor.model.evaluate import predict_dataset, score  # noqa: E402
 from lc_predictor.model.features import layout_features  # noqa: E402
 from lc_predictor.model.inference import Predictor  # noqa: E402
+from lc_predictor.model.prior import prior_corrected  # noqa: E402
+from lc_predictor.model.sources import RECORDING_VEHICLE_ID_STRIDE  # noqa: E402
 from lc_predictor.model.train import train_model, TrainConfig  # noqa: E402
+from lc_predictor.model.ttlc import ttlc_errors  # noqa: E402
 from lc_predictor.shared_data import PROJECT_ROOT  # noqa: E402
+from lc_predictor.traffic.trajectories import FRAME_PERIOD_S  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 MODELS_DIR = PROJECT_ROOT / 'lc_predictor' / 'models'
 SHIPPED_NAME = 'lane_change_lstm.pt'
-NODE_ESTIMATOR = {'config': 'EstimatorConfig() defaults (population 24, generations 6, '
-                            'use_clustering True)',
+SIM_PNGS = ('time_to_lane_change.png', 'roc_reliability_sim_rule.png')
+NODE_ESTIMATOR = {'config': 'EstimatorConfig() defaults',
                   'politeness': 0.35, 'b_safe': 4.0, 'stale_after_s': 1.0}
+GOAL = {'macro_f1': 0.80, 'recall_0_1': 0.8, 'recall_1_2': 0.6, 'fa_per_hour': 5.0,
+        'ece': 0.05, 'ttlc_rmse': 0.7}
 
 
 def _log(message: str) -> None:
@@ -73,29 +90,56 @@ def _ms(values: list[float]) -> str:
     return f'{v.mean():.3f} ± {v.std():.3f}' if v.size > 1 else f'{v[0]:.3f}'
 
 
-def _f(x: float | None) -> str:
-    return 'n/a' if x is None or not np.isfinite(x) else f'{x:.3f}'
+def _f(x: float | None, digits: int = 3) -> str:
+    return 'n/a' if x is None or not np.isfinite(x) else f'{x:.{digits}f}'
 
 
 def _ci(pair: Sequence[float]) -> str:
     return f'[{_f(pair[0])}, {_f(pair[1])}]'
 
 
-def build_data(minutes: float, sim_seeds: Sequence[int], ngsim_txt: Path | None = None,
-               lane_count: int = 6) -> WindowDataset:
-    """Return the pooled ``P_C`` dataset of the SUMO runs, or of an NGSIM file (cached)."""
-    from lc_predictor.model.sources import dataset_from_ngsim_txt, dataset_from_sumo
+def _sumo_part(minutes: float, seed: int, input_mode: str) -> WindowDataset:
+    """Build one SUMO run's dataset (a process-pool task: one torch thread)."""
+    from lc_predictor.model.sources import dataset_from_sumo
+    torch.set_num_threads(1)
+    return dataset_from_sumo(minutes, seed, 'P_C', progress=False, input_mode=input_mode)
+
+
+def build_sim_data(minutes: float, sim_seeds: Sequence[int], input_mode: str, workers: int,
+                   ngsim_txt: Path | None = None, lane_count: int = 6) -> WindowDataset:
+    """Return the pooled ``P_C`` dataset of the SUMO runs (or of an NGSIM file), cached."""
+    from lc_predictor.model.sources import dataset_from_ngsim_txt
     if ngsim_txt is not None:
-        data = dataset_from_ngsim_txt(ngsim_txt, lane_count, 'P_C', progress=True)
+        data = dataset_from_ngsim_txt(ngsim_txt, lane_count, 'P_C', progress=True,
+                                      input_mode=input_mode)
         _log(f'{ngsim_txt}: {len(data)} windows (LCL, LCR, LK = {data.class_counts().tolist()})')
         return data
-    parts = []
-    for seed in sim_seeds:
-        started = time.monotonic()
-        parts.append(dataset_from_sumo(minutes, seed, 'P_C', progress=False))
-        _log(f'SUMO seed {seed}: {len(parts[-1])} windows (LCL, LCR, LK = '
-             f'{parts[-1].class_counts().tolist()}), {time.monotonic() - started:.0f} s')
+    started = time.monotonic()
+    with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
+        parts = list(pool.map(_sumo_part, [minutes] * len(sim_seeds), list(sim_seeds),
+                              [input_mode] * len(sim_seeds)))
+    for seed, part in zip(sim_seeds, parts):
+        _log(f'SUMO seed {seed}: {len(part)} windows (LCL, LCR, LK = '
+             f'{part.class_counts().tolist()})')
+    _log(f'simulated data ready in {time.monotonic() - started:.0f} s')
     return WindowDataset.concatenate(parts)
+
+
+def build_dev_data(input_mode: str) -> tuple[WindowDataset, list[str]]:
+    """Return the every-frame ``P_C`` dataset of the US-101 dev recordings and their names."""
+    from lc_predictor.model.sources import dataset_from_recordings
+    from lc_predictor.traffic.commonroad_sets import DEV_ARCHIVES, load_dev_union
+    from lc_predictor.shared_data import shared_file
+    recordings = load_dev_union(input_mode=input_mode)
+    names = [rec.name for rec in recordings]
+    stamps = [f'{p.stat().st_size}_{p.stat().st_mtime_ns}'
+              for p in (shared_file(*a) for a in DEV_ARCHIVES)]
+    settings = {'kind': 'commonroad_dev_union', 'stamps': stamps, 'input_mode': input_mode,
+                'layout': 'P_C', 'features': list(layout_features('P_C')), 'lk_stride': 1,
+                'min_steps': 10, 'recordings': names}
+    data = cached_dataset(None, settings, lambda: dataset_from_recordings(
+        recordings, 'P_C', lk_stride=1, min_steps=10, progress=False))
+    return data, names
 
 
 def check_split(train: WindowDataset, test: WindowDataset) -> dict:
@@ -147,25 +191,6 @@ def ttlc_table(results: dict, baseline: dict | None) -> list[str]:
     return lines
 
 
-def detail_lines(name: str, s: dict) -> list[str]:
-    """Return the confusion matrix and bootstrap intervals of one scored model."""
-    lines = [f'**{name}**: {s["windows"]} windows of {s["vehicles"]} vehicles.', '',
-             '| true \\ predicted | ' + ' | '.join(CLASS_NAMES) + ' |', '|---' * 4 + '|']
-    for c in range(NUM_CLASSES):
-        lines.append(f'| {CLASS_NAMES[c]} | ' + ' | '.join(str(v) for v in s['confusion'][c])
-                     + ' |')
-    ci = s.get('ci95')
-    if ci:
-        lines += ['', f'macro-F1 {_f(s["macro_f1"])} 95 % CI {_ci(ci["macro_f1"])}; recall '
-                  + ', '.join(f'{CLASS_NAMES[c]} {_f(s["recall"][c])} '
-                              f'{_ci(ci["recall_" + CLASS_NAMES[c]])}' for c in range(3))
-                  + ' (cluster bootstrap over vehicles).']
-    fa = s['false_alarms']
-    lines += ['', f'False alarms: {fa["alarms"]} onsets in {fa["lk_hours"]:.2f} vehicle-hours '
-              f'of lane keeping.', '']
-    return lines
-
-
 def plot_ttlc(path: Path, results: dict, baseline: dict | None) -> None:
     """Write recall and AUC per time-to-lane-change bin of every model (mean over seeds)."""
     import matplotlib
@@ -188,116 +213,265 @@ def plot_ttlc(path: Path, results: dict, baseline: dict | None) -> None:
     plt.close(fig)
 
 
-def prior_corrected(loaded: LoadedModel, lk_stride: int) -> LoadedModel:
-    """
-    Return a copy whose LK logit is raised by log(lk_stride): calibrated for every frame.
+def predict_windows(loaded: LoadedModel, data: WindowDataset, batch: int = 4096
+                    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Return probabilities (N, 3) and, with a TTLC head, expected TTLC and spread (N,)."""
+    predictor = Predictor(loaded)
+    data = data.project(loaded.feature_names)
+    if not predictor.has_ttlc:
+        return predict_dataset(predictor, data), None, None
+    lengths = data.lengths()
+    p, mean, spread = np.zeros((len(data), NUM_CLASSES)), np.zeros(len(data)), np.zeros(len(data))
+    for start in range(0, len(data), batch):
+        part = slice(start, start + batch)
+        full = bool((lengths[part] == data.steps).all())
+        p[part], mean[part], spread[part] = predictor.predict_with_ttlc(
+            data.windows(part), None if full else lengths[part])
+    return p, mean, spread
 
-    Training keeps one LK window in ``lk_stride`` but every lane-change window, so the model's
-    class prior is that of the sampled windows. The node predicts on every frame, where LK is
-    ``lk_stride`` times as frequent; Bayes' rule moves the LK log-odds by log(lk_stride),
-    which a constant added to the output bias does exactly (derived from the sampling design,
-    not fitted to any evaluation data).
+
+def change_decision(p: np.ndarray, threshold: float) -> np.ndarray:
+    """Return LCL/LCR (the likelier side) where P(change) >= threshold, else LK."""
+    side = np.where(p[:, 0] >= p[:, 1], 0, 1)
+    return np.where(1.0 - p[:, LANE_KEEP] >= threshold, side, LANE_KEEP)
+
+
+def recall_at_false_alarms(p: np.ndarray, data: WindowDataset, rate: float) -> dict:
     """
-    out = copy.deepcopy(loaded)
-    with torch.no_grad():
-        out.model.fc.bias[LANE_KEEP] += math.log(lk_stride)
-    out.training = dict(out.training, prior_correction={
-        'lk_logit_offset': math.log(lk_stride), 'lk_stride': lk_stride,
-        'meaning': 'probabilities calibrated for windows at every frame'})
+    Return the change recall (right side) at the lowest P(change) threshold within ``rate``.
+
+    Bisection over the threshold: false-alarm onsets per vehicle-hour fall as it rises.
+    """
+    def at(threshold: float) -> tuple[float, float]:
+        predicted = change_decision(p, threshold)
+        fa = metrics.false_alarm_rate(data.vehicle_id, data.end_frame, data.label, predicted,
+                                      stride_frames=data.lk_stride,
+                                      frame_period_s=FRAME_PERIOD_S)['per_hour']
+        lc = data.label != LANE_KEEP
+        return fa, float(np.mean(predicted[lc] == data.label[lc])) if lc.any() else np.nan
+
+    low, high = 0.0, 1.0 + 1e-9
+    for _ in range(30):
+        mid = (low + high) / 2.0
+        if at(mid)[0] <= rate:
+            high = mid
+        else:
+            low = mid
+    fa, recall = at(high)
+    return {'threshold': high, 'fa_per_hour': fa, 'recall': recall, 'target_rate': rate}
+
+
+def score_real(p: np.ndarray, ttlc: tuple | None, data: WindowDataset, bootstrap: int,
+               rule_rate: float | None = None, predicted: np.ndarray | None = None) -> dict:
+    """Score one candidate on real windows: classes, calibration, TTLC, recall at rule FA."""
+    predicted = p.argmax(axis=1) if predicted is None else predicted
+    out = score(p, predicted, data, bootstrap=bootstrap, seed=0)
+    if ttlc is not None and ttlc[0] is not None:
+        out['ttlc'] = ttlc_errors(ttlc[0], data.time_to_lane_change, data.label, ttlc[1])
+    if rule_rate is not None:
+        out['at_rule_fa'] = recall_at_false_alarms(p, data, rule_rate)
     return out
 
 
-def score_models(models: dict, data: WindowDataset, bootstrap: int,
-                 progress_name: str) -> tuple[dict, dict]:
-    """Score every (layout, seed) model and the rule on one dataset."""
-    results: dict = {}
-    for (layout, seed), loaded in models.items():
-        started = time.monotonic()
-        p = predict_dataset(Predictor(loaded), data.project(loaded.feature_names))
-        first = seed == min(s for (lay, s) in models if lay == layout)
-        results.setdefault(layout, []).append(
-            score(p, p.argmax(axis=1), data, bootstrap=bootstrap if first else 0, seed=seed))
-        _log(f'{progress_name}: scored {layout} seed {seed} '
-             f'({time.monotonic() - started:.0f} s)')
-    predicted, p = baseline_prediction(data)
-    return results, score(p, predicted, data, bootstrap=bootstrap)
+def fold_of_windows(data: WindowDataset, folds: int, seed: int = 0) -> np.ndarray:
+    """Return each window's fold: recordings (``vehicle_id // stride``) dealt round-robin."""
+    recording = data.vehicle_id // RECORDING_VEHICLE_ID_STRIDE
+    ids = np.unique(recording)
+    order = ids[np.random.default_rng(seed).permutation(len(ids))]
+    fold_of = {int(r): k % folds for k, r in enumerate(order)}
+    return np.array([fold_of[int(r)] for r in recording], dtype=np.int64)
 
 
-def commonroad_report(name: str, recordings: list, models: dict, chosen: tuple[str, int],
-                      out: Path, bootstrap: int) -> str:
-    """Score every model on CommonRoad recordings; write ``<name>.md`` to ``out`` only."""
-    from lc_predictor.model.sources import dataset_from_recordings
-    data = dataset_from_recordings(recordings, 'P_C', lk_stride=1, min_steps=10,
-                                   progress=False)
-    results, baseline = score_models(models, data, bootstrap, name)
-    lengths = data.lengths()
-    chosen_loaded = models[chosen]
-    p = predict_dataset(Predictor(chosen_loaded), data.project(chosen_loaded.feature_names))
-    chosen_score = score(p, p.argmax(axis=1), data, bootstrap=bootstrap, seed=0)
-    events = sum(int(np.sum(np.asarray(part.get('events', 0))))
-                 for part in data.description.get('parts', []))
-    lines = [f'# {name} (models trained on SUMO only)', '',
-             f'{len(recordings)} recordings, {events} lane-change events, '
-             f'{len(np.unique(data.vehicle_id))} vehicles; windows (LCL, LCR, LK) '
-             f'{data.class_counts().tolist()}; every LK window kept (stride 1). Windows need '
-             f'>= 10 steps of history (the node min_history_steps) and are padded like the '
-             f'node does: {int(np.sum(lengths == 30))} of {len(data)} have the full 30 steps, '
-             f'median history {int(np.median(lengths))} steps.', '']
-    lines += ablation_table(results, baseline, str(data.class_counts().tolist()))
-    lines += ['', '### By time to lane change', ''] + ttlc_table(results, baseline) + ['']
-    lines += ['### Chosen model and rule, with 95 % bootstrap intervals', '']
-    lines += detail_lines(f'LSTM {chosen[0]} seed {chosen[1]}', chosen_score)
-    lines += detail_lines('rule', baseline)
-    out.mkdir(parents=True, exist_ok=True)
-    text = '\n'.join(lines) + '\n'
-    (out / f'{name}.md').write_text(text)
-    (out / f'{name}.json').write_text(json.dumps(
-        {'layouts': results, 'baseline': baseline, 'chosen': chosen_score}, default=float))
-    plot_roc_reliability(out / f'{name}_{chosen[0]}.png', f'{chosen[0]} {name}', p, data)
-    return text
+def fine_tune_config(args: argparse.Namespace, seed: int) -> TrainConfig:
+    """Return the fine-tuning settings: real lateral motion, so no lateral-noise augmentation."""
+    return TrainConfig(seed=seed, epochs=args.tune_epochs, learning_rate=args.tune_lr,
+                       patience=2, lateral_bias_m=0.0, lateral_wobble_m=0.0,
+                       lateral_speed_noise_mps=0.0, threads=args.threads)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the whole pipeline; print the tables; optionally ship the chosen model."""
-    parser = argparse.ArgumentParser(description=__doc__.strip().split('\n')[0])
-    parser.add_argument('--minutes', type=float, default=25.0, help='minutes per SUMO run')
-    parser.add_argument('--sim-seeds', nargs='+', type=int, default=[0, 1, 2, 3])
-    parser.add_argument('--layouts', nargs='+', default=['P_A', 'P_B', 'P_C'])
-    parser.add_argument('--seeds', nargs='+', type=int, default=[0, 1, 2])
-    parser.add_argument('--ngsim-txt', type=Path,
-                        help='train on this NGSIM-format .txt (feet, e.g. I-80 '
-                             'trajectories-0400-0415.txt) instead of SUMO')
-    parser.add_argument('--lane-count', type=int, default=6,
-                        help='mainline lanes of --ngsim-txt (I-80: 6)')
-    parser.add_argument('--split-seed', type=int, default=0)
-    parser.add_argument('--epochs', type=int, default=14)
-    parser.add_argument('--epoch-windows', type=int, default=12000,
-                        help='training windows drawn per epoch (time budget)')
-    parser.add_argument('--val-windows', type=int, default=6000)
-    parser.add_argument('--bootstrap', type=int, default=200)
-    parser.add_argument('--threads', type=int, default=1)
-    parser.add_argument('--no-calibration', action='store_true',
-                        help='skip the inverse-class-weight comparison run')
-    parser.add_argument('--commonroad-dev', action='store_true',
-                        help='also score on the CommonRoad dev set (checks, to --out only)')
-    parser.add_argument('--acceptance', action='store_true',
-                        help='also score ONCE on the acceptance set (final figures, --out only)')
-    parser.add_argument('--reuse', action='store_true',
-                        help='load the checkpoints of --out instead of training')
-    parser.add_argument('--ship', action='store_true',
-                        help=f'copy the chosen model and report into {MODELS_DIR}')
-    parser.add_argument('--out', type=Path, default=PROJECT_ROOT / 'reports' / 'train')
-    args = parser.parse_args(argv)
-    torch.set_num_threads(args.threads)
-    out = args.out
-    out.mkdir(parents=True, exist_ok=True)
-    started = time.monotonic()
-    _log(f'data: {args.ngsim_txt or f"{len(args.sim_seeds)} SUMO runs x {args.minutes:g} min"}')
-    data = build_data(args.minutes, args.sim_seeds, args.ngsim_txt, args.lane_count)
-    train_mask, test_mask = split_vehicles(data.vehicle_id, 0.75, seed=args.split_seed)
-    train, test = data.select(train_mask), data.select(test_mask)
-    split = check_split(train, test)
-    _log(f'split: {split}')
+def cross_validate(dev: WindowDataset, initial: dict, args: argparse.Namespace
+                   ) -> tuple[dict, dict]:
+    """
+    Fine-tune every initial model on all folds but one and predict the held-out fold.
+
+    :return: per layout the pooled out-of-fold (p, ttlc mean, ttlc spread), and per layout the
+        best epochs of the folds.
+    """
+    fold = fold_of_windows(dev, args.folds)
+    out, epochs = {}, {}
+    for layout, loaded in initial.items():
+        data = dev.project(layout_features(layout))
+        p, mean, spread = np.zeros((len(dev), NUM_CLASSES)), np.zeros(len(dev)), \
+            np.zeros(len(dev))
+        epochs[layout] = []
+        for k in range(args.folds):
+            held = fold == k
+            started = time.monotonic()
+            tuned, _ = train_model(data.select(~held), layout, fine_tune_config(args, k),
+                                   progress=False, initial=loaded)
+            epochs[layout].append(tuned.training['best_epoch'])
+            p[held], mean[held], spread[held] = predict_windows(tuned, data.select(held))
+            _log(f'CV {layout} fold {k}: {int(held.sum())} held-out windows, best epoch '
+                 f'{tuned.training["best_epoch"]}, {time.monotonic() - started:.0f} s')
+        out[layout] = (p, mean, spread)
+    return out, epochs
+
+
+def write_report(out: Path, args: argparse.Namespace, data: WindowDataset, split: dict,
+                 results: dict, sim_rule: dict, dev_scores: dict, dev_counts: str,
+                 cv_epochs: dict, chosen: str, acceptance: dict, acc_counts: str,
+                 beats_old: bool) -> str:
+    """Write ``REPORT.md`` and ``metrics.json`` to ``out``; return the report."""
+    source = (f'{args.ngsim_txt.name} (lane count {args.lane_count})' if args.ngsim_txt else
+              f'{len(args.sim_seeds)} SUMO runs (seeds {args.sim_seeds}) x {args.minutes:g} min')
+    lines = [
+        '# Shipped lane-change model: training, cross-validation on real traffic, acceptance',
+        '', 'Generated by `tools/train_shipped_model.py` '
+        f'(`{" ".join(sys.argv[1:]) or "make train"}`). Input mode **{args.input_mode}**'
+        + (' (raw positions, reported speed, causal lateral speed: what a tracker gives the '
+           'node; labels look ahead)' if args.input_mode == 'tracker' else '') + '. '
+        'Real-data figures are numbers only; the data and plots of it stay in `reports/`.', '',
+        f'**Shipped: {chosen}** (`{SHIPPED_NAME}`, LSTM 150 with the time-to-lane-change head '
+        'over 0.5 s bins). ' + (
+            f'Chosen by the highest macro-F1 of the {args.folds}-fold cross-validation over the '
+            'US-101 dev recordings' + (
+                '; it beats the previously shipped model there.' if beats_old else
+                '; it does NOT beat the previously shipped model there (not shipped by --ship).')
+            if dev_scores else 'Simulation only (`--no-real`).'), '']
+    if acceptance:
+        shipped_name = next(n for n in acceptance if n.endswith('(shipped)'))
+        lines += ['## Goal of issue 12 on the acceptance union (scored once)', '']
+        lines += goal_lines(acceptance[shipped_name], acceptance['rule'], shipped_name)
+        lines += ['', '## Acceptance union (both archives, scored once, never used to choose)',
+                  ''] + real_table(acceptance, acc_counts) + ['']
+    if dev_scores:
+        lines += [f'## Dev cross-validation over recordings ({args.folds} folds)', '',
+                  'US-101 dev + dev_extra merged per recording; every frame with >= 10 steps '
+                  'of history is a window (padded like the node). "tuned": pre-trained on '
+                  'simulation, moved to the every-frame prior, fine-tuned on the other folds '
+                  f'(AdamW lr {args.tune_lr}, up to {args.tune_epochs} epochs, early stopping on '
+                  '20 % of the training-fold vehicles; best epochs '
+                  + ', '.join(f'{k} {v}' for k, v in cv_epochs.items()) + '), pooled '
+                  'out-of-fold predictions. "sim": the same pre-trained models without '
+                  'fine-tuning. "old": the model shipped before this run. 95 % CIs: cluster '
+                  'bootstrap over vehicles.', '']
+        lines += real_table(dev_scores, dev_counts)
+        lines += ['', 'Recall 0-1 / 1-2 / 2-3 s: right-side recall of the lane-change windows '
+                  'by time to the crossing. FA/veh-h: onsets of a predicted change during true '
+                  'lane keeping per vehicle-hour. ECE: of P(change) = 1 - P(LK), 10 bins. '
+                  'TTLC RMSE: expected time of the TTLC head against the true time, on true '
+                  'changes. "recall at the rule\'s FA": change recall of the model with its '
+                  'P(change) threshold set so that its false-alarm rate is the rule\'s.', '']
+        pa, pb = dev_scores.get('P_A tuned'), dev_scores.get('P_B tuned')
+        if pa and pb:
+            lines += [f'**P_A vs P_B on real data** (characteristics or not, both tuned): '
+                      f'macro-F1 {_f(pa["macro_f1"])} {_ci(pa["ci95"]["macro_f1"])} vs '
+                      f'{_f(pb["macro_f1"])} {_ci(pb["ci95"]["macro_f1"])}; AUC LCL/LCR/LK '
+                      + '/'.join(_f(a) for a in pa['auc']) + ' vs '
+                      + '/'.join(_f(a) for a in pb['auc']) + '.', '']
+    lines += [
+        '## Simulation (pre-training)', '',
+        f'- Data: {source}, input mode {args.input_mode}; label horizon {data.horizon_s} s; LK '
+        f'windows every {data.lk_stride} frames, every lane-change window kept.',
+        f'- Split by vehicle 75/25 (seed {args.split_seed}): {split["train_vehicles"]} training '
+        f'vehicles {split["train_windows"]}, {split["test_vehicles"]} test vehicles '
+        f'{split["test_windows"]} (LCL, LCR, LK); no vehicle on both sides (checked).',
+        f'- Estimator: {NODE_ESTIMATOR["config"]}, politeness 0.35, b_safe 4.0 m/s², stale '
+        f'after 1.0 s (the settings of the estimator node).',
+        f'- Training: LSTM hidden 150 + TTLC head (loss weight {TrainConfig.ttlc_weight}), '
+        f'dropout 0.3, AdamW lr 0.001, up to {args.epochs} epochs of {args.epoch_windows} '
+        f'windows, early stopping on 20 % held-out training vehicles; P_C with lateral-noise '
+        f'augmentation (`lc_predictor/model/train.py`). Seeds {args.seeds}.', '',
+        'As trained (stride-sampled test windows, no prior correction), mean ± std over seeds:',
+        '']
+    lines += ablation_table(results, sim_rule, str(split['test_windows']))
+    lines += ['', '| model | TTLC RMSE (s) | MAE | within ± 1 sd |', '|---|---|---|---|']
+    for name, per_seed in results.items():
+        lines.append(f'| {name} | {_ms([s["ttlc"]["rmse"] for s in per_seed])} '
+                     f'| {_ms([s["ttlc"]["mae"] for s in per_seed])} '
+                     f'| {_ms([s["ttlc"].get("within_1sd", np.nan) for s in per_seed])} |')
+    lines += ['', '### By time to lane change (simulation)', ''] + ttlc_table(results, sim_rule)
+    lines += ['', '![time to lane change](time_to_lane_change.png)', '']
+    plot_ttlc(out / 'time_to_lane_change.png', results, sim_rule)
+    report = '\n'.join(lines) + '\n'
+    (out / 'REPORT.md').write_text(report)
+    (out / 'metrics.json').write_text(json.dumps(
+        {'simulation': results, 'simulation_rule': sim_rule, 'dev_cv': dev_scores,
+         'acceptance': acceptance, 'chosen': chosen, 'split': split}, default=float))
+    return report
+
+
+def real_table(scores: dict, counts: str) -> list[str]:
+    """Return the Markdown table of candidates scored on real windows."""
+    lines = [f'Windows (LCL, LCR, LK): {counts}.', '',
+             '| model | macro-F1 [95 % CI] | recall LCL | recall LCR | recall 0-1 s | 1-2 s '
+             "| 2-3 s | FA/veh-h | ECE | Brier | TTLC RMSE (s) | recall at the rule's FA |",
+             '|---' * 12 + '|']
+    for name, s in scores.items():
+        ci = s.get('ci95', {}).get('macro_f1')
+        bins = s['by_time_to_lane_change']
+        ttlc = s.get('ttlc')
+        at = s.get('at_rule_fa')
+        lines.append(
+            f'| {name} | {_f(s["macro_f1"])}' + (f' {_ci(ci)}' if ci else '')
+            + f' | {_f(s["recall"][0])} | {_f(s["recall"][1])} | '
+            + ' | '.join(_f(b['recall']) for b in bins)
+            + f' | {_f(s["false_alarms"]["per_hour"], 1)} '
+            f'| {_f(s["reliability_lane_change"]["ece"])} | {_f(s["brier"])} '
+            f'| {_f(ttlc["rmse"]) if ttlc else "n/a"} '
+            f'| {_f(at["recall"]) + " at " + _f(at["fa_per_hour"], 1) if at else "n/a"} |')
+    return lines
+
+
+def goal_lines(s: dict, rule: dict, name: str) -> list[str]:
+    """Return the goal of issue 12 against one scored candidate."""
+    bins = s['by_time_to_lane_change']
+    ttlc = s.get('ttlc', {})
+    at = s.get('at_rule_fa', {})
+    rows = [
+        ('macro-F1', '>= 0.80', s['macro_f1'], s['macro_f1'] >= GOAL['macro_f1']),
+        ('recall of changes 0-1 s', '>= 0.8', bins[0]['recall'],
+         bins[0]['recall'] >= GOAL['recall_0_1']),
+        ('recall of changes 1-2 s', '>= 0.6', bins[1]['recall'],
+         bins[1]['recall'] >= GOAL['recall_1_2']),
+        ('false-alarm onsets per vehicle-hour', '<= 5', s['false_alarms']['per_hour'],
+         s['false_alarms']['per_hour'] <= GOAL['fa_per_hour']),
+        ('ECE of P(change)', '<= 0.05', s['reliability_lane_change']['ece'],
+         s['reliability_lane_change']['ece'] <= GOAL['ece']),
+        ('TTLC RMSE on true changes (s)', '<= 0.7', ttlc.get('rmse', float('nan')),
+         ttlc.get('rmse', float('inf')) <= GOAL['ttlc_rmse']),
+        ("change recall at the rule's FA rate "
+         f'({_f(rule["false_alarms"]["per_hour"], 1)}/h)',
+         f'> rule {_f(rule["change_recall"])}', at.get('recall', float('nan')),
+         at.get('recall', -1.0) > rule['change_recall']),
+    ]
+    lines = [f'| {name} | goal | measured | met |', '|---|---|---|---|']
+    for label, goal, value, met in rows:
+        lines.append(f'| {label} | {goal} | {_f(value)} | {"yes" if met else "no"} |')
+    return lines
+
+
+def change_recall(data: WindowDataset, predicted: np.ndarray) -> float:
+    """Return the share of lane-change windows predicted with the right side."""
+    lc = data.label != LANE_KEEP
+    return float(np.mean(predicted[lc] == data.label[lc])) if lc.any() else float('nan')
+
+
+def score_candidates(candidates: dict, data: WindowDataset, bootstrap: int) -> dict:
+    """Score the rule first (its FA rate is the operating point), then every candidate."""
+    rule_predicted, rule_p = baseline_prediction(data)
+    rule = score_real(rule_p, None, data, bootstrap, predicted=rule_predicted)
+    rule['change_recall'] = change_recall(data, rule_predicted)
+    scores = {}
+    for name, (p, mean, spread) in candidates.items():
+        scores[name] = score_real(p, (mean, spread) if mean is not None else None, data,
+                                  bootstrap, rule_rate=rule['false_alarms']['per_hour'])
+    scores['rule'] = rule
+    return scores
+
+
+def pretrain(args: argparse.Namespace, train: WindowDataset, split: dict, out: Path) -> dict:
+    """Train (or with ``--reuse`` load) every layout x seed on the simulated training vehicles."""
     config = TrainConfig(epochs=args.epochs, max_epoch_windows=args.epoch_windows,
                          max_val_windows=args.val_windows, threads=args.threads)
     models: dict = {}
@@ -311,172 +485,177 @@ def main(argv: Sequence[str] | None = None) -> int:
             loaded, log = train_model(train.project(layout_features(layout)), layout,
                                       TrainConfig(**dict(vars(config), seed=seed)),
                                       progress=False)
-            loaded.training.update(split=split, split_seed=args.split_seed,
-                                   estimator=NODE_ESTIMATOR,
+            loaded.training.update(split=split, estimator=NODE_ESTIMATOR,
+                                   input_mode=args.input_mode,
                                    seconds=round(time.monotonic() - t0, 1))
             loaded.metrics = {'epochs': log}
             save_checkpoint(path, loaded)
             models[(layout, seed)] = loaded
-            _log(f'trained {layout} seed {seed}: best epoch {loaded.training["best_epoch"]} of '
-                 f'{len(log)}, val loss {loaded.training["best_val_loss"]:.4f}, '
+            _log(f'pre-trained {layout} seed {seed}: best epoch {loaded.training["best_epoch"]} '
+                 f'of {len(log)}, val loss {loaded.training["best_val_loss"]:.4f}, '
                  f'{time.monotonic() - t0:.0f} s')
-    # choose on the SUMO test vehicles (see the module docstring), then add the
-    # every-frame prior-corrected copies of the chosen layout
-    results, baseline = score_models(models, test, args.bootstrap, 'SUMO test')
-    mean_f1 = {lay: float(np.mean([s['macro_f1'] for s in results[lay]])) for lay in results}
-    mean_brier = {lay: float(np.mean([s['brier'] for s in results[lay]])) for lay in results}
-    top = max(mean_f1.values())
-    near = [lay for lay in results if mean_f1[lay] >= top - 0.005]
-    layout = min(near, key=lambda lay: mean_brier[lay])
-    seed = min((s for (lay, s) in models if lay == layout),
-               key=lambda s: models[(layout, s)].training['best_val_loss'])
-    prior_name = f'{layout}+prior'
-    prior_models = {(prior_name, s): prior_corrected(models[(layout, s)], data.lk_stride)
-                    for s in args.seeds}
-    prior_results, _ = score_models(prior_models, test, args.bootstrap, 'SUMO test')
-    results.update(prior_results)
-    models.update(prior_models)
-    for (name, s), loaded in models.items():
-        loaded.metrics['sumo_test'] = {key: results[name][args.seeds.index(s)][key] for key in (
-            'accuracy', 'macro_f1', 'f1', 'auc', 'brier', 'false_alarms')}
+    return models
 
-    calibration_lines: list[str] = []
-    if not args.no_calibration and 'P_A' in args.layouts:
-        path = out / 'model_P_A_inverse_weights.pt'
-        cal_seed = args.seeds[0]
-        if args.reuse and path.exists():
-            weighted = load_checkpoint(path)
+
+def sim_scores(models: dict, test: WindowDataset, bootstrap: int) -> tuple[dict, dict]:
+    """Score every pre-trained model (as trained, on stride-sampled windows) and the rule."""
+    results: dict = {}
+    for (layout, seed), loaded in models.items():
+        p, mean, spread = predict_windows(loaded, test)
+        first = seed == min(s for (lay, s) in models if lay == layout)
+        s = score(p, p.argmax(axis=1), test, bootstrap=bootstrap if first else 0, seed=seed)
+        if mean is not None:
+            s['ttlc'] = ttlc_errors(mean, test.time_to_lane_change, test.label, spread)
+        results.setdefault(layout, []).append(s)
+    predicted, p = baseline_prediction(test)
+    return results, score(p, predicted, test, bootstrap=bootstrap)
+
+
+def load_old_model() -> LoadedModel | None:
+    """Return the model shipped before this run, or ``None`` when it cannot be read."""
+    try:
+        return load_checkpoint(MODELS_DIR / SHIPPED_NAME)
+    except ModelError as error:
+        _log(f'old model not scored: {error}')
+        return None
+
+
+def old_candidate(old: LoadedModel | None, data: WindowDataset) -> dict:
+    """Return the old model's predictions of ``data`` (empty if its layout does not fit)."""
+    if old is None:
+        return {}
+    try:
+        p, mean, spread = predict_windows(old, data)
+    except ValueError as error:  # the old model's features are not in the dataset
+        _log(f'old model not scored: {error}')
+        return {}
+    return {'old': (p, mean, spread)}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the whole pipeline; print the report; optionally ship the chosen model."""
+    parser = argparse.ArgumentParser(description=__doc__.strip().split('\n')[0])
+    parser.add_argument('--input-mode', default='tracker', choices=['tracker', 'as-recorded'])
+    parser.add_argument('--minutes', type=float, default=20.0, help='minutes per SUMO run')
+    parser.add_argument('--sim-seeds', nargs='+', type=int, default=[0, 1, 2, 3])
+    parser.add_argument('--workers', type=int, default=2, help='processes for data building')
+    parser.add_argument('--layouts', nargs='+', default=['P_A', 'P_B', 'P_C'])
+    parser.add_argument('--seeds', nargs='+', type=int, default=[0, 1])
+    parser.add_argument('--ngsim-txt', type=Path,
+                        help='pre-train on this NGSIM-format .txt (feet, e.g. I-80 '
+                             'trajectories-0400-0415.txt) instead of SUMO')
+    parser.add_argument('--lane-count', type=int, default=6,
+                        help='mainline lanes of --ngsim-txt (I-80: 6)')
+    parser.add_argument('--split-seed', type=int, default=0)
+    parser.add_argument('--epochs', type=int, default=12)
+    parser.add_argument('--epoch-windows', type=int, default=12000,
+                        help='training windows drawn per epoch (time budget)')
+    parser.add_argument('--val-windows', type=int, default=6000)
+    parser.add_argument('--folds', type=int, default=4, help='CV groups of dev recordings')
+    parser.add_argument('--tune-epochs', type=int, default=6)
+    parser.add_argument('--tune-lr', type=float, default=3e-4)
+    parser.add_argument('--no-real', action='store_true',
+                        help='simulation only: no dev cross-validation, no fine-tuning')
+    parser.add_argument('--bootstrap', type=int, default=200)
+    parser.add_argument('--threads', type=int, default=1)
+    parser.add_argument('--acceptance', action='store_true',
+                        help='also score ONCE on the acceptance set (final figures)')
+    parser.add_argument('--reuse', action='store_true',
+                        help='load the pre-trained checkpoints of --out instead of training')
+    parser.add_argument('--ship', action='store_true',
+                        help=f'copy the chosen model and report into {MODELS_DIR} if it beats '
+                             f'the old model on the dev CV')
+    parser.add_argument('--out', type=Path, default=PROJECT_ROOT / 'reports' / 'train')
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.monotonic()
+    old = load_old_model()  # before anything can replace it
+    _log(f'input mode {args.input_mode}; data: '
+         f'{args.ngsim_txt or f"{len(args.sim_seeds)} SUMO runs x {args.minutes:g} min"}')
+    data = build_sim_data(args.minutes, args.sim_seeds, args.input_mode, args.workers,
+                          args.ngsim_txt, args.lane_count)
+    train_mask, test_mask = split_vehicles(data.vehicle_id, 0.75, seed=args.split_seed)
+    train, test = data.select(train_mask), data.select(test_mask)
+    split = check_split(train, test)
+    _log(f'split: {split}')
+    models = pretrain(args, train, split, out)
+    results, sim_rule = sim_scores(models, test, args.bootstrap)
+    best_seed = {lay: min((s for (la, s) in models if la == lay),
+                          key=lambda s: models[(lay, s)].training['best_val_loss'])
+                 for lay in args.layouts}
+    every_frame = {lay: prior_corrected(models[(lay, best_seed[lay])], data.lk_stride)
+                   for lay in args.layouts}
+    _log('simulation scored; best seeds ' + str(best_seed))
+
+    dev_scores, dev_counts, cv_epochs, chosen_name = {}, '', {}, None
+    if not args.no_real:
+        dev, rec_names = build_dev_data(args.input_mode)
+        dev_counts = str(dev.class_counts().tolist())
+        _log(f'dev: {len(rec_names)} recordings, {len(dev)} windows {dev_counts}')
+        oof, cv_epochs = cross_validate(dev, every_frame, args)
+        candidates = {f'{lay} tuned': oof[lay] for lay in args.layouts}
+        candidates.update({f'{lay} sim': predict_windows(m, dev)
+                           for lay, m in every_frame.items()})
+        candidates.update(old_candidate(old, dev))
+        dev_scores = score_candidates(candidates, dev, args.bootstrap)
+        ranked = [n for n in dev_scores if n not in ('rule', 'old')]
+        top = max(dev_scores[n]['macro_f1'] for n in ranked)
+        chosen_name = min((n for n in ranked if dev_scores[n]['macro_f1'] >= top - 0.005),
+                          key=lambda n: dev_scores[n]['brier'])
+        _log('dev CV: ' + ', '.join(f'{n} {dev_scores[n]["macro_f1"]:.3f}' for n in dev_scores)
+             + f'; chosen {chosen_name}')
+        layout, kind = chosen_name.split(' ')
+        if kind == 'tuned':
+            config = fine_tune_config(args, 0)
+            config.epochs = max(1, int(np.median(cv_epochs[layout])) + 1)
+            shipped, _ = train_model(dev.project(layout_features(layout)), layout, config,
+                                     progress=False, initial=every_frame[layout])
         else:
-            weighted, _ = train_model(train.project(layout_features('P_A')), 'P_A', TrainConfig(
-                **dict(vars(config), seed=cal_seed, class_weighting='inverse')), progress=False)
-            save_checkpoint(path, weighted)
-        pa_test = test.project(layout_features('P_A'))
-        p_w = predict_dataset(Predictor(weighted), pa_test)
-        s_w = score(p_w, p_w.argmax(axis=1), test, bootstrap=0)
-        s_n = results['P_A'][0]
-        p_n = predict_dataset(Predictor(models[('P_A', cal_seed)]), pa_test)
-        plot_roc_reliability(out / 'calibration_P_A.png', 'P_A no weights', p_n, test,
-                             {'P_A inverse weights': p_w})
-        calibration_lines = [
-            '| P_A seed %d | Brier | ECE P(change) | macro-F1 | recall LCL | recall LCR '
-            '| FA/veh-h |' % cal_seed, '|---' * 7 + '|']
-        for name, s in (('inverse class weights (before)', s_w), ('no weights (after)', s_n)):
-            calibration_lines.append(
-                f'| {name} | {_f(s["brier"])} | {_f(s["reliability_lane_change"]["ece"])} '
-                f'| {_f(s["macro_f1"])} | {_f(s["recall"][0])} | {_f(s["recall"][1])} '
-                f'| {_f(s["false_alarms"]["per_hour"])} |')
-        _log('calibration comparison done')
-
-    chosen = (prior_name, seed)
-    reason = (f'{layout}: highest mean macro-F1 on the SUMO test vehicles '
-              f'({mean_f1[layout]:.3f}; ' + ', '.join(
-                  f'{lay} {mean_f1[lay]:.3f}' for lay in mean_f1 if lay != layout)
-              + f'), mean Brier {mean_brier[layout]:.3f}; seed {seed} has the lowest validation '
-              f'loss of its seeds (training vehicles only); shipped with the every-frame prior '
-              f'correction (LK logit + log {data.lk_stride}) because the node predicts on every '
-              f'frame, not on one LK window in {data.lk_stride}.')
-    _log(f'chosen: {reason}')
-
-    test_counts = str(test.class_counts().tolist())
-    p_chosen = predict_dataset(Predictor(models[chosen]),
-                               test.project(models[chosen].feature_names))
-    plot_roc_reliability(out / f'roc_reliability_{layout}.png', f'{prior_name} s{seed}',
-                         p_chosen, test)
-    plot_ttlc(out / 'time_to_lane_change.png', results, baseline)
-    plot_roc_reliability(out / 'roc_reliability_rule.png', 'rule', baseline_prediction(test)[1],
-                         test)
-    source = (f'{args.ngsim_txt.name} (lane count {args.lane_count})' if args.ngsim_txt else
-              f'{len(args.sim_seeds)} SUMO runs (seeds {args.sim_seeds}) x {args.minutes:g} min = '
-              f'{len(args.sim_seeds) * args.minutes:g} simulated minutes')
-    lines = [
-        '# Shipped lane-change model: training and SUMO held-out evaluation', '',
-        'Generated by `tools/train_shipped_model.py`; every figure is from simulated traffic '
-        '(the SUMO I-80-like scenario of the project, read back through the NGSIM loader). '
-        'Figures on real data are not kept in the repository.', '',
-        f'- Data: {source}; label horizon '
-        f'{data.horizon_s} s; LK windows every {data.lk_stride} frames, every lane-change '
-        f'window kept.',
-        f'- Split by vehicle 75/25 (seed {args.split_seed}), the same for every layout: '
-        f'{split["train_vehicles"]} training vehicles {split["train_windows"]}, '
-        f'{split["test_vehicles"]} test vehicles {split["test_windows"]} (LCL, LCR, LK); '
-        f'no vehicle on both sides (checked); SUMO vehicle ids are offset per run.',
-        f'- Estimator: {NODE_ESTIMATOR["config"]}, politeness 0.35, b_safe 4.0 m/s², stale '
-        f'after 1.0 s (the settings of the estimator node).',
-        f'- Training: LSTM hidden 150, dropout {config.dropout} before the FC layer, AdamW lr '
-        f'{config.learning_rate} weight decay {config.weight_decay}, gradient clip '
-        f'{config.clip_norm}, batch {config.batch_size}, {config.short_fraction:.0%} of the '
-        f'batches cut to a random history of {config.min_history}-30 steps, no class weights, '
-        f'up to {args.epochs} epochs of {args.epoch_windows} windows, early stopping (patience '
-        f'{config.patience}) on the loss of {int(config.val_fraction * 100)} % held-out training '
-        f'vehicles ({args.val_windows} windows). P_C (lateral features) is trained and '
-        f'validated with lateral-noise augmentation (offset bias sd {config.lateral_bias_m} m, '
-        f'wobble up to {config.lateral_wobble_m} m, lateral-speed noise sd '
-        f'{config.lateral_speed_noise_mps} m/s; see `lc_predictor/model/train.py`): SUMO '
-        f'vehicles keep their lane exactly on its centre line, real ones do not.', '',
-        f'**Shipped: `{SHIPPED_NAME}` = {prior_name} seed {seed}.** {reason}', '',
-        '## Ablation on the SUMO test vehicles (mean ± std over training seeds '
-        f'{args.seeds})', '']
-    lines += ablation_table(results, baseline, test_counts)
-    lines += ['', 'FA/veh-h: onsets of a predicted change during true lane keeping per '
-              'vehicle-hour of lane keeping. ECE: expected calibration error of '
-              'P(change) = 1 - P(LK), 10 bins.', '',
-              '## By time to lane change', ''] + ttlc_table(results, baseline)
-    lines += ['', '![time to lane change](time_to_lane_change.png)', '']
-    if calibration_lines:
-        lines += ['## Calibration: class weights before / after', ''] + calibration_lines
-        lines += ['', 'Without weights the probabilities are calibrated for windows sampled as '
-                  f'in the data (LK every {data.lk_stride} frames); the shipped `+prior` model '
-                  'moves them to the every-frame prior of the node.', '',
-                  '![calibration](calibration_P_A.png)', '']
-    lines += ['`+prior`: the same models with the LK logit raised by log(LK stride) '
-              '(calibrated for every frame, as the node runs; on these stride-sampled test '
-              'windows it trades change recall for fewer false alarms).', '']
-    lines += [
-        '## Caveats', '',
-        '- Trajectories come through the NGSIM loader, which smooths positions with a centred '
-        '1.5 s Savitzky-Golay window: the features of a step see up to 0.75 s of its future. '
-        'A causal tracker gives the node its lateral cues later, so the lateral figures (P_C, '
-        'rule), above all in the 0-1 s bin, are optimistic.',
-        '- In SUMO a lane change is a fixed lateral manoeuvre of the LC2013 model, so within '
-        '1 s of the crossing the lateral offset gives it away (P_C 0-1 s recall 1.000); the '
-        'useful differences are at 1-3 s.',
-        '- P_A and P_B are within their seed spread of each other: on this simulation the '
-        'IDM / MOBIL characteristics add little to the relative sensing (SUMO drivers change '
-        'lanes by LC2013, not MOBIL).',
-        '- The test windows keep one LK window in 10; FA/veh-h counts each such window for 10 '
-        'frames. Bootstrap intervals are computed for the first training seed of each layout.',
-        '']
-    lines += ['## Shipped model in detail', ''] + detail_lines(
-        f'LSTM {prior_name} seed {seed}', results[prior_name][args.seeds.index(seed)])
-    lines += [f'![ROC and reliability](roc_reliability_{layout}.png)', '', '## Rule baseline',
-              ''] + detail_lines('rule', baseline) + [
-        '![ROC and reliability rule](roc_reliability_rule.png)', '']
-    report = '\n'.join(lines) + '\n'
-    (out / 'REPORT.md').write_text(report)
-    (out / 'metrics.json').write_text(json.dumps(
-        {'layouts': results, 'baseline': baseline, 'chosen': list(chosen), 'reason': reason,
-         'split': split}, default=float))
-    shipped = models[chosen]
-    shipped.training['selection'] = reason
+            shipped = every_frame[layout]
+    else:
+        layout = max(args.layouts, key=lambda lay: np.mean([s['macro_f1']
+                                                            for s in results[lay]]))
+        chosen_name, shipped = f'{layout} sim', every_frame[layout]
+    shipped.training.update(input_mode=args.input_mode, selection=chosen_name,
+                            dev_cv=({k: dev_scores[chosen_name][k] for k in (
+                                'macro_f1', 'brier', 'false_alarms', 'ttlc')
+                                if k in dev_scores[chosen_name]} if dev_scores else None))
     save_checkpoint(out / SHIPPED_NAME, shipped)
-    print(report)
 
-    if args.commonroad_dev:
-        from lc_predictor.traffic.commonroad_import import load_dev_set
-        print(commonroad_report('commonroad_dev', load_dev_set(), models, chosen, out,
-                                args.bootstrap))
+    acceptance_scores, acc_counts = {}, ''
     if args.acceptance:
-        from lc_predictor.traffic.commonroad_import import load_acceptance_set
-        print(commonroad_report('commonroad_acceptance', load_acceptance_set(), models, chosen,
-                                out, args.bootstrap))
+        from lc_predictor.model.sources import dataset_from_recordings
+        from lc_predictor.traffic.commonroad_sets import load_acceptance_union
+        acc = dataset_from_recordings(load_acceptance_union(input_mode=args.input_mode), 'P_C',
+                                      lk_stride=1, min_steps=10, progress=False)
+        acc_counts = str(acc.class_counts().tolist())
+        candidates = {f'{chosen_name} (shipped)': predict_windows(shipped, acc)}
+        if chosen_name != f'{layout} sim':
+            candidates[f'{layout} sim'] = predict_windows(every_frame[layout], acc)
+        candidates.update(old_candidate(old, acc))
+        acceptance_scores = score_candidates(candidates, acc, args.bootstrap)
+        p_acc = candidates[f'{chosen_name} (shipped)'][0]
+        plot_roc_reliability(out / 'acceptance_roc_reliability.png', chosen_name, p_acc, acc)
+        _log('acceptance scored once')
+
+    beats_old = bool(dev_scores) and 'old' in dev_scores and \
+        dev_scores[chosen_name]['macro_f1'] > dev_scores['old']['macro_f1']
+    report = write_report(out, args, data, split, results, sim_rule, dev_scores, dev_counts,
+                          cv_epochs, chosen_name, acceptance_scores, acc_counts, beats_old)
+    print(report)
     if args.ship:
-        MODELS_DIR.mkdir(parents=True, exist_ok=True)
-        for name in (SHIPPED_NAME, Path(SHIPPED_NAME).with_suffix('.json').name, 'REPORT.md',
-                     f'roc_reliability_{layout}.png', 'time_to_lane_change.png',
-                     'roc_reliability_rule.png', 'calibration_P_A.png'):
-            if (out / name).exists():
-                shutil.copy2(out / name, MODELS_DIR / name)
-        _log(f'shipped {prior_name} seed {seed} to {MODELS_DIR}')
+        if dev_scores and 'old' in dev_scores and not beats_old:
+            _log(f'NOT shipped: {chosen_name} does not beat the old model on the dev CV '
+                 f'({dev_scores[chosen_name]["macro_f1"]:.3f} vs '
+                 f'{dev_scores["old"]["macro_f1"]:.3f})')
+        else:
+            for name in (SHIPPED_NAME, Path(SHIPPED_NAME).with_suffix('.json').name,
+                         'REPORT.md') + SIM_PNGS:
+                if (out / name).exists():
+                    shutil.copy2(out / name, MODELS_DIR / name)
+            _log(f'shipped {chosen_name} to {MODELS_DIR}')
     _log(f'done in {(time.monotonic() - started) / 60:.1f} min; outputs in {out}')
     return 0
 
