@@ -8,12 +8,14 @@ network. They are already in SI units; this module only changes the frame:
 - Lanes: lanelets are merged along their successors into lanes, which are ordered across the
   road from the left with the lanelets' same-direction left/right adjacency, so lane 1 is the
   leftmost. A lanelet that continues into its successor therefore never changes the lane index.
-- s: arc length along the leftmost lane's centreline of the foot of the perpendicular from the
-  front bumper, ``position + (length / 2) * (cos(theta), sin(theta))`` (the same s for all
-  lanes; the line is extended straight beyond its ends).
+  The projection is :class:`lc_predictor.road.RoadProjection` (the one the map-frame input uses).
+- s: arc length along the leftmost lane's centreline of the foot of the front bumper,
+  ``position + (length / 2) * (cos(theta), sin(theta))`` (the same s for all lanes; the line is
+  extended straight beyond its ends, the normal interpolated across its vertices).
 - Lane and d: the centre of the car lies in the lane k between whose left and right bounds it
   is; with ``f = o_left / (o_left - o_right)`` its fraction of the lane's local width (o = signed
-  distance from a bound, positive to the right), ``d = (k - 1 + f) * LANE_WIDTH_M``. On a lane
+  distance from a bound along the s line's normal, positive to the right),
+  ``d = (k - 1 + f) * LANE_WIDTH_M``. On a lane
   exactly LANE_WIDTH_M wide this is ``d = (k - 0.5) * W + offset from the centreline``; on the
   real lanes (2.9 to 4.2 m) the offset is scaled by ``W / width``, which keeps d continuous at
   the markings (no jumps in vd) and ``lane == floor(d / W) + 1`` inside the road.
@@ -44,10 +46,12 @@ import tarfile
 from commonroad.common.file_reader import CommonRoadFileReader
 from commonroad.prediction.prediction import TrajectoryPrediction
 from commonroad.scenario.lanelet import LaneletNetwork
+from lc_predictor.road.lane_map import LaneMap
+from lc_predictor.road.projection import RoadProjection
 from lc_predictor.shared_data import cache_dir, shared_file
 from lc_predictor.traffic.causal_kinematics import apply_input_mode
 from lc_predictor.traffic.smoothing import smooth_kinematics
-from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M, Trajectories
+from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, Trajectories
 import numpy as np
 
 DEV_TARBALL = ('commonroad', 'commonroad_us101_dev.tar.xz')
@@ -57,8 +61,7 @@ RECORDING_ID_FACTOR = 100_000
 REUSE_ID_FACTOR = 10_000
 MATCH_TOLERANCE_M = 1e-3  # two copies of a vehicle agree to the file's 4 decimals
 
-_CACHE_VERSION = 3
-_BELOW_ONE = 1.0 - 1e-9  # keeps a car on a marking inside its lane: floor(d / W) + 1 == lane
+_CACHE_VERSION = 4  # 4: smooth projection of lc_predictor.road
 _FILE_NAME = re.compile(
     r'^(?P<recording>.+-(?P<number>\d+))_(?P<variant>\d+)_(?P<kind>[A-Z])-\d+\.xml$')
 
@@ -71,16 +74,6 @@ class Recording:
     trajectories: Trajectories
     lane_count: int
     source_files: tuple[str, ...]  # file names of the variants that were merged
-
-
-@dataclass(frozen=True)
-class _Lane:
-    """One lane: its bounds and centreline as (n, 2) polylines in the driving direction."""
-
-    left: np.ndarray
-    centre: np.ndarray
-    right: np.ndarray
-    lanelet_ids: tuple[int, ...]
 
 
 @dataclass
@@ -97,112 +90,28 @@ class _Vehicle:
     width: float
 
 
-def _project(points: np.ndarray, line: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """
-    Project points onto a polyline that is extended straight beyond its ends.
-
-    :param points: (n, 2) positions
-    :param line: (m, 2) polyline, m >= 2
-    :return: arc length of the foot, signed distance (positive to the right of the line's
-        direction) and heading of the nearest segment, each of shape (n,)
-    """
-    start = line[:-1]
-    seg = np.diff(line, axis=0)
-    seg_len = np.hypot(seg[:, 0], seg[:, 1])
-    keep = seg_len > 1e-9
-    start, seg, seg_len = start[keep], seg[keep], seg_len[keep]
-    arc0 = np.concatenate(([0.0], np.cumsum(seg_len)[:-1]))
-    rel = points[:, None, :] - start[None, :, :]
-    t = np.einsum('nmk,mk->nm', rel, seg) / seg_len ** 2
-    lower = np.zeros(len(seg))
-    upper = np.ones(len(seg))
-    lower[0] = -np.inf
-    upper[-1] = np.inf
-    t = np.clip(t, lower, upper)
-    foot = start[None, :, :] + t[:, :, None] * seg[None, :, :]
-    gap = points[:, None, :] - foot
-    best = np.argmin(np.einsum('nmk,nmk->nm', gap, gap), axis=1)
-    rows = np.arange(len(points))
-    unit = seg[best] / seg_len[best, None]
-    arc = arc0[best] + t[rows, best] * seg_len[best]
-    g = gap[rows, best]
-    offset = g[:, 0] * unit[:, 1] - g[:, 1] * unit[:, 0]
-    return arc, offset, np.arctan2(unit[:, 1], unit[:, 0])
-
-
-def _join(parts: list[np.ndarray]) -> np.ndarray:
-    """Concatenate polylines, dropping a point repeated where one ends and the next begins."""
-    out = [parts[0]]
-    for part in parts[1:]:
-        if np.allclose(out[-1][-1], part[0]):
-            part = part[1:]
-        out.append(part)
-    return np.concatenate(out)
-
-
 class RoadFrame:
     """The lanes of a lanelet network ordered from the left, and the (s, d, lane) projection."""
 
-    def __init__(self, lanes: list[_Lane]) -> None:
-        """Keep lanes that are already ordered from the left (lane 1 first)."""
-        if not lanes:
-            raise ValueError('a road needs at least one lane')
-        self.lanes = lanes
+    def __init__(self, projection: RoadProjection) -> None:
+        """Wrap the curvilinear projection of a lane map (:mod:`lc_predictor.road`)."""
+        self.projection = projection
 
     @property
     def lane_count(self) -> int:
         """Return the number of lanes."""
-        return len(self.lanes)
+        return self.projection.lane_count
 
     @classmethod
     def from_lanelet_network(cls, network: LaneletNetwork) -> RoadFrame:
         """
         Merge lanelets along successors into lanes and order them by adjacency.
 
-        :param network: a one-way carriageway without branches
+        :param network: the lanelets of one carriageway
         :return: the road frame
-        :raises ValueError: if lanelets branch or the lanes do not form one row across the road
+        :raises ValueError: if the lanes do not form one road across (see ``RoadProjection``)
         """
-        by_id = {ll.lanelet_id: ll for ll in network.lanelets}
-        chains: list[list[int]] = []
-        for ll in network.lanelets:
-            if len(ll.successor or []) > 1 or len(ll.predecessor or []) > 1:
-                raise ValueError(f'lanelet {ll.lanelet_id} branches')
-            if any(p in by_id for p in ll.predecessor or []):
-                continue
-            chain = [ll.lanelet_id]
-            while by_id[chain[-1]].successor and by_id[chain[-1]].successor[0] in by_id:
-                nxt = by_id[chain[-1]].successor[0]
-                if nxt in chain:
-                    break
-                chain.append(nxt)
-            chains.append(chain)
-        chain_of = {lid: i for i, chain in enumerate(chains) for lid in chain}
-        right_of: dict[int, int] = {}
-        for i, chain in enumerate(chains):
-            for lid in chain:
-                ll = by_id[lid]
-                if ll.adj_right is not None and ll.adj_right_same_direction:
-                    right_of.setdefault(i, chain_of[ll.adj_right])
-                if ll.adj_left is not None and ll.adj_left_same_direction:
-                    right_of.setdefault(chain_of[ll.adj_left], i)
-        leftmost = set(range(len(chains))) - set(right_of.values())
-        if len(leftmost) != 1:
-            raise ValueError(f'expected one leftmost lane, found {len(leftmost)}')
-        order = [leftmost.pop()]
-        while order[-1] in right_of and right_of[order[-1]] not in order:
-            order.append(right_of[order[-1]])
-        if len(order) != len(chains):
-            raise ValueError('lanes are not connected side by side')
-        lanes = []
-        for i in order:
-            parts = [by_id[lid] for lid in chains[i]]
-            lanes.append(_Lane(
-                left=_join([p.left_vertices for p in parts]),
-                centre=_join([p.center_vertices for p in parts]),
-                right=_join([p.right_vertices for p in parts]),
-                lanelet_ids=tuple(chains[i])))
-        return cls(lanes)
+        return cls(RoadProjection(LaneMap.from_lanelet_network(network)))
 
     def project(self, centre_xy: np.ndarray, front_xy: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -213,24 +122,7 @@ class RoadFrame:
         :param front_xy: (n, 2) front-bumper midpoints, which give s
         :return: s (m), d (m), lane (1 = leftmost) and the lane heading (rad), each (n,)
         """
-        s = _project(front_xy, self.lanes[0].centre)[0]
-        o_left = np.stack([_project(centre_xy, lane.left)[1] for lane in self.lanes])
-        o_right = np.stack([_project(centre_xy, lane.right)[1] for lane in self.lanes])
-        outside = np.maximum(np.maximum(-o_left, o_right), 0.0)
-        off_centre = np.abs(o_left + o_right) / 2.0
-        k = np.argmin(outside * 1e3 + off_centre, axis=0)
-        cols = np.arange(centre_xy.shape[0])
-        frac = o_left[k, cols] / (o_left[k, cols] - o_right[k, cols])
-        # in a gap between two lanes' bounds, stay on the nearer lane's side of the marking
-        frac = np.where(k > 0, np.maximum(frac, 0.0), frac)
-        frac = np.where(k < self.lane_count - 1, np.minimum(frac, _BELOW_ONE), frac)
-        d = (k + frac) * LANE_WIDTH_M
-        heading = np.empty(len(cols))
-        for i, lane in enumerate(self.lanes):
-            mask = k == i
-            if mask.any():
-                heading[mask] = _project(centre_xy[mask], lane.centre)[2]
-        return s, d, k + 1, heading
+        return self.projection.project(centre_xy, front_xy)
 
 
 def _read_vehicles(path: Path) -> tuple[list[_Vehicle], LaneletNetwork]:
