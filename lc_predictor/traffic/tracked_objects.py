@@ -9,8 +9,9 @@ so that the node can log one throttled warning that says what was dropped.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
+from lc_predictor.traffic.causal_kinematics import CausalKinematics
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M, Trajectories
 import numpy as np
 
@@ -174,6 +175,25 @@ def sanitize_objects(frame: ObjectFrame,
     out.width = np.where(width_ok, out.width, 1.8)
     report.kept = len(out)
     return out, report
+
+
+def fill_causal_rates(frame: ObjectFrame, time_s: float,
+                      kinematics: CausalKinematics) -> ObjectFrame:
+    """
+    Give objects without lateral speed (acceleration) the causal estimate of their track.
+
+    Every object updates its track's filters (so a track keeps its state while the tracker's
+    own value comes and goes); only the values the tracker did not give (``has_vd`` /
+    ``has_a`` false) are replaced. Takes sanitised objects (finite, distinct ids).
+
+    :param frame: the sanitised objects of one message.
+    :param time_s: the message stamp (s).
+    :param kinematics: the adapter's per-track state, updated in place.
+    :return: the objects with ``vd`` and ``a`` filled in.
+    """
+    vd, a = kinematics.update(frame.ids, time_s, frame.d, frame.v)
+    return replace(frame, vd=np.where(frame.has_vd, frame.vd, vd),
+                   a=np.where(frame.has_a, frame.a, a))
 
 
 def to_trajectories(frame: ObjectFrame, time_s: float) -> Trajectories:

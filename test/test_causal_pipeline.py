@@ -1,0 +1,84 @@
+"""A recording fed frame by frame as a tracker sends it gives the training rows of tracker mode."""
+
+from lc_predictor.estimation.characteristics import CharacteristicsTracker
+from lc_predictor.model.features import layout_features, row_features
+from lc_predictor.model.sources import dataset_from_trajectories, row_lookup
+from lc_predictor.traffic.causal_kinematics import apply_input_mode, CausalKinematics
+from lc_predictor.traffic.neighbourhood import build_neighbourhoods
+from lc_predictor.traffic.tracked_objects import (fill_causal_rates, LaneGeometry, ObjectFrame,
+                                                  sanitize_objects, to_trajectories)
+from lc_predictor.traffic.trajectories import Trajectories
+import numpy as np
+import pytest
+
+
+def tracker_objects(traj: Trajectories, rows: np.ndarray) -> ObjectFrame:
+    """Return rows of a raw table as a tracker sends them: positions, speed, no lateral speed."""
+    n = rows.size
+    return ObjectFrame(ids=traj.vehicle_id[rows], is_host=np.zeros(n, bool), s=traj.s[rows],
+                       d=traj.d[rows], v=traj.v_raw[rows], vd=np.full(n, 7.0),
+                       has_vd=np.zeros(n, bool), a=traj.a_raw[rows], has_a=np.ones(n, bool),
+                       length=traj.length[rows], width=traj.width[rows], lane=traj.lane[rows])
+
+
+def online_rows(raw: Trajectories, lane_count: int, names: tuple[str, ...]):
+    """Run the adapter's and estimator's per-message core over the frames of a raw table."""
+    geometry = LaneGeometry(lane_count=lane_count, ramp_lanes=0)
+    kinematics = CausalKinematics()
+    tracker = CharacteristicsTracker()
+    ids, frames, rows_out = [], [], []
+    order = np.lexsort((raw.vehicle_id, raw.frame))
+    for rows in np.split(order, np.flatnonzero(np.diff(raw.frame[order])) + 1):
+        time_s = float(raw.time_s[rows[0]])
+        objects, report = sanitize_objects(tracker_objects(raw, rows), geometry)
+        assert report.total_dropped == 0
+        objects = fill_causal_rates(objects, time_s, kinematics)
+        nbh = build_neighbourhoods(to_trajectories(objects, time_s), lane_count,
+                                   target_ids=objects.ids)
+        chars = tracker.step(nbh)
+        ids.append(nbh.target_id)
+        frames.append(nbh.frame)
+        rows_out.append(row_features(nbh, chars, names))
+    return np.concatenate(ids), np.concatenate(frames), np.concatenate(rows_out)
+
+
+def check_equal(raw: Trajectories, lane_count: int) -> int:
+    """Assert that every training window's last row equals the online row; return the count."""
+    names = layout_features('P_C')
+    data = dataset_from_trajectories(apply_input_mode(raw, 'tracker'), lane_count, 'P_C',
+                                     lk_stride=1, min_steps=10, progress=False)
+    ids, frames, online = online_rows(raw, lane_count, names)
+    at = row_lookup(ids, frames, data.vehicle_id, data.end_frame)
+    assert (at >= 0).all()
+    np.testing.assert_array_equal(online[at], data.features[data.end_rows()])
+    vd = online[at, names.index('target.vd')]
+    assert np.abs(vd).max() > 0.2  # the filter really runs (the tracker sent none)
+    return len(data)
+
+
+def test_real_recording_frame_by_frame_equals_training_rows(shared_path):
+    """On the shortest US-101 dev recording, online rows equal the training rows bit for bit."""
+    shared_path('commonroad', 'commonroad_us101_dev.tar.xz')
+    from lc_predictor.traffic.commonroad_import import load_dev_set
+    recording = min(load_dev_set(smooth=False), key=lambda r: len(r.trajectories))
+    assert check_equal(recording.trajectories, recording.lane_count) > 100
+
+
+@pytest.mark.parametrize('seed', [0])
+def test_synthetic_traffic_with_lane_changes(seed):
+    """Drifting cars that change lanes: online rows equal training rows without ../shared."""
+    rng = np.random.default_rng(seed)
+    frames = np.arange(60)
+    parts = []
+    for k in range(9):
+        lane0 = k % 3 + 1
+        drift = (0.0, 0.06, -0.06)[k % 3] * (lane0 != 3 if k % 3 == 1 else lane0 != 1)
+        d = (lane0 - 0.5) * 3.66 + drift * frames + rng.normal(0, 0.05, frames.size)
+        lane = np.floor(d / 3.66).astype(int) + 1
+        n = frames.size
+        v = 22.0 + k + rng.normal(0, 0.1, n)
+        parts.append(Trajectories(
+            vehicle_id=np.full(n, 10 + k), frame=frames, time_s=frames * 0.1,
+            s=25.0 * (k // 3) + np.cumsum(v) * 0.1, d=d, v=v, a=rng.normal(0, 0.2, n),
+            length=np.full(n, 4.5), width=np.full(n, 1.8), lane=lane))
+    assert check_equal(Trajectories.concatenate(parts), 3) > 100
