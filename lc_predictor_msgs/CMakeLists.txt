@@ -8,8 +8,6 @@ find_package(std_msgs REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/TrackedObject.msg"
   "msg/TrackedObjectArray.msg"
-  "msg/VehicleState.msg"
-  "msg/Neighbourhood.msg"
   "msg/NeighbourhoodArray.msg"
   "msg/DrivingCharacteristics.msg"
   "msg/DrivingCharacteristicsArray.msg"

@@ -5,6 +5,9 @@ from __future__ import annotations
 import os
 import time
 
+from lc_predictor.nodes.conversions import neighbourhoods_from_msg
+from lc_predictor.traffic.neighbourhood import SLOTS
+from lc_predictor_msgs.msg import NeighbourhoodArray
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -13,6 +16,11 @@ from rclpy.node import Node
 # Each test module that starts nodes uses its own ROS domain so tests never see each other;
 # LC_TEST_DOMAIN_BASE pins the base, so that test runs started side by side stay apart too.
 BASE_DOMAIN = int(os.environ.get('LC_TEST_DOMAIN_BASE', 40 + (os.getpid() % 50)))
+
+
+def neighbour_ids(msg: NeighbourhoodArray) -> dict[int, dict[str, int]]:
+    """Return {target id: {slot name: vehicle id, -1 where absent}} of a NeighbourhoodArray."""
+    return {row[0]: dict(zip(SLOTS, row)) for row in neighbourhoods_from_msg(msg).ids.tolist()}
 
 
 class RosGraph:

@@ -1,10 +1,12 @@
 """Node executables in their own processes: messages round-trip, bad parameters, clean exit."""
 
+from lc_predictor.nodes.conversions import neighbourhoods_from_msg
 from lc_predictor.nodes.launcher import NodeProcess
+from lc_predictor.traffic.neighbourhood import TARGET
 from lc_predictor_msgs.msg import NeighbourhoodArray, TrackedObject, TrackedObjectArray
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from ros_helpers import BASE_DOMAIN, RosGraph
+from ros_helpers import BASE_DOMAIN, neighbour_ids, RosGraph
 
 pytestmark = pytest.mark.ros
 
@@ -45,16 +47,16 @@ def test_tracker_adapter_round_trip_between_processes(graph):
     assert received, 'no NeighbourhoodArray received'
     msg = received[0]
     assert msg.header.frame_id == 'road'
-    by_id = {n.target.id: n for n in msg.neighbourhoods}
+    by_id = neighbour_ids(msg)
     assert sorted(by_id) == [1, 2, 3]
     n2 = by_id[2]
-    assert n2.old_preceding.present and n2.old_preceding.id == 1
-    assert not n2.old_following.present
-    assert not n2.left_lane_exists and n2.right_lane_exists
-    assert n2.right_preceding.present and n2.right_preceding.id == 3
-    n3 = by_id[3]
-    assert n3.target.lane == 2  # derived from d = 5.5 m with 3.66 m lanes
-    assert n3.left_preceding.id == 1 and n3.left_following.id == 2
+    assert n2['old_preceding'] == 1 and n2['old_following'] == -1
+    assert n2['right_preceding'] == 3
+    nbh = neighbourhoods_from_msg(msg)
+    row = {int(t): i for i, t in enumerate(nbh.target_id)}
+    assert not nbh.left_lane_exists[row[2]] and nbh.right_lane_exists[row[2]]
+    assert nbh.lane[row[3], TARGET] == 2  # derived from d = 5.5 m with 3.66 m lanes
+    assert by_id[3]['left_preceding'] == 1 and by_id[3]['left_following'] == 2
     assert 'Traceback' not in stderr
 
 

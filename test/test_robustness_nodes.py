@@ -12,26 +12,28 @@ restarted mid-stream answers again.
 
 from __future__ import annotations
 
+import array
 import math
 
 from hypothesis import given, HealthCheck, settings, strategies as st
 from lc_predictor.bag.convert import write_traffic_bag
+from lc_predictor.nodes.conversions import neighbourhoods_from_msg
 from lc_predictor.nodes.estimator import Estimator
 from lc_predictor.nodes.launcher import NodeProcess
 from lc_predictor.nodes.predictor import LaneChangePredictorNode
 from lc_predictor.nodes.tracker_adapter import TrackerAdapter
-from lc_predictor.traffic.neighbourhood import SLOTS
+from lc_predictor.traffic.neighbourhood import LEFT_FOLLOWING, OLD_PRECEDING, TARGET
 from lc_predictor.traffic.trajectories import Trajectories
 from lc_predictor_msgs.msg import (DrivingCharacteristics, DrivingCharacteristicsArray,
-                                   LaneChangePredictionArray, Neighbourhood, NeighbourhoodArray,
-                                   TrackedObject, TrackedObjectArray, VehicleState)
+                                   LaneChangePredictionArray, NeighbourhoodArray, TrackedObject,
+                                   TrackedObjectArray)
 import numpy as np
 import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from ros_helpers import RosGraph
+from ros_helpers import neighbour_ids, RosGraph
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 pytestmark = pytest.mark.ros
@@ -53,6 +55,8 @@ def _floats_of(msg: object) -> list[float]:
         value = getattr(msg, name)
         if isinstance(value, float):
             out.append(value)
+        elif isinstance(value, array.array) and value.typecode in 'fd':
+            out.extend(value)
         elif hasattr(value, 'get_fields_and_field_types'):
             out.extend(_floats_of(value))
         elif isinstance(value, (list, tuple)):
@@ -126,10 +130,11 @@ def _check_good_answer(adapter: InProcess, stamp_s: float) -> None:
     """Assert the adapter answers the reference scene of test_node_processes correctly."""
     adapter.node.objects_callback(_objects(stamp_s, GOOD_SCENE))
     (msg,) = adapter.take()
-    by_id = {n.target.id: n for n in msg.neighbourhoods}
+    by_id = neighbour_ids(msg)
     assert sorted(by_id) == [1, 2, 3]
-    assert by_id[2].old_preceding.id == 1 and by_id[2].right_preceding.id == 3
-    assert by_id[3].target.lane == 2
+    assert by_id[2]['old_preceding'] == 1 and by_id[2]['right_preceding'] == 3
+    nbh = neighbourhoods_from_msg(msg)
+    assert nbh.lane[nbh.target_id == 3, TARGET].tolist() == [2]
 
 
 @FUZZ
@@ -140,9 +145,9 @@ def test_adapter_publishes_only_finite_unique_neighbourhoods(adapter, items, sta
     adapter.node.objects_callback(_objects(stamp, items))
     (msg,) = adapter.take()
     assert _all_finite(msg)
-    targets = [n.target.id for n in msg.neighbourhoods]
-    assert len(targets) == len(set(targets))
-    assert all(1 <= n.target.lane <= 3 for n in msg.neighbourhoods)
+    nbh = neighbourhoods_from_msg(msg)
+    assert len(nbh.target_id) == len(set(nbh.target_id.tolist()))
+    assert np.all((nbh.lane[:, TARGET] >= 1) & (nbh.lane[:, TARGET] <= 3))
 
 
 def test_adapter_survives_big_empty_swapped_and_time_jumps(adapter):
@@ -152,34 +157,42 @@ def test_adapter_survives_big_empty_swapped_and_time_jumps(adapter):
         rng.uniform(0, 3 * 3.66, 2000), rng.uniform(0, 35, 2000))]
     adapter.node.objects_callback(_objects(5.0, big))
     (msg,) = adapter.take()
-    assert len(msg.neighbourhoods) == 2000 and _all_finite(msg)
+    assert len(neighbourhoods_from_msg(msg)) == 2000 and _all_finite(msg)
     adapter.node.objects_callback(_objects(5.1, []))
-    assert adapter.take()[0].neighbourhoods == []
+    assert len(neighbourhoods_from_msg(adapter.take()[0])) == 0
     swapped = [(2, 100.0, 1.8, 20.0, 1), (1, 60.0, 1.8, 20.0, 1), (3, 80.0, 5.5, 20.0, 0)]
     for stamp in (5.2, 1.0, 400.0, 0.5):  # backwards, minutes forward, backwards again
         adapter.node.objects_callback(_objects(stamp, swapped))
         (msg,) = adapter.take()
-        assert {n.target.id: n.old_preceding.id for n in msg.neighbourhoods}[1] == 2
+        assert neighbour_ids(msg)[1]['old_preceding'] == 2
     _check_good_answer(adapter, 401.0)
 
 
-def _state(vid: int, s: float, v: float, lane: int, present: bool = True) -> VehicleState:
-    return VehicleState(present=present, id=vid, position=s, velocity=v, acceleration=0.0,
-                        lane=lane, length=4.5)
-
-
 def _neighbourhoods(stamp_s: float, rows: list[tuple]) -> NeighbourhoodArray:
-    """Return a NeighbourhoodArray of (target id, s, v, leader s, leader v) rows, lane 2 of 3."""
+    """
+    Return a NeighbourhoodArray of (target id, s, v, leader s, leader v) rows, lane 2 of 3.
+
+    Written field by field, not by conversions.neighbourhoods_to_msg, so bad values reach the
+    node as they are.
+    """
     msg = NeighbourhoodArray()
     msg.header.stamp.sec = int(math.floor(stamp_s))
     msg.header.stamp.nanosec = int(round((stamp_s - math.floor(stamp_s)) * 1e9)) % 10**9
-    for vid, s, v, s_lead, v_lead in rows:
-        states = {slot: VehicleState() for slot in SLOTS}
-        states['target'] = _state(vid, s, v, 2)
-        states['old_preceding'] = _state(vid + 1000, s_lead, v_lead, 2)
-        states['left_following'] = _state(vid + 2000, s - 10.0, v, 1)
-        msg.neighbourhoods.append(Neighbourhood(**states, left_lane_exists=True,
-                                                right_lane_exists=True))
+    size = NeighbourhoodArray.SLOT_COUNT * len(rows)
+    present, ids, lane = [False] * size, [0] * size, [0] * size
+    position, velocity, length = [0.0] * size, [0.0] * size, [0.0] * size
+    for i, (vid, s, v, s_lead, v_lead) in enumerate(rows):
+        for slot, state in ((TARGET, (vid, s, v, 2)),
+                            (OLD_PRECEDING, (vid + 1000, s_lead, v_lead, 2)),
+                            (LEFT_FOLLOWING, (vid + 2000, s - 10.0, v, 1))):
+            j = NeighbourhoodArray.SLOT_COUNT * i + slot
+            present[j], length[j] = True, 4.5
+            ids[j], position[j], velocity[j], lane[j] = state
+    msg.present, msg.id, msg.lane = present, array.array('I', ids), array.array('B', lane)
+    msg.position, msg.velocity = array.array('d', position), array.array('d', velocity)
+    msg.length = array.array('f', length)
+    msg.acceleration = msg.lateral_offset = msg.lateral_velocity = array.array('d', [0.0] * size)
+    msg.left_lane_exists = msg.right_lane_exists = [True] * len(rows)
     return msg
 
 
@@ -403,8 +416,7 @@ def test_adapter_restarted_mid_stream_recovers():
                     graph.spin_until(lambda: False, 0.05)
                 assert node.stop() == 0, node.output()[1]
             assert len(received) >= 5, f'run {run}: {len(received)} messages'
-            assert all(sorted(n.target.id for n in m.neighbourhoods) == [1, 2, 3]
-                       for m in received)
+            assert all(sorted(neighbour_ids(m)) == [1, 2, 3] for m in received)
             graph.spin_until(lambda: publisher.get_subscription_count() == 0, 5.0)
     finally:
         graph.close()

@@ -3,28 +3,70 @@ Convert lc_predictor_msgs messages to and from the core's numpy tables.
 
 The only place that knows both the message layout and the core's arrays. Every value written
 into a message is finite: the core guarantees it, and ``_finite`` makes sure of it at the edge.
+Ids that do not fit the message's uint32 are not clipped (that would alias another vehicle):
+their entries are left out and counted (:func:`reject_out_of_range`).
+
+Speed: primitive sequence fields are filled from numpy in one copy (``array.array`` built from
+the array's bytes, which rclpy stores and serialises as is); nested messages are built from
+per-column Python lists, never one numpy scalar at a time (``tools/bench_conversions.py``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import array
+from collections.abc import Callable, Sequence
+import logging
+from operator import attrgetter
 
-from lc_predictor.traffic.neighbourhood import Neighbourhoods, SLOTS
+from lc_predictor.traffic.neighbourhood import Neighbourhoods, NUM_SLOTS
 from lc_predictor.traffic.tracked_objects import ObjectFrame
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
 from lc_predictor_msgs.msg import (DrivingCharacteristics, DrivingCharacteristicsArray,
-                                   LaneChangePrediction, LaneChangePredictionArray, Neighbourhood,
-                                   NeighbourhoodArray, TrackedObjectArray, VehicleState)
+                                   LaneChangePrediction, LaneChangePredictionArray,
+                                   NeighbourhoodArray, TrackedObjectArray)
 import numpy as np
 from std_msgs.msg import Header
 
 _UINT32_MAX = 2**32 - 1
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+_LOG = logging.getLogger(__name__)
+if NeighbourhoodArray.SLOT_COUNT != NUM_SLOTS:
+    raise ImportError('NeighbourhoodArray.msg SLOT_COUNT and traffic.neighbourhood.SLOTS differ')
 
 
 def _finite(values: np.ndarray) -> list[float]:
     """Return values as Python floats with any non-finite entry replaced by 0."""
-    array = np.asarray(values, dtype=np.float64)
-    return np.where(np.isfinite(array), array, 0.0).tolist()
+    array_ = np.asarray(values, dtype=np.float64)
+    return np.where(np.isfinite(array_), array_, 0.0).tolist()
+
+
+def _array(code: str, values: np.ndarray, dtype: type) -> array.array:
+    """Return values as an ``array.array`` of a message's primitive sequence (one copy)."""
+    return array.array(code, np.ascontiguousarray(values, dtype=dtype).tobytes())
+
+
+def id_out_of_range(ids: np.ndarray) -> np.ndarray:
+    """Return a mask of the ids a uint32 message field cannot hold."""
+    ids = np.asarray(ids)
+    if ids.dtype.kind == 'f':
+        return ~np.isfinite(ids) | (ids < 0) | (ids > _UINT32_MAX) | (ids != np.round(ids))
+    return (ids < 0) | (ids > _UINT32_MAX)
+
+
+def reject_out_of_range(count: int, what: str,
+                        on_rejected: Callable[[int], None] | None) -> None:
+    """
+    Report entries left out of a message because their id does not fit uint32.
+
+    :param count: number of entries left out.
+    :param what: what an entry is (for the fallback log line).
+    :param on_rejected: the caller's handler (a node logs a throttled warning and counts); when
+        None the count goes to Python logging, so it is never silent.
+    """
+    if on_rejected is not None:
+        on_rejected(count)
+    else:
+        _LOG.warning('%d %s(s) with an id outside 0..%d left out', count, what, _UINT32_MAX)
 
 
 def stamp_seconds(header: Header) -> float:
@@ -37,143 +79,165 @@ def frame_index(header: Header) -> int:
     return int(round(stamp_seconds(header) / FRAME_PERIOD_S))
 
 
+_OBJECT_FIELDS = ('ids', 'is_host', 's', 'd', 'v', 'vd', 'has_vd', 'a', 'has_a', 'length', 'width',
+                  'lane')
+_OBJECT_ATTRS = attrgetter('id', 'is_host', 's', 'd', 'longitudinal_velocity',
+                           'lateral_velocity', 'has_lateral_velocity',
+                           'longitudinal_acceleration', 'has_acceleration', 'length', 'width',
+                           'lane_index')
+
+
 def objects_from_msg(msg: TrackedObjectArray) -> ObjectFrame:
     """Return a tracker message's objects as arrays (not yet validated)."""
-    objects = msg.objects
-    return ObjectFrame(
-        ids=[o.id for o in objects], is_host=[o.is_host for o in objects],
-        s=[o.s for o in objects], d=[o.d for o in objects],
-        v=[o.longitudinal_velocity for o in objects], vd=[o.lateral_velocity for o in objects],
-        has_vd=[o.has_lateral_velocity for o in objects],
-        a=[o.longitudinal_acceleration for o in objects],
-        has_a=[o.has_acceleration for o in objects], length=[o.length for o in objects],
-        width=[o.width for o in objects], lane=[o.lane_index for o in objects])
+    columns = list(zip(*map(_OBJECT_ATTRS, msg.objects))) or [()] * len(_OBJECT_FIELDS)
+    return ObjectFrame(**dict(zip(_OBJECT_FIELDS, columns)))
 
 
-def neighbourhoods_to_msg(nbh: Neighbourhoods, header: Header) -> NeighbourhoodArray:
-    """Return all rows of a Neighbourhoods table as one message with the given header."""
-    present = nbh.present.tolist()
-    ids = np.clip(nbh.ids, 0, _UINT32_MAX).tolist()
-    s, v, a = _finite(nbh.s), _finite(nbh.v), _finite(nbh.a)
-    lane = np.clip(nbh.lane, 0, 255).tolist()
-    length = _finite(nbh.length)
-    offset, vd = _finite(nbh.lateral_offset), _finite(nbh.vd)
-    left, right = nbh.left_lane_exists.tolist(), nbh.right_lane_exists.tolist()
-    out = NeighbourhoodArray(header=header)
-    for i in range(len(nbh)):
-        states = []
-        for k in range(len(SLOTS)):
-            if present[i][k]:
-                states.append(VehicleState(
-                    present=True, id=ids[i][k], position=s[i][k], velocity=v[i][k],
-                    acceleration=a[i][k], lane=lane[i][k], length=length[i][k],
-                    lateral_offset=offset[i][k], lateral_velocity=vd[i][k]))
-            else:
-                states.append(VehicleState())
-        out.neighbourhoods.append(Neighbourhood(
-            **dict(zip(SLOTS, states)), left_lane_exists=left[i], right_lane_exists=right[i]))
-    return out
+def neighbourhoods_to_msg(nbh: Neighbourhoods, header: Header, *,
+                          on_rejected: Callable[[int], None] | None = None
+                          ) -> NeighbourhoodArray:
+    """
+    Return all rows of a Neighbourhoods table as one column-array message.
+
+    Absent slots and non-finite values are written as zeros; a row whose target or present
+    neighbour has an id outside uint32 is left out (see :func:`reject_out_of_range`).
+    """
+    present = np.asarray(nbh.present, dtype=bool).reshape(-1, NUM_SLOTS)
+    ids = np.asarray(nbh.ids, dtype=np.int64).reshape(-1, NUM_SLOTS)
+    keep = ~np.any(present & ((ids < 0) | (ids > _UINT32_MAX)), axis=1)
+    if not keep.all():
+        reject_out_of_range(int(np.count_nonzero(~keep)), 'neighbourhood', on_rejected)
+        nbh, present, ids = nbh.select(keep), present[keep], ids[keep]
+
+    def column(values: np.ndarray, code: str, dtype: type) -> array.array:
+        values = np.asarray(values, dtype=np.float64)
+        values = np.where(present & np.isfinite(values), values, 0.0)
+        return _array(code, values, dtype)
+
+    return NeighbourhoodArray(
+        header=header, present=present.ravel().tolist(),
+        id=_array('I', np.where(present, ids, 0), np.uint32),
+        position=column(nbh.s, 'd', np.float64), velocity=column(nbh.v, 'd', np.float64),
+        acceleration=column(nbh.a, 'd', np.float64),
+        lane=_array('B', np.where(present, np.clip(nbh.lane, 0, 255), 0), np.uint8),
+        length=column(np.clip(nbh.length, -_FLOAT32_MAX, _FLOAT32_MAX), 'f', np.float32),
+        lateral_offset=column(nbh.lateral_offset, 'd', np.float64),
+        lateral_velocity=column(nbh.vd, 'd', np.float64),
+        left_lane_exists=np.asarray(nbh.left_lane_exists, dtype=bool).tolist(),
+        right_lane_exists=np.asarray(nbh.right_lane_exists, dtype=bool).tolist())
 
 
 def neighbourhoods_from_msg(msg: NeighbourhoodArray) -> Neighbourhoods:
-    """Return a NeighbourhoodArray message as a Neighbourhoods table (one frame)."""
-    n = len(msg.neighbourhoods)
-    k = len(SLOTS)
-    states = [[getattr(item, slot) for slot in SLOTS] for item in msg.neighbourhoods]
+    """
+    Return a NeighbourhoodArray message as a Neighbourhoods table (one frame).
 
-    def column(attr: str, dtype: type) -> np.ndarray:
-        return np.array([[getattr(st, attr) for st in row] for row in states],
-                        dtype=dtype).reshape(n, k)
+    :raises ValueError: when the column lengths do not fit one another (7 slots per target).
+    """
+    n = len(msg.left_lane_exists)
 
-    present = column('present', bool)
-    ids = np.where(present, column('id', np.int64), -1)
+    def column(name: str, dtype: type, size: int) -> np.ndarray:
+        values = np.asarray(getattr(msg, name), dtype=dtype)
+        if values.shape != (size,):
+            raise ValueError(f'NeighbourhoodArray.{name} has {values.size} entries, expected '
+                             f'{size} ({n} targets in left_lane_exists)')
+        return values
+
+    def slots(name: str, dtype: type) -> np.ndarray:
+        return column(name, dtype, n * NUM_SLOTS).reshape(n, NUM_SLOTS)
+
+    present = slots('present', bool)
     return Neighbourhoods(
         frame=np.full(n, frame_index(msg.header), dtype=np.int64),
-        time_s=np.full(n, stamp_seconds(msg.header)), ids=ids, present=present,
-        s=column('position', np.float64), v=column('velocity', np.float64),
-        a=column('acceleration', np.float64), lane=column('lane', np.int64),
-        length=column('length', np.float64), lateral_offset=column('lateral_offset', np.float64),
-        vd=column('lateral_velocity', np.float64),
-        left_lane_exists=np.array([m.left_lane_exists for m in msg.neighbourhoods], dtype=bool),
-        right_lane_exists=np.array([m.right_lane_exists for m in msg.neighbourhoods],
-                                   dtype=bool))
+        time_s=np.full(n, stamp_seconds(msg.header)),
+        ids=np.where(present, slots('id', np.int64), -1), present=present,
+        s=slots('position', np.float64), v=slots('velocity', np.float64),
+        a=slots('acceleration', np.float64), lane=slots('lane', np.int64),
+        length=slots('length', np.float64), lateral_offset=slots('lateral_offset', np.float64),
+        vd=slots('lateral_velocity', np.float64),
+        left_lane_exists=column('left_lane_exists', bool, n),
+        right_lane_exists=column('right_lane_exists', bool, n))
 
 
 CHARACTERISTIC_FIELDS = (
     'time_headway', 'max_acceleration', 'acceleration_exponent', 'fitting_error',
     'window_length', 'idm_valid', 'incentive_left', 'incentive_right', 'left_lane_exists',
-    'right_lane_exists', 'safe_left', 'safe_right', 'cluster_index', 'cluster_count')
+    'right_lane_exists', 'safe_left', 'safe_right', 'cluster_index', 'cluster_count',
+    'time_headway_std', 'max_acceleration_std', 'validity')
 _INT_FIELDS = {'window_length': (0, 65535), 'cluster_index': (-1, 2**31 - 1),
-               'cluster_count': (0, 65535)}
+               'cluster_count': (0, 65535), 'validity': (0, 255)}
 _BOOL_FIELDS = {'idm_valid', 'left_lane_exists', 'right_lane_exists', 'safe_left', 'safe_right'}
 
 
 def characteristics_to_msg(vehicle_ids: np.ndarray, values: dict[str, np.ndarray],
-                           header: Header) -> DrivingCharacteristicsArray:
-    """Return per-vehicle characteristic arrays (keys: CHARACTERISTIC_FIELDS) as a message."""
-    columns = {}
+                           header: Header, *,
+                           on_rejected: Callable[[int], None] | None = None
+                           ) -> DrivingCharacteristicsArray:
+    """
+    Return per-vehicle characteristic arrays (keys: CHARACTERISTIC_FIELDS) as a message.
+
+    Vehicles whose id does not fit uint32 are left out (see :func:`reject_out_of_range`).
+    """
+    ids = np.asarray(vehicle_ids).reshape(-1)
+    keep = ~id_out_of_range(ids)
+    if not keep.all():
+        reject_out_of_range(int(np.count_nonzero(~keep)), 'characteristic', on_rejected)
+    columns = [ids[keep].astype(np.int64).tolist()]
     for name in CHARACTERISTIC_FIELDS:
+        column = np.asarray(values[name]).reshape(-1)[keep]
         if name in _BOOL_FIELDS:
-            columns[name] = np.asarray(values[name], dtype=bool).tolist()
+            columns.append(column.astype(bool).tolist())
         elif name in _INT_FIELDS:
             low, high = _INT_FIELDS[name]
-            columns[name] = np.clip(np.asarray(values[name], dtype=np.int64), low, high).tolist()
+            columns.append(np.clip(column.astype(np.int64), low, high).tolist())
         else:
-            columns[name] = _finite(values[name])
-    ids = np.clip(np.asarray(vehicle_ids, dtype=np.int64), 0, _UINT32_MAX).tolist()
-    out = DrivingCharacteristicsArray(header=header)
-    for i, vid in enumerate(ids):
-        out.characteristics.append(DrivingCharacteristics(
-            vehicle_id=vid, **{name: columns[name][i] for name in CHARACTERISTIC_FIELDS}))
-    return out
+            columns.append(_finite(column))
+    names = ('vehicle_id',) + CHARACTERISTIC_FIELDS
+    return DrivingCharacteristicsArray(header=header, characteristics=[
+        DrivingCharacteristics(**dict(zip(names, row))) for row in zip(*columns)])
 
 
 def characteristics_from_msg(msg: DrivingCharacteristicsArray
                              ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Return (vehicle ids, arrays keyed by CHARACTERISTIC_FIELDS) of a characteristics message."""
-    items = msg.characteristics
-    ids = np.array([c.vehicle_id for c in items], dtype=np.int64)
-    return ids, {name: np.array([getattr(c, name) for c in items]) for name in
-                 CHARACTERISTIC_FIELDS}
+    rows = map(attrgetter('vehicle_id', *CHARACTERISTIC_FIELDS), msg.characteristics)
+    columns = list(zip(*rows)) or [()] * (1 + len(CHARACTERISTIC_FIELDS))
+    return np.array(columns[0], dtype=np.int64), {
+        name: np.array(column) for name, column in zip(CHARACTERISTIC_FIELDS, columns[1:])}
 
 
-def align_characteristics(target_ids: np.ndarray, char_ids: np.ndarray,
-                          values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """Return characteristic arrays aligned with target_ids; targets without one are invalid."""
-    position = {int(v): i for i, v in enumerate(char_ids.tolist())}
-    index = np.array([position.get(int(v), -1) for v in target_ids], dtype=np.int64)
-    found = index >= 0
-    out = {}
-    for name, column in values.items():
-        column = np.asarray(column)
-        picked = column[np.where(found, index, 0)] if column.size else \
-            np.zeros(len(target_ids), dtype=column.dtype)
-        out[name] = np.where(found, picked, False if column.dtype == bool else 0)
-    # an empty message gives float64 columns: cast, so that an empty frame does not raise
-    out['idm_valid'] = np.asarray(out.get('idm_valid', np.zeros(len(target_ids), bool)),
-                                  dtype=bool) & found
-    out['found'] = found
-    return out
+_PREDICTION_FIELDS = ('vehicle_id', 'probability_lane_change_left',
+                      'probability_lane_change_right', 'probability_lane_keep', 'maneuver',
+                      'history_length', 'characteristics_valid')
 
 
 def predictions_to_msg(vehicle_ids: Sequence[int], probabilities: np.ndarray,
                        history_length: np.ndarray, characteristics_valid: np.ndarray,
-                       header: Header) -> LaneChangePredictionArray:
-    """Return (N, 3) probabilities [LCL, LCR, LK] as a predictions message (argmax = maneuver)."""
+                       header: Header, *, on_rejected: Callable[[int], None] | None = None
+                       ) -> LaneChangePredictionArray:
+    """
+    Return (N, 3) probabilities [LCL, LCR, LK] as a predictions message (argmax = maneuver).
+
+    A row that is not a distribution (non-finite, negative or all zero) becomes uniform; the
+    others are normalised to sum 1. Vehicles whose id does not fit uint32 are left out (see
+    :func:`reject_out_of_range`).
+    """
+    ids = np.asarray(vehicle_ids).reshape(-1)
     p = np.asarray(probabilities, dtype=np.float64).reshape(-1, 3)
+    if p.shape[0] != ids.shape[0]:
+        raise ValueError(f'{ids.shape[0]} vehicle ids but {p.shape[0]} probability rows')
+    keep = ~id_out_of_range(ids)
+    if not keep.all():
+        reject_out_of_range(int(np.count_nonzero(~keep)), 'prediction', on_rejected)
+    p = p[keep]
     ok = np.all(np.isfinite(p), axis=1) & np.all(p >= 0.0, axis=1)
     p = np.where(ok[:, None], p, 0.0)
     total = p.sum(axis=1, keepdims=True)
     uniform = np.full_like(p, 1.0 / 3.0)
     p = np.where(total > 0, p / np.where(total > 0, total, 1.0), uniform)
-    maneuver = p.argmax(axis=1).tolist()
-    rows = p.astype(np.float32).tolist()
-    hist = np.clip(np.asarray(history_length, dtype=np.int64), 0, 65535).tolist()
-    valid = np.asarray(characteristics_valid, dtype=bool).tolist()
-    out = LaneChangePredictionArray(header=header)
-    for i, vid in enumerate(vehicle_ids):
-        out.predictions.append(LaneChangePrediction(
-            vehicle_id=int(vid), probability_lane_change_left=rows[i][0],
-            probability_lane_change_right=rows[i][1], probability_lane_keep=rows[i][2],
-            maneuver=maneuver[i], history_length=hist[i], characteristics_valid=valid[i]))
-    return out
+    rows = p.astype(np.float32).T.tolist()
+    hist = np.clip(np.asarray(history_length, dtype=np.int64).reshape(-1)[keep], 0, 65535)
+    valid = np.asarray(characteristics_valid, dtype=bool).reshape(-1)[keep]
+    columns = (ids[keep].astype(np.int64).tolist(), *rows, p.argmax(axis=1).tolist(),
+               hist.tolist(), valid.tolist())
+    return LaneChangePredictionArray(header=header, predictions=[
+        LaneChangePrediction(**dict(zip(_PREDICTION_FIELDS, row))) for row in zip(*columns)])
