@@ -83,6 +83,7 @@ def test_characteristics_round_trip_clip_and_reject():
     for name in conv._BOOL_FIELDS:
         values[name] = np.arange(n) % 2 == 0
     values['window_length'] = np.array([0, 5, 70_000, 30, 1])
+    values['cluster_count'] = np.array([1.0, 2.0, np.nan, 4.0, 1e12])  # ints given as floats
     values['time_headway'] = np.array([1.0, np.nan, 2.0, -np.inf, 3.0])
     ids = np.array([7, -1, 9, 2**32 + 5, 11])
     rejected = []
@@ -93,6 +94,7 @@ def test_characteristics_round_trip_clip_and_reject():
     assert back_ids.tolist() == [7, 9, 11]
     assert back['time_headway'].tolist() == [1.0, 2.0, 3.0]
     assert back['window_length'].tolist() == [0, 65535, 1]
+    assert back['cluster_count'].tolist() == [1, 0, 65535]
     assert back['idm_valid'].dtype == bool and back['idm_valid'].tolist() == [True, True, True]
     assert set(back) == set(conv.CHARACTERISTIC_FIELDS)
     empty_ids, empty = conv.characteristics_from_msg(DrivingCharacteristicsArray())

@@ -45,7 +45,7 @@ def synthetic_characteristics(n: int, seed: int = 0) -> dict[str, np.ndarray]:
     for name in conv.CHARACTERISTIC_FIELDS:
         if name in conv._BOOL_FIELDS:
             values[name] = rng.random(n) < 0.5
-        elif name in conv._INT_FIELDS:
+        elif conv._FIELD_TYPES[name] in conv._TYPE_RANGES:
             values[name] = rng.integers(0, 30, n)
         else:
             values[name] = rng.normal(1.0, 0.5, n)

@@ -165,7 +165,12 @@ CHARACTERISTIC_FIELDS = (
     'time_headway_std', 'max_acceleration_std', 'validity')
 _INT_FIELDS = {'window_length': (0, 65535), 'cluster_index': (-1, 2**31 - 1),
                'cluster_count': (0, 65535), 'validity': (0, 255)}
-_BOOL_FIELDS = {'idm_valid', 'left_lane_exists', 'right_lane_exists', 'safe_left', 'safe_right'}
+# the message's own field types decide how a column is written: a Python value of the wrong type
+# makes rclpy's C conversion abort the process, so this must follow the .msg file by itself
+_FIELD_TYPES = DrivingCharacteristics.get_fields_and_field_types()
+_TYPE_RANGES = {'uint8': (0, 255), 'uint16': (0, 65535), 'uint32': (0, _UINT32_MAX),
+                'int8': (-128, 127), 'int16': (-32768, 32767), 'int32': (-2**31, 2**31 - 1)}
+_BOOL_FIELDS = {name for name, kind in _FIELD_TYPES.items() if kind == 'boolean'}
 
 
 def characteristics_to_msg(vehicle_ids: np.ndarray, values: dict[str, np.ndarray],
@@ -184,11 +189,14 @@ def characteristics_to_msg(vehicle_ids: np.ndarray, values: dict[str, np.ndarray
     columns = [ids[keep].astype(np.int64).tolist()]
     for name in CHARACTERISTIC_FIELDS:
         column = np.asarray(values[name]).reshape(-1)[keep]
-        if name in _BOOL_FIELDS:
+        kind = _FIELD_TYPES[name]
+        if kind == 'boolean':
             columns.append(column.astype(bool).tolist())
-        elif name in _INT_FIELDS:
-            low, high = _INT_FIELDS[name]
-            columns.append(np.clip(column.astype(np.int64), low, high).tolist())
+        elif kind in _TYPE_RANGES:
+            low, high = _INT_FIELDS.get(name, _TYPE_RANGES[kind])
+            integers = np.where(np.isfinite(column), column, 0) if column.dtype.kind == 'f' \
+                else column
+            columns.append(np.clip(integers, low, high).astype(np.int64).tolist())
         else:
             columns.append(_finite(column))
     names = ('vehicle_id',) + CHARACTERISTIC_FIELDS
