@@ -4,10 +4,12 @@ import math
 
 from lc_predictor.maneuvers import LANE_KEEP
 from lc_predictor.model.checkpoint import LoadedModel
-from lc_predictor.model.features import Normalisation
+from lc_predictor.model.dataset import build_windows
+from lc_predictor.model.features import layout_features, Normalisation
 from lc_predictor.model.inference import Predictor
 from lc_predictor.model.lstm import LaneChangeLSTM, set_deterministic
 from lc_predictor.model.prior import lk_logit_offset, prior_corrected
+from lc_predictor.model.synthetic import synthetic_scene
 import numpy as np
 import pytest
 import torch
@@ -60,3 +62,19 @@ def test_refuses_a_stride_below_one_and_a_second_correction():
         prior_corrected(_loaded(), 0)
     with pytest.raises(ValueError, match='already'):
         prior_corrected(prior_corrected(_loaded(), 10), 10)
+
+
+def test_the_dataset_keeps_one_lk_window_in_lk_stride_and_every_lane_change():
+    """The sampling the offset undoes: LK is lk_stride times rarer than on every frame."""
+    scene = synthetic_scene(30, 120, seed=2)
+    names = layout_features('P_B')
+    every = build_windows(scene.nbh, None, scene.label, scene.time_to_lane_change, names,
+                          lk_stride=1)
+    sampled = build_windows(scene.nbh, None, scene.label, scene.time_to_lane_change, names,
+                            lk_stride=10)
+    assert sampled.lk_stride == 10
+    lc_every, lc_sampled = every.label != LANE_KEEP, sampled.label != LANE_KEEP
+    assert lc_every.sum() > 0
+    np.testing.assert_array_equal(sampled.window_rows[lc_sampled], every.window_rows[lc_every])
+    ratio = (~lc_every).sum() / (~lc_sampled).sum()
+    assert ratio == pytest.approx(10.0, rel=0.05)
