@@ -1,0 +1,201 @@
+"""Tests of GridResampler: any input rate with jitter and drops onto the 0.1 s grid, causally."""
+
+from __future__ import annotations
+
+import math
+
+from lc_predictor.road.resampling import GridResampler, ResamplerConfig
+from lc_predictor.traffic.tracked_objects import ObjectFrame
+from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M
+import numpy as np
+import pytest
+
+OMEGA = 2.0 * math.pi / 8.0  # lateral weaving, one period in 8 s
+AMPLITUDE = 2.5  # m: d crosses both markings of lane 2
+CURVE = 1.5  # m/s^2: |a| bound, so |s''| <= 1.5, |v''| <= 1.5
+# bounds of |f''| per column s, d, v, vd, a (the interpolation error bound needs them)
+SECOND_DERIVATIVE = np.array([CURVE, AMPLITUDE * OMEGA ** 2, CURVE,
+                              AMPLITUDE * OMEGA ** 3, CURVE])
+VEHICLES = (3, 7, 11)
+
+
+def _state(vehicle: int, t: np.ndarray) -> dict[str, np.ndarray]:
+    """Return the analytic state of one vehicle at times t (each vehicle has its own phase)."""
+    phase = 0.7 * vehicle
+    d = 1.5 * LANE_WIDTH_M + AMPLITUDE * np.sin(OMEGA * t + phase)
+    return {'s': 10.0 * vehicle + 25.0 * t + CURVE * (1.0 - np.cos(t + phase)),
+            'v': 25.0 + CURVE * np.sin(t + phase), 'a': CURVE * np.cos(t + phase), 'd': d,
+            'vd': AMPLITUDE * OMEGA * np.cos(OMEGA * t + phase),
+            'lane': np.floor(d / LANE_WIDTH_M).astype(np.int64) + 1}
+
+
+def _message(t: float, vehicles: tuple[int, ...] = VEHICLES) -> ObjectFrame:
+    """Return the objects a tracker reports at time t."""
+    rows = [_state(v, np.array([t])) for v in vehicles]
+    n = len(vehicles)
+    return ObjectFrame(ids=list(vehicles), is_host=np.zeros(n, bool),
+                       **{k: [r[k][0] for r in rows] for k in ('s', 'd', 'v', 'vd', 'a', 'lane')},
+                       has_vd=np.ones(n, bool), has_a=np.ones(n, bool),
+                       length=np.full(n, 4.5), width=np.full(n, 1.8))
+
+
+def _stream(rate_hz: float, seconds: float, seed: int, *, jitter_s: float = 0.02,
+            drop: float = 0.02) -> np.ndarray:
+    """Return the stamps of a jittered stream with dropped messages (in arrival order)."""
+    rng = np.random.default_rng(seed)
+    nominal = np.arange(0.0, seconds, 1.0 / rate_hz)
+    stamps = nominal + rng.uniform(-jitter_s, jitter_s, nominal.size)
+    keep = rng.random(nominal.size) >= drop
+    keep[[0, -1]] = True
+    return np.sort(stamps[keep] + 1.0)
+
+
+def _run(stamps: np.ndarray, resampler: GridResampler | None = None,
+         vehicles_at=lambda t: VEHICLES) -> tuple[GridResampler, dict[int, ObjectFrame]]:
+    """Push every stamp; return the resampler and the grid frames by index."""
+    resampler = resampler or GridResampler()
+    grid: dict[int, ObjectFrame] = {}
+    for t in stamps:
+        for k, frame in resampler.push(float(t), _message(float(t), vehicles_at(t))):
+            assert k * FRAME_PERIOD_S <= t + 1e-9  # never ahead of the newest message
+            assert k not in grid
+            grid[k] = frame
+    return resampler, grid
+
+
+@pytest.mark.parametrize('rate_hz', [20.0, 12.5, 10.0])
+def test_streams_give_the_10hz_values_within_the_interpolation_bound(rate_hz):
+    """Jittered streams with 2 % drops give the analytic grid values within M g^2 / 8."""
+    stamps = _stream(rate_hz, 30.0, seed=int(rate_hz * 10))
+    resampler, grid = _run(stamps)
+    gap = np.diff(stamps).max()
+    # linear interpolation over a gap g errs by at most max|f''| g^2 / 8
+    tolerance = SECOND_DERIVATIVE * gap ** 2 / 8.0 + 1e-9
+    first = math.ceil((stamps[0] - 0.05) / FRAME_PERIOD_S)
+    last = math.floor(stamps[-1] / FRAME_PERIOD_S)
+    assert sorted(grid) == list(range(first, last + 1))  # every grid frame, none twice
+    worst = np.zeros(5)
+    for k, frame in grid.items():
+        if k == first:
+            continue  # the first frame may be moved back from the first sample
+        assert frame.ids.tolist() == list(VEHICLES)
+        for row, vehicle in enumerate(VEHICLES):
+            truth = _state(vehicle, np.array([k * FRAME_PERIOD_S]))
+            got = np.array([frame.s[row], frame.d[row], frame.v[row], frame.vd[row],
+                            frame.a[row]])
+            expected = np.array([truth[c][0] for c in ('s', 'd', 'v', 'vd', 'a')])
+            worst = np.maximum(worst, np.abs(got - expected))
+            lane = frame.lane[row]
+            assert lane == truth['lane'][0] or abs(frame.d[row] - np.round(
+                frame.d[row] / LANE_WIDTH_M) * LANE_WIDTH_M) < tolerance[1]
+    assert np.all(worst <= tolerance), (worst, tolerance)
+    report = resampler.report
+    assert report.frames == len(grid)
+    assert report.interpolated + report.extrapolated == len(VEHICLES) * len(grid)
+    assert report.extrapolated <= len(VEHICLES)  # only the first frame, moved back
+    assert report.not_reached == 0 and report.resets == 0 and not report.dropped
+    assert report.rate_ok and abs(report.rate_hz - rate_hz) < 0.1 * rate_hz
+
+
+def test_a_track_missing_from_the_newest_message_is_extrapolated_from_its_last_two():
+    """Vehicle 11 stops being reported: it is extrapolated once, within reach, then not."""
+    stamps = 1.0 + np.arange(0.0, 2.0, 0.05) + 0.011
+    end = 2.0
+    resampler, grid = _run(stamps, vehicles_at=lambda t: VEHICLES if t < end else (3, 7))
+    last_sample = stamps[stamps < end][-1]
+    reached = [k for k, f in grid.items() if 11 in f.ids.tolist()]
+    # the grid time just after its last sample is within max_extrapolation_s (0.05 s)
+    assert max(reached) == math.floor((last_sample + 0.05) / FRAME_PERIOD_S)
+    k = max(reached)
+    frame = grid[k]
+    row = frame.ids.tolist().index(11)
+    tau = k * FRAME_PERIOD_S
+    previous = last_sample - 0.05
+    truth = _state(11, np.array([tau]))
+    bound = SECOND_DERIVATIVE[0] * (tau - last_sample) * (tau - previous) / 2.0
+    assert abs(frame.s[row] - truth['s'][0]) <= bound + 1e-9
+    assert resampler.report.extrapolated >= 1
+    assert resampler.report.not_reached >= 1  # the frames after, while it is still remembered
+
+
+@pytest.mark.parametrize('offset_s', [3.0, -3.0])
+def test_one_stray_stamp_costs_only_its_own_message(offset_s):
+    """A message stamped 3 s ahead or behind in a 10 Hz stream is dropped; no frame is lost."""
+    stamps = 1.0 + np.arange(0.0, 3.0, 0.1)
+    clean = _run(stamps)[1]
+    resampler = GridResampler()
+    grid: dict[int, ObjectFrame] = {}
+    for i, t in enumerate(stamps):
+        if i == 12:
+            assert resampler.push(float(t + offset_s), _message(float(t + offset_s))) == []
+        for k, frame in resampler.push(float(t), _message(float(t))):
+            grid[k] = frame
+    assert sorted(grid) == sorted(clean)
+    for k in clean:
+        np.testing.assert_allclose(grid[k].s, clean[k].s)
+    assert resampler.report.dropped == {'stray stamp': 1}
+    assert resampler.report.resets == 0
+
+
+def test_a_real_jump_restarts_the_grid():
+    """Stamps that jump 5 s ahead and stay there restart the grid after one message."""
+    stamps = np.concatenate((1.0 + np.arange(0.0, 1.0, 0.1), 7.0 + np.arange(0.0, 1.0, 0.1)))
+    resampler, grid = _run(stamps)
+    assert resampler.report.resets == 1 and not resampler.report.dropped
+    assert sorted(grid) == list(range(10, 20)) + list(range(70, 80))
+
+
+def test_late_and_repeated_messages_are_counted():
+    """A message older than the last emitted grid time is dropped as late, a repeat replaced."""
+    resampler = GridResampler()
+    for t in (1.0, 1.1, 1.2):
+        resampler.push(t, _message(t))
+    assert resampler.push(1.05, _message(1.05)) == []
+    resampler.push(1.2, _message(1.2))
+    assert resampler.report.dropped == {'late': 1, 'repeated stamp (replaced)': 1}
+    assert resampler.report.messages == 5 and resampler.report.accepted == 4
+
+
+def test_out_of_order_message_after_the_last_grid_time_is_used():
+    """At 30 Hz with jitter two messages may swap; the older one still serves as a sample."""
+    resampler = GridResampler()
+    out = []
+    for t in (1.0, 1.033, 1.071, 1.061, 1.101):
+        out += resampler.push(t, _message(t))
+    assert [k for k, _ in out] == [10, 11]
+    assert not resampler.report.dropped
+    truth = _state(3, np.array([1.1]))['s'][0]
+    assert abs(out[1][1].s[0] - truth) < 1e-3
+
+
+@pytest.mark.parametrize('rate_hz, ok', [(3.0, False), (5.0, True), (30.0, True),
+                                         (45.0, False)])
+def test_rate_outside_5_to_30_hz_is_flagged(rate_hz, ok):
+    """The measured rate is reported and flagged outside 5-30 Hz."""
+    stamps = 1.0 + np.arange(0.0, 4.0, 1.0 / rate_hz)
+    resampler, grid = _run(stamps)
+    assert resampler.report.rate_ok is ok
+    assert abs(resampler.report.rate_hz - rate_hz) < 0.05 * rate_hz
+    assert len(grid) == math.floor(stamps[-1] / FRAME_PERIOD_S) - math.ceil(
+        (stamps[0] - 0.05) / FRAME_PERIOD_S) + 1
+
+
+def test_non_finite_objects_and_stamps_are_ignored_and_counted():
+    """NaN stamps drop the message; NaN s or a repeated id drops only that object."""
+    resampler = GridResampler()
+    resampler.push(float('nan'), _message(1.0))
+    bad = _message(1.0)
+    bad.s[1] = np.nan
+    resampler.push(1.0, bad)
+    out = resampler.push(1.1, _message(1.1, (3, 3, 7, 11)))
+    assert resampler.report.dropped == {'non-finite stamp': 1}
+    assert resampler.report.objects_ignored == 2
+    assert all(np.isfinite(f.s).all() for _, f in out)
+
+
+def test_config_is_checked():
+    """Limits that contradict each other are refused."""
+    with pytest.raises(ValueError, match='max_extrapolation_s'):
+        ResamplerConfig(max_extrapolation_s=1.0)
+    with pytest.raises(ValueError, match='max_jump_s'):
+        ResamplerConfig(max_jump_s=0.2)
