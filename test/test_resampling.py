@@ -181,7 +181,7 @@ def test_rate_outside_5_to_30_hz_is_flagged(rate_hz, ok):
 
 
 def test_non_finite_objects_and_stamps_are_ignored_and_counted():
-    """NaN stamps drop the message; NaN s or a repeated id drops only that object."""
+    """A NaN stamp drops the message; NaN s or a repeated id drops only that object."""
     resampler = GridResampler()
     resampler.push(float('nan'), _message(1.0))
     bad = _message(1.0)
