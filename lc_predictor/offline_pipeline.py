@@ -1,10 +1,10 @@
 """
-The nodes' per-frame processing without ROS: objects -> neighbourhoods -> characteristics -> LSTM.
+The nodes' per-frame processing without ROS: the same stage objects, fed from a table.
 
-Each frame goes through exactly what the three nodes do with one tracker message (the same core
-calls in the same order and with the same defaults), so a table of traffic can be predicted
-offline and the ROS path can be checked against it: a regression that loses frames or
-misaligns stamps shows as a difference. Also useful on its own, to run the method over a file.
+:class:`~lc_predictor.stages.PipelineStage` (the fused node's core) is stepped once per frame of
+a table of traffic, so the method can be run over a file and the ROS path can be checked against
+it: a regression that loses frames or misaligns stamps shows as a difference. This module has no
+per-frame rule of its own; it only turns table rows into tracker objects and collects outputs.
 """
 
 from __future__ import annotations
@@ -13,21 +13,16 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from lc_predictor.bag.convert import frame_slices
-from lc_predictor.estimation.characteristics import CharacteristicsTracker
-from lc_predictor.estimation.estimator import EstimatorConfig
 from lc_predictor.maneuvers import CLASS_NAMES, NUM_CLASSES, UNDEFINED
 from lc_predictor.model import metrics
-from lc_predictor.model.features import row_features
 from lc_predictor.model.inference import Predictor
-from lc_predictor.model.online import FeatureHistory
-from lc_predictor.traffic.neighbourhood import build_neighbourhoods
-from lc_predictor.traffic.tracked_objects import (LaneGeometry, ObjectFrame, sanitize_objects,
-                                                  to_trajectories)
-from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, Trajectories
+from lc_predictor.stages import (AdapterSettings, EstimatorSettings, PipelineStage,
+                                 PredictorSettings)
+from lc_predictor.stages.defaults import DEFAULT_MODEL
+from lc_predictor.traffic.tracked_objects import LaneGeometry, ObjectFrame
+from lc_predictor.traffic.trajectories import Trajectories
 import numpy as np
 import torch
-
-DEFAULT_MODEL = Path(__file__).resolve().parent / 'models' / 'lane_change_lstm.pt'
 
 
 @dataclass
@@ -44,13 +39,6 @@ class PredictionTable:
         return int(self.vehicle_id.shape[0])
 
 
-def characteristics_dict(result) -> dict[str, np.ndarray]:
-    """Return a Characteristics result as the arrays the features read (as the node sends)."""
-    return {'time_headway': result.time_headway, 'max_acceleration': result.max_acceleration,
-            'incentive_left': result.incentive_left, 'incentive_right': result.incentive_right,
-            'idm_valid': result.idm_valid}
-
-
 def objects_of(traj: Trajectories, rows: np.ndarray) -> ObjectFrame:
     """Return rows of a table as a tracker message's objects (what the bag converter writes)."""
     n = rows.size
@@ -61,51 +49,20 @@ def objects_of(traj: Trajectories, rows: np.ndarray) -> ObjectFrame:
                        width=traj.width[rows].astype(np.float32), lane=traj.lane[rows])
 
 
-class OfflinePipeline:
-    """The three nodes' state and per-frame processing, in one object."""
-
-    def __init__(self, predictor: Predictor, geometry: LaneGeometry = LaneGeometry(), *,
-                 config: EstimatorConfig = EstimatorConfig(), politeness: float = 0.35,
-                 b_safe: float = 4.0, estimator_forget_s: float = 1.0,
-                 predictor_forget_s: float = 2.0, min_history_steps: int = 10) -> None:
-        """Create the per-vehicle state of estimator and predictor (node defaults)."""
-        self.predictor = predictor
-        self.geometry = geometry
-        self.min_history_steps = min_history_steps
-        self._tracker = CharacteristicsTracker(config, politeness=politeness, b_safe=b_safe,
-                                               stale_after_s=estimator_forget_s)
-        self._history = FeatureHistory(len(predictor.feature_names), predictor.steps,
-                                       max_gap_frames=2)
-        self._forget_frames = int(round(predictor_forget_s / FRAME_PERIOD_S))
-
-    def step(self, objects: ObjectFrame, time_s: float
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Process one frame; return predicted ids, probabilities (M, 3) and history lengths."""
-        frame, _ = sanitize_objects(objects, self.geometry)
-        traj = to_trajectories(frame, time_s)
-        nbh = build_neighbourhoods(traj, self.geometry.lane_count,
-                                   lane_width_m=self.geometry.lane_width_m,
-                                   target_ids=frame.ids[~frame.is_host])
-        chars = characteristics_dict(self._tracker.step(nbh))
-        frame_index = int(round(time_s / FRAME_PERIOD_S))
-        rows = row_features(nbh, chars, self.predictor.feature_names)
-        self._history.push(frame_index, nbh.target_id, rows)
-        self._history.drop_stale(frame_index, self._forget_frames)
-        windows, length = self._history.windows(nbh.target_id)
-        ready = length >= self.min_history_steps
-        probabilities = self.predictor.predict(windows[ready], length[ready])
-        return nbh.target_id[ready], probabilities, length[ready]
-
-
 def predict_traffic(traj: Trajectories, model_path: Path = DEFAULT_MODEL,
-                    geometry: LaneGeometry = LaneGeometry()) -> PredictionTable:
-    """Run the whole method over a table of traffic, frame by frame, as the nodes would."""
+                    geometry: LaneGeometry = LaneGeometry(), *,
+                    estimator: EstimatorSettings = EstimatorSettings(),
+                    prediction: PredictorSettings = PredictorSettings()) -> PredictionTable:
+    """Run the whole method over a table of traffic, frame by frame, as the fused node does."""
     torch.set_num_threads(1)  # as the predictor node does (see its torch_threads parameter)
-    pipeline = OfflinePipeline(Predictor.from_checkpoint(model_path), geometry)
+    pipeline = PipelineStage(Predictor.from_checkpoint(model_path), AdapterSettings(geometry),
+                             estimator, prediction)
     parts: list[tuple] = []
-    for frame, rows in frame_slices(traj):
-        ids, p, length = pipeline.step(objects_of(traj, rows), float(traj.time_s[rows[0]]))
-        parts.append((ids, np.full(ids.shape[0], frame), p, length))
+    for _, rows in frame_slices(traj):
+        for out in pipeline.step(objects_of(traj, rows), float(traj.time_s[rows[0]])).outputs:
+            p = out.predictor
+            parts.append((p.vehicle_ids, np.full(p.vehicle_ids.shape[0], p.frame),
+                          p.probabilities, p.history_length))
     if not parts:
         return PredictionTable(np.zeros(0, np.int64), np.zeros(0, np.int64),
                                np.zeros((0, NUM_CLASSES)), np.zeros(0, np.int64))

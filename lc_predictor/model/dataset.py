@@ -33,6 +33,7 @@ from typing import Any, Callable, Mapping
 from lc_predictor.maneuvers import LANE_CHANGE_LEFT, LANE_CHANGE_RIGHT, LANE_KEEP, NUM_CLASSES
 from lc_predictor.maneuvers import UNDEFINED
 from lc_predictor.model.features import row_features
+from lc_predictor.model.online import continues_history
 from lc_predictor.shared_data import cache_dir
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
 import numpy as np
@@ -154,6 +155,9 @@ def _consecutive_runs(vehicle_id: np.ndarray, frame: np.ndarray
     """
     Sort rows by (vehicle, frame) and count each row's run of consecutive frames.
 
+    Consecutive means what the node's history continues over (``continues_history``), so
+    training windows and served windows follow one rule.
+
     :return: the sorting order and, per sorted row, how many consecutive frames of its vehicle
         end there (1 at the start of a track or after a gap).
     """
@@ -162,7 +166,7 @@ def _consecutive_runs(vehicle_id: np.ndarray, frame: np.ndarray
     order = np.lexsort((frame, vehicle_id))
     v, f = vehicle_id[order], frame[order]
     step_ok = np.zeros(len(order), dtype=bool)
-    step_ok[1:] = (v[1:] == v[:-1]) & (f[1:] == f[:-1] + 1)
+    step_ok[1:] = (v[1:] == v[:-1]) & continues_history(f[:-1], f[1:])
     breaks = np.flatnonzero(~step_ok)
     run_start = np.repeat(breaks, np.diff(np.append(breaks, len(order))))
     return order, np.arange(len(order)) - run_start + 1

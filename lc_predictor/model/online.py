@@ -5,17 +5,30 @@ Each cycle the node appends one feature row per target and re-runs the model on 
 rows of every target (see :mod:`lc_predictor.model.inference` for why windows are re-run rather
 than streamed). A vehicle's history restarts when its frames are not consecutive: a stamp that
 goes backwards (a bag that loops) or forwards by more than ``max_gap_frames``.
+
+The rule is the training windows' rule too: :data:`HISTORY_MAX_GAP_FRAMES` (consecutive frames)
+is what :func:`continues_history` applies here and in :mod:`lc_predictor.model.dataset`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+HISTORY_MAX_GAP_FRAMES = 1  # a history continues only to the next frame, as training windows do
+
+
+def continues_history(previous_frame: np.ndarray, frame: np.ndarray,
+                      max_gap_frames: int = HISTORY_MAX_GAP_FRAMES) -> np.ndarray:
+    """Return whether a row at ``frame`` continues a history whose last row is at the other."""
+    step = np.asarray(frame, dtype=np.int64) - np.asarray(previous_frame, dtype=np.int64)
+    return (step > 0) & (step <= max_gap_frames)
+
 
 class FeatureHistory:
     """Ring buffers of the last ``steps`` feature rows of each vehicle, keyed by id."""
 
-    def __init__(self, n_features: int, steps: int = 30, max_gap_frames: int = 1) -> None:
+    def __init__(self, n_features: int, steps: int = 30,
+                 max_gap_frames: int = HISTORY_MAX_GAP_FRAMES) -> None:
         """
         Create empty histories.
 
@@ -48,7 +61,7 @@ class FeatureHistory:
             last = self._last_frame.get(vid)
             if last == frame:
                 continue
-            if last is None or not 0 < frame - last <= self.max_gap_frames:
+            if last is None or not continues_history(last, frame, self.max_gap_frames):
                 if last is not None:
                     self.restarts += 1
                 self._rows[vid] = np.zeros((self.steps, self.n_features), dtype=np.float32)
@@ -62,6 +75,10 @@ class FeatureHistory:
     def history_length(self, vehicle_ids: np.ndarray) -> np.ndarray:
         """Return how many real rows each vehicle has (0 for unknown vehicles)."""
         return np.array([self._length.get(int(v), 0) for v in vehicle_ids], dtype=np.int64)
+
+    def last_frames(self, vehicle_ids: np.ndarray) -> np.ndarray:
+        """Return the frame of each vehicle's newest row (-1 for unknown vehicles)."""
+        return np.array([self._last_frame.get(int(v), -1) for v in vehicle_ids], dtype=np.int64)
 
     def windows(self, vehicle_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return each vehicle's right-aligned, zero-padded window and its history length."""

@@ -1,0 +1,114 @@
+"""
+AdapterStage: the objects of one tracker message -> the neighbourhoods of its targets.
+
+Validates the objects (:func:`~lc_predictor.traffic.tracked_objects.sanitize_objects`), selects
+the targets (every non-host object, or with ``host_range`` those within ``target_range_m`` of the
+host along the road) and builds their seven-vehicle neighbourhoods. The host counts as traffic
+for its neighbours but is never a target. Stateless per vehicle today; a per-track filter or a
+resampler plugs in between the gate and :meth:`AdapterStage.process`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from lc_predictor.stages.defaults import TARGET_RANGE_M
+from lc_predictor.stages.time_gate import Admitted, Events, StageResult, TimeGate
+from lc_predictor.traffic.neighbourhood import build_neighbourhoods, Neighbourhoods
+from lc_predictor.traffic.tracked_objects import (LaneGeometry, ObjectFrame, sanitize_objects,
+                                                  SanitizeReport, to_trajectories)
+import numpy as np
+
+TARGET_SELECTIONS = ('all', 'host_range')
+NO_HOST = 'targets: host_range but no host object'
+INVALID_MESSAGE = 'invalid tracker message'
+
+
+@dataclass(frozen=True)
+class AdapterSettings:
+    """What the adapter needs besides its input: lane layout and target selection."""
+
+    geometry: LaneGeometry = field(default_factory=LaneGeometry)
+    target_selection: str = 'all'  # one of TARGET_SELECTIONS
+    target_range_m: float = TARGET_RANGE_M
+
+    def __post_init__(self) -> None:
+        """Refuse an unknown selection or a non-positive range."""
+        if self.target_selection not in TARGET_SELECTIONS:
+            raise ValueError(f'target_selection {self.target_selection!r} is not one of '
+                             f'{", ".join(TARGET_SELECTIONS)}')
+        if not self.target_range_m > 0.0:
+            raise ValueError(f'target_range_m must be > 0, got {self.target_range_m}')
+
+
+@dataclass
+class AdapterOutput:
+    """The neighbourhoods of one admitted message."""
+
+    time_s: float
+    frame: int
+    tag: Any
+    objects: ObjectFrame  # the sanitised objects (host included)
+    neighbourhoods: Neighbourhoods
+    report: SanitizeReport
+
+
+def select_targets(objects: ObjectFrame, settings: AdapterSettings, events: Events
+                   ) -> np.ndarray:
+    """
+    Return the ids of the objects that get a neighbourhood.
+
+    :param objects: sanitised objects of one frame.
+    :param settings: the selection rule.
+    :param events: counts a host_range frame without host (no targets then).
+    """
+    not_host = ~objects.is_host
+    if settings.target_selection == 'all':
+        return objects.ids[not_host]
+    host = np.flatnonzero(objects.is_host)
+    if host.size == 0:
+        events.drop(NO_HOST)
+        return objects.ids[:0]
+    near = np.abs(objects.s - objects.s[host[0]]) <= settings.target_range_m
+    return objects.ids[near & not_host]
+
+
+class AdapterStage:
+    """Tracker objects -> neighbourhoods, one :meth:`step` per message."""
+
+    def __init__(self, settings: AdapterSettings = AdapterSettings(),
+                 gate: TimeGate | None = None) -> None:
+        """
+        Create the stage.
+
+        :param settings: lane layout and target selection.
+        :param gate: time rules in front of the stage (a new :class:`TimeGate` by default).
+        """
+        self.settings = settings
+        self.gate = TimeGate() if gate is None else gate
+
+    def step(self, objects: ObjectFrame, time_s: float, tag: Any = None) -> StageResult:
+        """Gate one message by its stamp and process what the gate admits."""
+        admitted, events = self.gate.admit(time_s, objects, tag)
+        result = StageResult(events=events)
+        for message in admitted:
+            output = self.process(message, events)
+            if output is not None:
+                result.outputs.append(output)
+        return result
+
+    def process(self, message: Admitted[ObjectFrame], events: Events) -> AdapterOutput | None:
+        """Sanitise, select targets and build neighbourhoods of one admitted message."""
+        geometry = self.settings.geometry
+        try:
+            objects, report = sanitize_objects(message.payload, geometry)
+        except ValueError:
+            events.drop(INVALID_MESSAGE)
+            return None
+        for reason, count in report.dropped.items():
+            events.drop(f'objects: {reason}', count)
+        targets = select_targets(objects, self.settings, events)
+        nbh = build_neighbourhoods(to_trajectories(objects, message.time_s), geometry.lane_count,
+                                   lane_width_m=geometry.lane_width_m, target_ids=targets)
+        return AdapterOutput(message.time_s, message.frame, message.tag, objects, nbh, report)

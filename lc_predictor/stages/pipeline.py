@@ -1,0 +1,85 @@
+"""
+PipelineStage: the three stages composed, objects in, predictions out (the fused node's core).
+
+One time gate in front of the adapter decides for the whole pipeline; admitted messages go
+through the three stages' ``process`` in order, so the inner stages see only gated, in-order
+frames. Every intermediate result is returned, for shells that publish them and for tests.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, TYPE_CHECKING
+
+from lc_predictor.stages.adapter import AdapterOutput, AdapterSettings, AdapterStage
+from lc_predictor.stages.estimator import EstimatorOutput, EstimatorSettings, EstimatorStage
+from lc_predictor.stages.predictor import PredictorOutput, PredictorSettings, PredictorStage
+from lc_predictor.stages.time_gate import StageResult, TimeGate
+from lc_predictor.traffic.tracked_objects import ObjectFrame
+
+if TYPE_CHECKING:
+    from lc_predictor.model.inference import Predictor
+
+
+@dataclass
+class PipelineOutput:
+    """Everything computed for one admitted tracker message."""
+
+    adapter: AdapterOutput
+    estimator: EstimatorOutput | None  # None when the model needs no characteristics
+    predictor: PredictorOutput
+
+    @property
+    def time_s(self) -> float:
+        """Return the message's stamp."""
+        return self.adapter.time_s
+
+    @property
+    def tag(self) -> Any:
+        """Return the tag passed with the message."""
+        return self.adapter.tag
+
+
+class PipelineStage:
+    """Adapter, estimator and predictor stages behind one time gate."""
+
+    def __init__(self, predictor: Predictor, adapter: AdapterSettings = AdapterSettings(),
+                 estimator: EstimatorSettings = EstimatorSettings(),
+                 prediction: PredictorSettings = PredictorSettings(), *,
+                 gate: TimeGate | None = None, always_estimate: bool = True) -> None:
+        """
+        Create the three stages.
+
+        :param predictor: the loaded model.
+        :param adapter: lane layout and target selection.
+        :param estimator: estimator settings.
+        :param prediction: predictor settings.
+        :param gate: the time rules for the whole pipeline (a new :class:`TimeGate` by default).
+        :param always_estimate: run the estimator even when the model needs no
+            characteristics (someone may subscribe to them).
+        """
+        self.gate = TimeGate() if gate is None else gate
+        self.adapter = AdapterStage(adapter, gate=self.gate)
+        self.estimator = EstimatorStage(estimator, gate=self.gate)
+        self.predictor = PredictorStage(predictor, prediction, gate=self.gate)
+        self.always_estimate = always_estimate
+
+    def step(self, objects: ObjectFrame, time_s: float, tag: Any = None) -> StageResult:
+        """Gate one tracker message and run every admitted message through the three stages."""
+        admitted, events = self.gate.admit(time_s, objects, tag)
+        result = StageResult(events=events)
+        for message in admitted:
+            adapted = self.adapter.process(message, events)
+            if adapted is None:
+                continue
+            message.payload = adapted.neighbourhoods
+            estimated = None
+            if self.predictor.needs_characteristics or self.always_estimate:
+                estimated = self.estimator.process(message, events)
+                message.payload = estimated.neighbourhoods
+            chars = estimated.characteristics if estimated is not None and \
+                self.predictor.needs_characteristics else None
+            message.payload = (message.payload, chars)
+            predicted = self.predictor.process(message, events)
+            result.outputs.append(PipelineOutput(adapted, estimated, predicted))
+        return result

@@ -1,0 +1,185 @@
+"""
+The per-frame core (lc_predictor.stages): time rules, target selection, pairing, history rule.
+
+Each test drives the stage objects directly (no ROS), as nodes, offline pipeline and dataset
+builder do.
+"""
+
+from lc_predictor.estimation.estimator import EstimatorConfig
+from lc_predictor.model.dataset import padded_windows
+from lc_predictor.model.inference import Predictor
+from lc_predictor.model.online import FeatureHistory
+from lc_predictor.stages import (AdapterSettings, AdapterStage, Admitted, EstimatorSettings,
+                                 EstimatorStage, Events, from_message_values,
+                                 PipelineStage, PredictorSettings,
+                                 PredictorStage, TimeGate)
+from lc_predictor.stages import time_gate
+from lc_predictor.stages.adapter import NO_HOST
+from lc_predictor.stages.estimator import DUPLICATE_TARGET, RESET
+from lc_predictor.stages.predictor import NO_CHARACTERISTICS
+from lc_predictor.traffic.tracked_objects import LaneGeometry, ObjectFrame
+import numpy as np
+import pytest
+
+FAST = EstimatorSettings(EstimatorConfig(population=6, generations=1))
+GEOMETRY = LaneGeometry(lane_count=3, ramp_lanes=0)
+
+
+def _scene(k: int, ids=(1, 2, 3, 4), host: int | None = None) -> ObjectFrame:
+    """Return four cars in three lanes at step k (10 Hz, 20 m/s); ``host`` marks one as host."""
+    ids = np.asarray(ids)
+    n = ids.size
+    s = 100.0 + 2.0 * k + 25.0 * np.arange(n)
+    lane = np.arange(n) % 3 + 1
+    return ObjectFrame(ids=ids, is_host=ids == host, s=s, d=(lane - 0.5) * 3.66,
+                       v=np.full(n, 20.0), vd=np.zeros(n), has_vd=np.ones(n, bool),
+                       a=np.zeros(n), has_a=np.ones(n, bool), length=np.full(n, 4.5),
+                       width=np.full(n, 1.8), lane=lane)
+
+
+@pytest.fixture(scope='module')
+def model(tiny_model_path) -> Predictor:
+    return Predictor.from_checkpoint(tiny_model_path)
+
+
+def _pipeline(model) -> PipelineStage:
+    return PipelineStage(model, AdapterSettings(GEOMETRY), FAST,
+                         PredictorSettings(min_history_steps=1))
+
+
+@pytest.mark.parametrize('offset_s', [3.0, -3.0])
+def test_one_stray_stamp_costs_only_its_own_message(model, offset_s):
+    pipeline = _pipeline(model)
+    answered, dropped = [], []
+    for k in range(40):
+        stamps = [100.0 + 0.1 * k]
+        if k == 20:
+            stamps.append(100.0 + 0.1 * k + 0.05 + offset_s)  # the stray, between two frames
+        for t in stamps:
+            result = pipeline.step(_scene(k), t)
+            answered += [round(out.time_s, 3) for out in result.outputs]
+            dropped.append(sum(result.events.dropped.values()))
+    assert answered == [round(100.0 + 0.1 * k, 3) for k in range(40)]  # every frame, in order
+    assert sum(dropped) == 1  # the stray itself, counted
+    reason = time_gate.STRAY if offset_s > 0 else time_gate.LATE
+    lengths = [out.predictor.history_length.tolist() for out in
+               pipeline.step(_scene(40), 104.0).outputs]
+    assert lengths == [[30] * 4]  # no history restarted by the stray
+    assert pipeline.estimator.resets == 0
+    gate = TimeGate()
+    gate.admit(1.0, None)
+    gate.admit(1.0 + offset_s, None)
+    _, events = gate.admit(1.1, None)
+    assert dict(events.dropped) == ({reason: 1} if offset_s > 0 else {})
+
+
+def test_gate_confirms_a_loop_back_and_a_real_gap_and_drops_a_far_stray():
+    gate = TimeGate()
+    out, dropped = [], []
+    for t in (50.0, 50.1, 50.2, 20.0, 50.3, 1.0, 1.1, 1.2, 60.0, 60.1):  # 20.0: a far stray
+        admitted, events = gate.admit(t, t)
+        dropped += list(events.dropped.elements())
+        out += [(m.time_s, m.restart) for m in admitted]
+    assert [t for t, _ in out] == [50.0, 50.1, 50.2, 50.3, 1.0, 1.1, 1.2, 60.0, 60.1]
+    assert [t for t, restart in out if restart] == [1.0]
+    assert dropped == [time_gate.STRAY]
+    _, events = gate.admit(60.1, None)
+    assert events.dropped == {time_gate.DUPLICATE: 1}
+
+
+def test_estimator_resets_only_on_confirmed_jumps_and_drops_duplicate_targets():
+    adapter = AdapterStage(AdapterSettings(GEOMETRY))
+    stage = EstimatorStage(FAST)
+
+    def nbh(k, t):
+        return adapter.process(Admitted(t, _scene(k)), Events()).neighbourhoods
+
+    for k in range(5):
+        stage.step(nbh(k, 10.0 + 0.1 * k), 10.0 + 0.1 * k)
+    result = stage.step(nbh(5, 9.0), 9.0)  # a late stamp: dropped, no reset
+    assert not result.outputs and result.events.dropped == {time_gate.LATE: 1}
+    assert stage.resets == 0
+    rows = nbh(6, 10.5)
+    doubled = rows.select(np.array([0, 0, 1, 2, 3]))
+    result = stage.step(doubled, 10.5)
+    assert result.events.dropped == {DUPLICATE_TARGET: 1}
+    assert result.outputs[0].vehicle_ids.tolist() == [1, 2, 3, 4]
+    stage.step(nbh(0, 30.0), 30.0)  # 19.5 s ahead: held
+    result = stage.step(nbh(1, 30.1), 30.1)  # confirmed: a real gap beyond reset_after_gap_s
+    assert [out.reset for out in result.outputs] == [True, False]
+    assert result.events.noted[RESET] == 1 and stage.resets == 1
+
+
+def test_host_range_selects_targets_near_the_host_only():
+    settings = AdapterSettings(GEOMETRY, 'host_range', target_range_m=30.0)
+    stage = AdapterStage(settings)
+    objects = _scene(0, ids=(1, 2, 3, 4), host=2)  # s = 100, 125, 150, 175
+    out = stage.step(objects, 1.0).outputs[0]
+    assert out.neighbourhoods.target_id.tolist() == [1, 3]  # within 30 m, host excluded
+    assert 2 in out.neighbourhoods.ids[:, 1:].ravel().tolist()  # the host is traffic
+    result = stage.step(_scene(1), 1.1)  # no host object: no targets, counted
+    assert len(result.outputs[0].neighbourhoods) == 0
+    assert result.events.dropped == {NO_HOST: 1}
+    everyone = AdapterStage(AdapterSettings(GEOMETRY)).step(objects, 1.0).outputs[0]
+    assert everyone.neighbourhoods.target_id.tolist() == [1, 3, 4]
+
+
+def test_20_hz_stamps_are_processed_or_counted(model):
+    pipeline = _pipeline(model)
+    answered, same_frame = 0, 0
+    for k in range(40):
+        result = pipeline.step(_scene(k // 2), 10.0 + 0.05 * k + 0.001)
+        answered += len(result.outputs)
+        same_frame += result.events.noted[time_gate.SAME_FRAME]
+        assert not result.events.dropped
+    assert answered == 40  # every message answered
+    assert same_frame >= 15  # and the ones that share a 0.1 s frame said so
+
+
+def test_separate_stages_paired_by_stamp_equal_the_fused_pipeline(model):
+    fused = _pipeline(model)
+    adapter = AdapterStage(AdapterSettings(GEOMETRY))
+    estimator = EstimatorStage(FAST)
+    predictor = PredictorStage(model, PredictorSettings(min_history_steps=1,
+                                                        max_pending_frames=3))
+    for k in range(25):
+        t = 5.0 + 0.1 * k
+        want = fused.step(_scene(k), t).outputs[0].predictor
+        nbh = adapter.step(_scene(k), t).outputs[0].neighbourhoods
+        chars = estimator.step(nbh, t).outputs[0]
+        if k == 10:  # this frame's characteristics never come
+            assert predictor.receive_neighbourhoods(nbh, t).outputs == []
+            continue
+        values = from_message_values(chars.message_values())  # as the node receives them
+        first = predictor.receive_characteristics(chars.vehicle_ids, values, t)
+        assert first.outputs == []
+        result = predictor.receive_neighbourhoods(nbh, t)
+        (got,) = result.outputs
+        if k < 10:
+            np.testing.assert_allclose(got.probabilities, want.probabilities, atol=1e-12)
+            assert got.history_length.tolist() == want.history_length.tolist()
+        assert got.characteristics_valid.all()
+        if k == 11:  # once a newer frame is complete, the incomplete one is counted
+            assert result.events.dropped == {NO_CHARACTERISTICS: 1}
+
+
+def test_training_windows_and_served_histories_follow_one_rule():
+    rng = np.random.default_rng(3)
+    frames = np.array([0, 1, 2, 3, 5, 6, 7, 8, 9, 10, 11, 13, 14, 20, 21, 22])  # with gaps
+    vehicle = np.repeat([7, 8], frames.size)
+    frame = np.concatenate([frames, frames + 2])
+    features = rng.normal(size=(frame.size, 2)).astype(np.float32)
+    rows, length = padded_windows(vehicle, frame, steps=4, min_steps=1)
+    history = FeatureHistory(2, steps=4)
+    served = {}
+    for f in np.unique(frame):
+        here = np.flatnonzero(frame == f)
+        history.push(int(f), vehicle[here], features[here])
+        windows, lengths = history.windows(vehicle[here])
+        for i, w, n in zip(here, windows, lengths):
+            served[int(i)] = (w[-n:], int(n))
+    assert len(rows) == frame.size
+    for window, n in zip(rows, length):
+        got, got_n = served[int(window[-1])]
+        assert got_n == n
+        np.testing.assert_array_equal(got, features[window[-n:]])
