@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import csv
+from dataclasses import replace
 import xml.etree.ElementTree as ET
 
 from lc_predictor.traffic.ngsim import read_txt
-from lc_predictor.traffic.sumo_scenario import (build_scenario, draw_drivers, lane_flow_vph,
-                                                ScenarioConfig, write_network)
-from lc_predictor.traffic.sumo_sim import export, lane_change_counts, simulate
+from lc_predictor.traffic.sumo_scenario import (build_scenario, draw_drivers,
+                                                draw_lateral_drivers, lane_flow_vph,
+                                                LATERAL_GROUND_TRUTH_COLUMNS, ScenarioConfig,
+                                                write_ground_truth_csv, write_network)
+from lc_predictor.traffic.sumo_sim import (export, lane_change_counts, lateral_statistics,
+                                           simulate)
 from lc_predictor.traffic.trajectories import LANE_WIDTH_M, Trajectories
 import numpy as np
 import pytest
@@ -163,9 +167,92 @@ def test_export_is_reproducible_and_seed_dependent(tmp_path):
 
 
 def test_lane_drop_bottleneck_makes_stop_and_go_traffic():
-    from dataclasses import replace
-
     free = simulate(replace(ScenarioConfig(), minutes=4.0, seed=2))
     jam = simulate(replace(ScenarioConfig(), minutes=4.0, seed=2, exit_lanes=4))
     assert np.mean(free.trajectories.v < 10.0) < 0.1
     assert np.mean(jam.trajectories.v < 10.0) > 0.3
+
+
+def _lane_change_table():
+    """
+    Build two hand-made tracks: a wander then a left change at 1 m/s, and a truncated change.
+
+    Vehicle 1 keeps lane 2 for 10 s with a 0.2 m square-wave wander (sd 0.2 m), then moves
+    left at 1 m/s to the centre of lane 1 and keeps it for 2 s. Vehicle 2 starts 0.8 m right
+    of the centre of lane 1 and changes right, so the start of its change is not recorded.
+    """
+    w = LANE_WIDTH_M
+    keep = 1.5 * w + 0.2 * np.where(np.arange(100) % 20 < 10, 1.0, -1.0)
+    move = 1.5 * w - 0.1 * np.arange(1, int(round(w / 0.1)) + 1)
+    d1 = np.concatenate([keep, np.linspace(1.5 * w, move[0], 2)[:1], move,
+                         np.full(20, 0.5 * w)])
+    d2 = np.concatenate([np.linspace(0.72 * w, 0.98 * w, 15), np.linspace(1.02 * w, 1.5 * w, 10),
+                         np.full(60, 1.5 * w)])
+    d = np.concatenate([d1, d2])
+    vid = np.concatenate([np.ones(d1.size, np.int64), np.full(d2.size, 2)])
+    frame = np.concatenate([np.arange(d1.size), np.arange(d2.size)])
+    lane = np.floor(d / w).astype(np.int64) + 1
+    zeros = np.zeros(d.size)
+    return Trajectories(vehicle_id=vid, frame=frame, time_s=frame * 0.1, s=frame * 2.0, d=d,
+                        v=zeros + 20.0, a=zeros, length=zeros + 4.5, width=zeros + 1.8,
+                        lane=lane)
+
+
+def test_lateral_statistics_by_hand():
+    """Measure the duration, peak lateral speed and wander of hand-made tracks."""
+    stats = lateral_statistics(_lane_change_table(), lane_count=6)
+    assert (stats.left, stats.right, stats.truncated) == (1, 1, 1)
+    # from 0.5 m off the old centre to 0.5 m off the new one at 1 m/s: (W - 1 m) / 1 m/s
+    np.testing.assert_allclose(stats.durations_s, [LANE_WIDTH_M - 1.0], atol=0.11)
+    np.testing.assert_allclose(stats.peak_lateral_speed_mps, [1.0], atol=0.05)
+    # in-lane rows: 3 s or more from the change (vehicle 1: its first 9 s of wander)
+    assert stats.offset_sd_m.size == 2
+    assert stats.offset_sd_m[0] == pytest.approx(0.2, abs=0.01)
+    assert stats.offset_sd_m[1] == pytest.approx(0.0, abs=1e-9)
+    summary = stats.summary()
+    assert summary['left_share'] == 0.5 and summary['complete_changes'] == 1
+
+
+def test_sublane_scenario_files_and_driver_correlation(tmp_path):
+    """Write SL2015 vTypes with the drawn lateral parameters; eagerness follows driver style."""
+    config = ScenarioConfig(minutes=2.0, seed=3, lateral_model='sublane')
+    files = build_scenario(config, tmp_path)
+    gt = files.ground_truth
+    legacy = build_scenario(replace(config, lateral_model='lc2013'), tmp_path / 'lc2013')
+    for column in ('T_s', 'a_mps2', 'delta', 'v0_mps'):
+        np.testing.assert_array_equal(gt[column], legacy.ground_truth[column])
+    assert 'eagerness' not in legacy.ground_truth
+    cfg = ET.parse(files.sumocfg).getroot()
+    assert cfg.find('processing/lateral-resolution') is not None
+    assert cfg.find('processing/lanechange.duration') is None
+    vtypes = {t.get('id'): t for t in ET.parse(files.routes).getroot().iter('vType')}
+    for i in (0, gt['vehicle_id'].size - 1):
+        vtype = vtypes[f'd{i}']
+        assert vtype.get('laneChangeModel') == 'SL2015'
+        assert float(vtype.get('maxSpeedLat')) == pytest.approx(gt['max_speed_lat_mps'][i],
+                                                                abs=1e-4)
+        assert float(vtype.get('lcSpeedGain')) == pytest.approx(gt['lc_speed_gain'][i],
+                                                                rel=1e-3)
+        assert float(vtype.get('lcSigma')) == pytest.approx(gt['lc_sigma'][i], rel=1e-3)
+    drivers = draw_drivers(np.random.default_rng(5), 4000, 0.0)
+    lateral = draw_lateral_drivers(np.random.default_rng(6), drivers, config)
+    style = np.log(1.2 / drivers['T_s']) + np.log(drivers['a_mps2'] / 1.2)
+    assert np.corrcoef(style, lateral['eagerness'])[0, 1] == pytest.approx(0.6, abs=0.05)
+    assert np.corrcoef(lateral['eagerness'], np.log(lateral['lc_speed_gain']))[0, 1] > 0.99
+    written = write_ground_truth_csv(gt, tmp_path / 'gt.csv')
+    with open(written) as stream:
+        header = next(csv.reader(stream))
+    assert header[-len(LATERAL_GROUND_TRUTH_COLUMNS):] == list(LATERAL_GROUND_TRUTH_COLUMNS)
+
+
+def test_sublane_traffic_wanders_and_changes_lanes_at_varied_speeds():
+    """Run 2 minutes of the sublane scenario: in-lane wander and spread-out change durations."""
+    result = simulate(ScenarioConfig(minutes=2.0, seed=1, lateral_model='sublane'))
+    traj = result.trajectories
+    centre = (traj.lane - 0.5) * LANE_WIDTH_M
+    assert np.max(np.abs(traj.d - centre)) <= 0.5 * LANE_WIDTH_M + 0.05
+    stats = lateral_statistics(traj, lane_count=6)
+    assert stats.left > 10 and stats.right > 5
+    assert np.median(stats.offset_sd_m) > 0.03  # lc2013 keeps lane centres exactly: 0
+    assert np.quantile(stats.durations_s, 0.9) - np.quantile(stats.durations_s, 0.1) > 1.0
+    assert 0.3 < np.median(stats.peak_lateral_speed_mps) < 2.5

@@ -40,6 +40,9 @@ RAMP_LANE = 7  # NGSIM number of the on-ramp / auxiliary lane (I-80)
 
 GROUND_TRUTH_COLUMNS = ('vehicle_id', 'T_s', 'a_mps2', 'delta', 'b_mps2', 's0_m', 'v0_mps',
                         'length_m', 'vtype')
+# written after GROUND_TRUTH_COLUMNS by the sublane scenario (see draw_lateral_drivers)
+LATERAL_GROUND_TRUTH_COLUMNS = ('eagerness', 'lc_speed_gain', 'lc_assertive', 'lc_cooperative',
+                                'max_speed_lat_mps', 'accel_lat_mps2', 'lc_sigma')
 
 
 @dataclass
@@ -77,6 +80,28 @@ class ScenarioConfig:
     lc_params: dict[str, float] = field(default_factory=lambda: {
         'lcStrategic': 1.0, 'lcCooperative': 1.0, 'lcSpeedGain': 1.0, 'lcSpeedGainRight': 1.0,
         'lcKeepRight': 3.0, 'lcOvertakeRight': 0.0, 'lcAssertive': 1.0})
+    # 'lc2013': LC2013 with one fixed lane-change duration and lane centres kept exactly (the
+    # first scenario); 'sublane': SUMO's sublane model with SL2015, per-driver lateral speed,
+    # lateral imperfection and lane-change eagerness (see draw_lateral_drivers)
+    lateral_model: str = 'lc2013'
+    lateral_resolution_m: float = 0.9  # sublane width of the sublane model
+    # correlation of a driver's lane-change eagerness with its car-following style (short T
+    # and high a); see draw_lateral_drivers
+    eagerness_correlation: float = 0.6
+    # SL2015 parameters of a driver of eagerness 0; speed gain, assertiveness and cooperation
+    # are scaled per driver
+    sublane_lc_params: dict[str, float] = field(default_factory=lambda: {
+        'lcStrategic': 1.0, 'lcCooperative': 1.0, 'lcSpeedGain': 1.5, 'lcSpeedGainRight': 1.0,
+        'lcKeepRight': 3.0, 'lcOvertakeRight': 0.0, 'lcAssertive': 1.0})
+    # per-driver lateral motion, lognormal around these medians; measured against the US-101
+    # dev sets with tools/lateral_stats.py (lcSublane must stay 1: lower values leave cars
+    # straddling the marking after a change, SUMO 1.28)
+    max_speed_lat_median_mps: float = 1.6  # maxSpeedLat
+    max_speed_lat_log_sd: float = 0.25
+    accel_lat_median_mps2: float = 0.6  # lcAccelLat: sets the duration of most changes
+    accel_lat_log_sd: float = 0.3
+    lc_sigma_median: float = 0.5  # lcSigma, SL2015's lateral imperfection: in-lane wander
+    lc_sigma_log_sd: float = 0.5
 
     @property
     def observed_start_x(self) -> float:
@@ -175,6 +200,49 @@ def draw_drivers(rng: np.random.Generator, n: int, truck_share: float) -> dict[s
             'vtype': np.where(truck, 'truck', 'car')}
 
 
+def draw_lateral_drivers(rng: np.random.Generator, drivers: dict[str, np.ndarray],
+                         config: ScenarioConfig) -> dict[str, np.ndarray]:
+    """
+    Draw per-driver lane-change eagerness and lateral behaviour for the sublane model.
+
+    Car-following style is the standardised score of short time gap and strong acceleration,
+    ``style = (ln(1.2 s / T) + ln(a / 1.2 m/s^2)) / (0.3 sqrt(2))`` (``draw_drivers`` draws T and
+    a lognormal with sd 0.3 around 1.2), and the eagerness ``e = rho style + sqrt(1 - rho^2) z``
+    with ``rho = config.eagerness_correlation``, z ~ N(0, 1): drivers who follow closely and
+    accelerate hard also change lanes more eagerly and faster. From e (SL2015 parameters):
+    lcSpeedGain x exp(0.5 e), lcAssertive x exp(0.25 e), lcCooperative x exp(-0.3 e) (at most
+    1), maxSpeedLat x exp(0.1 e) and lcAccelLat x exp(0.2 e), each of the last two also with its
+    own lognormal spread; lcSigma (the in-lane wander) is lognormal and independent of e. These
+    draws follow those of ``draw_drivers`` on the same generator, so a seed's car-following
+    parameters are those of the lc2013 scenario.
+
+    :param rng: the generator that drew ``drivers``
+    :param drivers: columns from ``draw_drivers``
+    :param config: the scenario (base parameters and spreads)
+    :return: the columns of ``LATERAL_GROUND_TRUTH_COLUMNS``
+    """
+    n = drivers['T_s'].size
+    rho = float(np.clip(config.eagerness_correlation, -1.0, 1.0))
+    style = (np.log(1.2 / drivers['T_s']) + np.log(drivers['a_mps2'] / 1.2)) / (
+        0.3 * math.sqrt(2.0))
+    eagerness = rho * style + math.sqrt(1.0 - rho * rho) * rng.standard_normal(n)
+    base = config.sublane_lc_params
+    max_speed_lat = config.max_speed_lat_median_mps * np.exp(
+        0.1 * eagerness + config.max_speed_lat_log_sd * rng.standard_normal(n))
+    accel_lat = config.accel_lat_median_mps2 * np.exp(
+        0.2 * eagerness + config.accel_lat_log_sd * rng.standard_normal(n))
+    lc_sigma = config.lc_sigma_median * np.exp(config.lc_sigma_log_sd * rng.standard_normal(n))
+    return {
+        'eagerness': eagerness,
+        'lc_speed_gain': base['lcSpeedGain'] * np.exp(0.5 * eagerness),
+        'lc_assertive': base['lcAssertive'] * np.exp(0.25 * eagerness),
+        'lc_cooperative': np.minimum(base['lcCooperative'] * np.exp(-0.3 * eagerness), 1.0),
+        'max_speed_lat_mps': np.clip(max_speed_lat, 0.5, 3.0),
+        'accel_lat_mps2': np.clip(accel_lat, 0.2, 1.5),
+        'lc_sigma': np.clip(lc_sigma, 0.0, 2.0),
+    }
+
+
 def _write_plain_network(config: ScenarioConfig, folder: Path) -> tuple[Path, Path, Path]:
     """Write the plain-XML nodes, edges and connections."""
     x0 = config.observed_start_x
@@ -250,10 +318,22 @@ def write_network(config: ScenarioConfig, folder: Path) -> Path:
 
 def _vtype_xml(index: int, drivers: dict[str, np.ndarray], config: ScenarioConfig) -> str:
     """Return the vType element of one driver."""
-    lc = ' '.join(f'{k}="{v:g}"' for k, v in sorted(config.lc_params.items()))
+    if config.lateral_model == 'sublane':
+        params = dict(config.sublane_lc_params)
+        params.update(lcSpeedGain=drivers['lc_speed_gain'][index],
+                      lcAssertive=drivers['lc_assertive'][index],
+                      lcCooperative=drivers['lc_cooperative'][index],
+                      lcAccelLat=drivers['accel_lat_mps2'][index],
+                      lcSigma=drivers['lc_sigma'][index])
+        model = 'SL2015'
+        extra = (f'maxSpeedLat="{drivers["max_speed_lat_mps"][index]:.4f}" '
+                 'latAlignment="center" ')
+    else:
+        params, model, extra = config.lc_params, 'LC2013', ''
+    lc = ' '.join(f'{k}="{v:.4g}"' for k, v in sorted(params.items()))
     vclass = 'truck' if drivers['vtype'][index] == 'truck' else 'passenger'
     return (f'    <vType id="d{index}" vClass="{vclass}" carFollowModel="IDM" '
-            f'laneChangeModel="LC2013" tau="{drivers["T_s"][index]:.4f}" '
+            f'laneChangeModel="{model}" {extra}tau="{drivers["T_s"][index]:.4f}" '
             f'accel="{drivers["a_mps2"][index]:.4f}" delta="{drivers["delta"][index]:.4f}" '
             f'decel="{drivers["b_mps2"][index]:.4f}" emergencyDecel="9.0" '
             f'minGap="{drivers["s0_m"][index]:.4f}" maxSpeed="{drivers["v0_mps"][index]:.4f}" '
@@ -288,6 +368,8 @@ def write_routes(config: ScenarioConfig, folder: Path) -> tuple[Path, dict[str, 
     # SUMO departs with 0.1 s resolution; round here so that the file states what happens
     t_all = np.round(t_all / FRAME_PERIOD_S) * FRAME_PERIOD_S
     drivers = draw_drivers(rng, t_all.size, config.truck_share)
+    if config.lateral_model == 'sublane':
+        drivers.update(draw_lateral_drivers(rng, drivers, config))
     drivers['vehicle_id'] = np.arange(1, t_all.size + 1, dtype=np.int64)
 
     main_route = ' '.join(MAINLINE_EDGES)
@@ -311,6 +393,12 @@ def write_routes(config: ScenarioConfig, folder: Path) -> tuple[Path, dict[str, 
 def write_sumocfg(config: ScenarioConfig, folder: Path, net: Path, routes: Path) -> Path:
     """Write the SUMO configuration (0.1 s steps, seed, lane-change duration)."""
     end = config.minutes * 60.0 + 120.0  # let the last departures pass the observed area
+    if config.lateral_model == 'sublane':
+        lateral = f'<lateral-resolution value="{config.lateral_resolution_m:.3f}"/>'
+    elif config.lateral_model == 'lc2013':
+        lateral = f'<lanechange.duration value="{config.lane_change_duration_s:.2f}"/>'
+    else:
+        raise ValueError(f'lateral_model must be lc2013 or sublane, not {config.lateral_model!r}')
     text = f"""<configuration>
     <input>
         <net-file value="{net.name}"/>
@@ -322,7 +410,7 @@ def write_sumocfg(config: ScenarioConfig, folder: Path, net: Path, routes: Path)
         <step-length value="{FRAME_PERIOD_S}"/>
     </time>
     <processing>
-        <lanechange.duration value="{config.lane_change_duration_s:.2f}"/>
+        {lateral}
         <time-to-teleport value="-1"/>
         <default.speeddev value="0"/>
     </processing>
@@ -356,6 +444,8 @@ def write_ground_truth_csv(ground_truth: dict[str, np.ndarray], path: Path,
     """
     Write one row per vehicle with its drawn IDM parameters (``GROUND_TRUTH_COLUMNS``).
 
+    Drivers of the sublane scenario also carry ``LATERAL_GROUND_TRUTH_COLUMNS``, appended.
+
     :param ground_truth: columns from ``write_routes``
     :param path: output CSV
     :param vehicle_ids: if given, only these vehicles (e.g. those that were recorded)
@@ -363,11 +453,13 @@ def write_ground_truth_csv(ground_truth: dict[str, np.ndarray], path: Path,
     """
     ids = ground_truth['vehicle_id']
     keep = np.ones(ids.size, bool) if vehicle_ids is None else np.isin(ids, vehicle_ids)
+    lateral = tuple(c for c in LATERAL_GROUND_TRUTH_COLUMNS if c in ground_truth)
     with open(path, 'w', newline='') as stream:
         writer = csv.writer(stream, lineterminator='\n')
-        writer.writerow(GROUND_TRUTH_COLUMNS)
+        writer.writerow(GROUND_TRUTH_COLUMNS + lateral)
         for i in np.flatnonzero(keep):
             writer.writerow([int(ids[i])] + [
                 f'{ground_truth[c][i]:.4f}' for c in GROUND_TRUTH_COLUMNS[1:-1]]
-                + [str(ground_truth['vtype'][i])])
+                + [str(ground_truth['vtype'][i])]
+                + [f'{ground_truth[c][i]:.4f}' for c in lateral])
     return Path(path)

@@ -21,7 +21,7 @@ DIR/trajectories.txt (NGSIM), DIR/ground_truth.csv and DIR/summary.json.
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 import json
 import math
 from pathlib import Path
@@ -31,9 +31,12 @@ import time
 from typing import Callable
 
 from lc_predictor.traffic import ngsim
+from lc_predictor.traffic.labels import exposure, lane_change_events, LEFT, MERGE, RIGHT
+from lc_predictor.traffic.smoothing import segment_starts
 from lc_predictor.traffic.sumo_scenario import (build_scenario, find_sumo_binary, RAMP_EDGE,
                                                 RAMP_LANE, ScenarioConfig, write_ground_truth_csv)
-from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, Trajectories
+from lc_predictor.traffic.trajectories import (FRAME_PERIOD_S, LANE_WIDTH_M, Trajectories,
+                                               UNKNOWN_LANE)
 import libsumo
 import numpy as np
 from traci import constants as tc
@@ -179,6 +182,150 @@ def lane_change_counts(traj: Trajectories) -> dict[str, int]:
     merge = (prev == RAMP_LANE) & (new == RAMP_LANE - 1)
     return {'left': int(np.sum((new < prev) & ~merge)), 'right': int(np.sum(new > prev)),
             'merge': int(np.sum(merge)), 'vehicles': int(np.unique(traj.vehicle_id).size)}
+
+
+LATERAL_BAND_M = 0.5  # "at a lane centre": within this of it (lane-change start and end)
+LATERAL_SPEED_SPAN_S = 1.0  # lateral speed for the statistics: d difference over this span
+KEEP_MARGIN_S = 3.0  # in-lane rows are this far from every lane change of their vehicle
+MIN_KEEP_S = 3.0  # a vehicle's in-lane spread needs this much lane keeping
+
+
+@dataclass
+class LateralStatistics:
+    """
+    Human-likeness figures of lateral motion, comparable between simulated and real traffic.
+
+    Durations are per lane change (events of ``labels.lane_change_events``, merges excluded):
+    from the last frame within ``LATERAL_BAND_M`` of the old lane centre before the event to
+    the first frame within it of the new lane centre. Changes whose start or end is not
+    recorded are counted in ``truncated`` and left out of the durations and peaks.
+    """
+
+    durations_s: np.ndarray  # one per complete lane change
+    peak_lateral_speed_mps: np.ndarray  # max |vd| during each complete change
+    offset_sd_m: np.ndarray  # per vehicle: sd of (d - lane centre) while keeping its lane
+    offset_m: np.ndarray  # every lane-keeping row: d - lane centre
+    left: int
+    right: int
+    truncated: int
+    vehicles: int
+    vehicle_hours: float
+
+    _ARRAYS = ('durations_s', 'peak_lateral_speed_mps', 'offset_sd_m', 'offset_m')
+
+    @classmethod
+    def combine(cls, parts: list[LateralStatistics]) -> LateralStatistics:
+        """Pool the statistics of several recordings or runs."""
+        return cls(**{
+            name: np.concatenate([getattr(p, name) for p in parts]) if name in cls._ARRAYS
+            else sum(getattr(p, name) for p in parts)
+            for name in (f.name for f in fields(cls))})
+
+    def summary(self) -> dict[str, float]:
+        """Return the compared figures (medians and spreads) as one flat dict."""
+        def quantile(values: np.ndarray, q: float) -> float:
+            return float(np.quantile(values, q)) if values.size else float('nan')
+
+        changes = self.left + self.right
+        return {
+            'lane_changes': changes, 'complete_changes': int(self.durations_s.size),
+            'duration_p10_s': quantile(self.durations_s, 0.1),
+            'duration_median_s': quantile(self.durations_s, 0.5),
+            'duration_p90_s': quantile(self.durations_s, 0.9),
+            'peak_vd_median_mps': quantile(self.peak_lateral_speed_mps, 0.5),
+            'peak_vd_p90_mps': quantile(self.peak_lateral_speed_mps, 0.9),
+            'offset_sd_median_m': quantile(self.offset_sd_m, 0.5),
+            'offset_sd_p90_m': quantile(self.offset_sd_m, 0.9),
+            'offset_pooled_sd_m': float(np.std(self.offset_m)) if self.offset_m.size
+            else float('nan'),
+            'left_share': self.left / changes if changes else float('nan'),
+            'changes_per_vehicle': changes / self.vehicles if self.vehicles else float('nan'),
+            'changes_per_vehicle_hour': changes / self.vehicle_hours if self.vehicle_hours > 0
+            else float('nan'),
+        }
+
+
+def span_lateral_speed(traj: Trajectories, span_s: float = LATERAL_SPEED_SPAN_S) -> np.ndarray:
+    """
+    Return the rate of ``d`` over a centred span, per vehicle segment (ends: one-sided).
+
+    The same plain difference is applied to simulated and real tracks, so that their peaks are
+    compared alike (a raw tracker position is too noisy for a one-step difference).
+
+    :param traj: rows sorted by (vehicle_id, frame)
+    :param span_s: the span of the difference, s
+    :return: lateral speed per row, m/s
+    """
+    half = max(1, int(round(0.5 * span_s / FRAME_PERIOD_S)))
+    n = len(traj)
+    index = np.arange(n)
+    start = np.flatnonzero(segment_starts(traj))
+    seg = np.cumsum(segment_starts(traj)) - 1
+    first = start[seg]
+    last = np.append(start[1:] - 1, n - 1)[seg]
+    lo = np.maximum(index - half, first)
+    hi = np.minimum(index + half, last)
+    dt = traj.time_s[hi] - traj.time_s[lo]
+    return np.where(dt > 0, (traj.d[hi] - traj.d[lo]) / np.where(dt > 0, dt, 1.0), 0.0)
+
+
+def lateral_statistics(traj: Trajectories, *, lane_count: int,
+                       lane_width_m: float = LANE_WIDTH_M) -> LateralStatistics:
+    """
+    Measure lane-change durations, peak lateral speeds and in-lane wander of any trajectories.
+
+    Lane centres are at ``(lane - 0.5) * lane_width_m`` (the frame of every loader). In-lane
+    rows are those of a known lane at least ``KEEP_MARGIN_S`` from every lane change or merge
+    of their vehicle; a vehicle with at least ``MIN_KEEP_S`` of them gives one offset sd.
+
+    :param traj: trajectories (any order)
+    :param lane_count: mainline lanes (lanes above are ramps; changes from them are merges)
+    :param lane_width_m: lane width of the road frame
+    :return: the statistics
+    """
+    srt = traj.sorted_by_vehicle()
+    events = lane_change_events(srt, lane_count=lane_count)
+    row_of = {(int(v), int(f)): i for i, (v, f) in enumerate(zip(srt.vehicle_id.tolist(),
+                                                                 srt.frame.tolist()))}
+    seg = np.cumsum(segment_starts(srt)) - 1
+    vd = span_lateral_speed(srt)
+    centre = (srt.lane - 0.5) * lane_width_m
+    durations, peaks = [], []
+    truncated = 0
+    near_change = np.zeros(len(srt), bool)
+    margin = int(round(KEEP_MARGIN_S / FRAME_PERIOD_S))
+    for k in range(len(events)):
+        row = row_of[(int(events.vehicle_id[k]), int(events.frame[k]))]
+        same = np.flatnonzero(seg == seg[row])
+        near_change[max(same[0], row - margin):min(same[-1], row + margin) + 1] = True
+        if events.kind[k] == MERGE:
+            continue
+        old_centre = (events.from_lane[k] - 0.5) * lane_width_m
+        new_centre = (events.to_lane[k] - 0.5) * lane_width_m
+        before = np.flatnonzero(
+            np.abs(srt.d[same[0]:row] - old_centre) <= LATERAL_BAND_M)
+        after = np.flatnonzero(np.abs(srt.d[row:same[-1] + 1] - new_centre) <= LATERAL_BAND_M)
+        if before.size == 0 or after.size == 0:
+            truncated += 1
+            continue
+        start, stop = same[0] + before[-1], row + after[0]
+        durations.append(srt.time_s[stop] - srt.time_s[start])
+        peaks.append(float(np.max(np.abs(vd[start:stop + 1]))))
+    keep = ~near_change & (srt.lane != UNKNOWN_LANE) & (srt.lane <= lane_count)
+    offset = srt.d - centre
+    sds = []
+    min_rows = int(round(MIN_KEEP_S / FRAME_PERIOD_S))
+    for start, stop in _runs(srt.vehicle_id):
+        mask = keep[start:stop]
+        if mask.sum() >= min_rows:
+            sds.append(float(np.std(offset[start:stop][mask])))
+    _, hours = exposure(srt)
+    return LateralStatistics(
+        durations_s=np.asarray(durations, dtype=np.float64),
+        peak_lateral_speed_mps=np.asarray(peaks, dtype=np.float64),
+        offset_sd_m=np.asarray(sds, dtype=np.float64), offset_m=offset[keep],
+        left=int(np.sum(events.kind == LEFT)), right=int(np.sum(events.kind == RIGHT)),
+        truncated=truncated, vehicles=int(np.unique(srt.vehicle_id).size), vehicle_hours=hours)
 
 
 def summarize(result: SimulationResult) -> dict:
