@@ -39,6 +39,7 @@ def test_driver_t_correlates_with_the_truth_and_beats_a_constant(per_vehicle_t):
     corr = np.corrcoef(truth, estimate)[0, 1]
     error = np.median(np.abs(estimate - truth))
     constant = np.median(np.abs(np.median(truth) - truth))
-    print(f'drivers {truth.size}, median |dT| {error:.3f} s (constant {constant:.3f}), r {corr:.2f}')
+    print(f'drivers {truth.size}, median |dT| {error:.3f} s (constant {constant:.3f}), '
+          f'r {corr:.2f}')
     assert corr > 0.6
     assert error < 0.8 * constant
