@@ -76,6 +76,19 @@ class Predictor:
             raise ModelError(f'input has {n_features} features, the model expects '
                              f'{len(self.feature_names)} ({self.loaded.layout})')
 
+    def normalise(self, rows: np.ndarray) -> np.ndarray:
+        """
+        Return raw feature rows normalised as the model expects (NaN becomes the training mean).
+
+        A caller that keeps per-vehicle histories can store rows normalised once, when they
+        arrive, and call :meth:`predict_normalised`, instead of normalising all 30 rows of every
+        window every cycle.
+
+        :param rows: raw features (..., F).
+        :return: float32 array of the same shape.
+        """
+        return self.loaded.normalisation.apply(rows)
+
     def predict(self, windows: np.ndarray,
                 history_length: np.ndarray | None = None) -> np.ndarray:
         """
@@ -85,22 +98,66 @@ class Predictor:
         :param history_length: (N,) valid trailing steps per window; ``None`` means all T.
         :return: float64 (N, 3), finite, rows sum to 1.
         """
+        windows, lengths = self._validated(windows, history_length)
+        return self._probabilities(self._logits(self.normalise(windows), lengths)[0])
+
+    def predict_normalised(self, windows: np.ndarray,
+                           history_length: np.ndarray | None = None) -> np.ndarray:
+        """
+        Return :meth:`predict` of windows whose rows went through :meth:`normalise` already.
+
+        :param windows: normalised features (N, T, F), T <= steps, newest step last.
+        :param history_length: (N,) valid trailing steps per window; ``None`` means all T.
+        :return: float64 (N, 3), finite, rows sum to 1.
+        """
+        windows, lengths = self._validated(windows, history_length)
+        return self._probabilities(self._logits(windows, lengths)[0])
+
+    def _validated(self, windows: np.ndarray, history_length: np.ndarray | None
+                   ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Return windows as float32 (N, T, F) and lengths as int64, or raise ValueError."""
         windows = np.asarray(windows, dtype=np.float32)
         if windows.ndim != 3:
             raise ValueError(f'windows must be (N, T, F), got shape {windows.shape}')
         self._check(windows.shape[2])
         if windows.shape[1] > self.steps:
             raise ValueError(f'windows have {windows.shape[1]} steps, at most {self.steps}')
-        if windows.shape[0] == 0:
-            return np.zeros((0, NUM_CLASSES))
-        x = torch.from_numpy(self.loaded.normalisation.apply(windows))
-        lengths = None
-        if history_length is not None:
-            lengths = torch.as_tensor(np.asarray(history_length), dtype=torch.int64)
-            if bool((lengths < 1).any()) or bool((lengths > windows.shape[1]).any()):
-                raise ValueError('history_length must be within 1..T')
-        with torch.no_grad():
-            logits = self.model(x, lengths)
+        if history_length is None:
+            return windows, None
+        lengths = np.asarray(history_length, dtype=np.int64).reshape(-1)
+        if lengths.shape[0] != windows.shape[0]:
+            raise ValueError(f'{lengths.shape[0]} history lengths for {windows.shape[0]} windows')
+        if windows.shape[0] and (lengths.min() < 1 or lengths.max() > windows.shape[1]):
+            raise ValueError('history_length must be within 1..T')
+        return windows, lengths
+
+    def _logits(self, x: np.ndarray, lengths: np.ndarray | None
+                ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """
+        Run the LSTM once over normalised windows: class logits and TTLC logits (or None).
+
+        Windows with a full history run as one plain batch (no gather and packing); only the
+        shorter ones are packed. Both give the same numbers up to float rounding.
+        """
+        n = x.shape[0]
+        heads = self.model.forward_heads
+        with torch.inference_mode():
+            if n == 0:
+                return torch.zeros(0, NUM_CLASSES), None
+            if lengths is None or bool(np.all(lengths == x.shape[1])):
+                return heads(torch.from_numpy(x), None)
+            full = np.flatnonzero(lengths == x.shape[1])
+            if full.size == 0:
+                return heads(torch.from_numpy(x), torch.from_numpy(lengths))
+            part = np.flatnonzero(lengths != x.shape[1])
+            outputs = [heads(torch.from_numpy(x[full]), None),
+                       heads(torch.from_numpy(x[part]), torch.from_numpy(lengths[part]))]
+            order = torch.from_numpy(np.argsort(np.concatenate([full, part])))
+            return tuple(None if out[0] is None else torch.cat(out)[order]
+                         for out in zip(*outputs))
+
+    @staticmethod
+    def _probabilities(logits: torch.Tensor) -> np.ndarray:
         return torch.softmax(logits.double(), dim=1).numpy()
 
     @property
@@ -113,6 +170,8 @@ class Predictor:
         """
         Return :meth:`predict`'s probabilities and the expected time to lane change with spread.
 
+        One LSTM pass gives both heads.
+
         :param windows: raw features (N, T, F), T <= steps, newest step last.
         :param history_length: (N,) valid trailing steps per window; ``None`` means all T.
         :return: probabilities (N, 3), expected time (N,) and its standard deviation (N,) in s
@@ -122,14 +181,11 @@ class Predictor:
         from lc_predictor.model.ttlc import expected_time
         if not self.has_ttlc:
             raise ModelError(f'model {self.loaded.layout} has no time-to-lane-change head')
-        p = self.predict(windows, history_length)  # validates the input
+        windows, lengths = self._validated(windows, history_length)
+        logits, ttlc_logits = self._logits(self.normalise(windows), lengths)
+        p = self._probabilities(logits)
         if len(p) == 0:
             return p, np.zeros(0), np.zeros(0)
-        x = torch.from_numpy(self.loaded.normalisation.apply(np.asarray(windows, np.float32)))
-        lengths = None if history_length is None else torch.as_tensor(
-            np.asarray(history_length), dtype=torch.int64)
-        with torch.no_grad():
-            _, ttlc_logits = self.model.forward_heads(x, lengths)
         bins = torch.softmax(ttlc_logits.double(), dim=1).numpy()
         mean, spread = expected_time(bins, np.asarray(self.loaded.ttlc_edges))
         return p, mean, spread
