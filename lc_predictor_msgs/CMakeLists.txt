@@ -8,6 +8,8 @@ find_package(std_msgs REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/TrackedObject.msg"
   "msg/TrackedObjectArray.msg"
+  "msg/MapObject.msg"
+  "msg/MapObjectArray.msg"
   "msg/NeighbourhoodArray.msg"
   "msg/DrivingCharacteristics.msg"
   "msg/DrivingCharacteristicsArray.msg"
