@@ -1,6 +1,6 @@
-"""Tests of the LSTM: padding, streaming versus batch, determinism, a tiny end-to-end run."""
+"""Tests of the LSTM: normalised softmax output, padding, streaming, a tiny training run."""
 
-from lc_predictor.model.checkpoint import LoadedModel
+from lc_predictor.model.checkpoint import LoadedModel, ModelError
 from lc_predictor.model.dataset import split_vehicles
 from lc_predictor.model.features import layout_features, Normalisation
 from lc_predictor.model.inference import pad_histories, Predictor, StreamingPredictor
@@ -19,14 +19,28 @@ def _predictor(n_features=5, seed=0):
     return Predictor(LoadedModel(model, norm, names, 'test', 3.0, 30, {}, {}))
 
 
-def test_probabilities_are_finite_and_sum_to_one():
-    predictor = _predictor()
-    rng = np.random.default_rng(0)
-    p = predictor.predict(rng.normal(0, 50, (8, 30, 5)))
-    assert p.shape == (8, 3)
-    assert np.isfinite(p).all() and (p >= 0).all()
-    np.testing.assert_allclose(p.sum(axis=1), 1.0, atol=1e-12)
-    assert predictor.predict(np.zeros((0, 30, 5))).shape == (0, 3)
+def test_probabilities_are_the_softmax_of_the_normalised_window():
+    set_deterministic(0)
+    model = LaneChangeLSTM(3, hidden_size=8).eval()
+    mean, std = np.array([10.0, -2.0, 0.5], np.float32), np.array([4.0, 0.5, 2.0], np.float32)
+    predictor = Predictor(LoadedModel(model, Normalisation(mean, std), ('x', 'y', 'z'), 'test',
+                                      3.0, 30, {}, {}))
+    x = np.random.default_rng(0).normal(5.0, 3.0, (4, 30, 3))
+    with torch.no_grad():
+        logits = model(torch.tensor((x - mean) / std, dtype=torch.float32)).double().numpy()
+    expected = np.exp(logits) / np.exp(logits).sum(axis=1, keepdims=True)
+    np.testing.assert_allclose(predictor.predict(x), expected, rtol=1e-6)
+    # an unknown (NaN or infinite) feature reads as its training mean
+    broken = x.copy()
+    broken[0, 5, 1], broken[1, :, 2], broken[2, -1, 0] = np.nan, np.inf, -np.inf
+    filled = x.copy()
+    filled[0, 5, 1], filled[1, :, 2], filled[2, -1, 0] = mean[1], mean[2], mean[0]
+    np.testing.assert_allclose(predictor.predict(broken), predictor.predict(filled), atol=1e-6)
+    assert predictor.predict(np.zeros((0, 30, 3))).shape == (0, 3)
+    with pytest.raises(ModelError, match='features'):
+        predictor.predict(np.zeros((1, 30, 4)))
+    with pytest.raises(ValueError, match='steps'):
+        predictor.predict(np.zeros((1, 31, 3)))
 
 
 def test_padding_is_ignored_and_equals_the_short_window():
