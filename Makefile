@@ -23,8 +23,10 @@ lint: setup
 demo: setup  ## replay the bundled bag through the three nodes and summarise the predictions
 	$(ENV) && python -m lc_predictor.demo
 
-bench: setup  ## estimator, traffic-layer and node latency benchmarks (prints figures)
-	$(ENV) && python tools/bench_traffic.py && python tools/bench_estimator.py && python tools/bench_nodes.py
+bench: setup  ## traffic, estimator, conversion and LSTM benchmarks; latency/CPU/memory curve (reports/bench/)
+	$(ENV) && python tools/bench_traffic.py && python tools/bench_estimator.py \
+		&& python tools/bench_conversions.py --targets 100 400 && python tools/bench_inference.py \
+		&& python tools/bench_curve.py
 
 train: setup  ## full training + evaluation report on simulated I-80-like traffic
 	$(ENV) && python tools/train_shipped_model.py
