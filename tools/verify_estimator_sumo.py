@@ -1,28 +1,33 @@
 """
-Verify the IDM estimators on SUMO traffic whose drivers have known IDM parameters.
+Verify the IDM estimator on SUMO traffic whose drivers have known IDM parameters.
 
-A generated SUMO highway run (:mod:`lc_predictor.traffic.sumo_sim`, every driver its own IDM
-vType) is turned into neighbourhoods and estimated as the node does it
-(:func:`~lc_predictor.estimation.characteristics.estimate_characteristics`: GA + eTS and GA
-without clustering; the Levenberg-Marquardt estimator, which the tracker does not run, is
-replayed over the same car-following steps). Scored are the windows with a valid estimate and
-a leader closer than ``--max-gap-m`` (50 m): on a free road the interaction term, the only one
-that holds T, vanishes, so such windows carry no information on T (printed apart as a
-contrast). Per vehicle with at least ``--min-windows`` such windows, the median estimate of T
-and of a is compared with the driver's truth: MAE, median absolute error, Pearson correlation,
-share within 20 % of the truth, next to a constant guess (the median truth, an oracle constant).
+Generated SUMO highway runs (:mod:`lc_predictor.traffic.sumo_sim`, every driver its own IDM
+vType with T, a, delta, b, s0, v0 drawn per driver) of several scenarios and seeds are turned
+into neighbourhoods and estimated as the node does it
+(:func:`~lc_predictor.estimation.characteristics.estimate_characteristics`). Scenarios:
+``free`` (the default demand, near capacity to free flow) and ``congested`` (the lane-drop
+option ``exit_lanes = 4``: stop-and-go backs up through the observed area).
 
-SUMO's IDM (``MSCFModel_IDM``) with the project's 0.1 s step is one explicit Euler step of the
-textbook IDM (``idmStepping`` 0.25 s gives one iteration per step), with s0 = minGap (SUMO
-subtracts and re-adds it), v0 = min(maxSpeed * speedFactor, lane limit) = maxSpeed here, and
-the forward-difference acceleration of the recorded speeds equals the IDM at the start of the
-step. So at the true parameters the fitting error is about 1e-4 m/s^2 on most steps; the rest
-are steps where SUMO's lane-change model, the leader on the target lane during a continuous
-lane change, or speed limits override the IDM. What stops exact recovery is structural: the
-drivers' delta is U(2, 6) but the estimator bounds delta to [3.8, 4.2], and the estimator holds
-v0, s0 and b fixed at defaults while SUMO drivers differ. The second half of the table
-replays every vehicle alone with its own true v0, s0 and b (one estimator per vehicle, as the
-configuration takes one fixed set) to show what the fixed set costs.
+Scored per driver is the published estimate (the per-driver memory,
+:mod:`lc_predictor.estimation.driver_memory`) at the driver's last frame, over the drivers with
+at least ``--min-windows`` windows of validity OK. Printed per scenario and estimator variant:
+T and a median absolute error and Pearson r against the truth, next to the constant guess
+(every driver the median truth, an oracle constant); the share of the drivers that follow a
+leader closer than ``--follow-gap-m`` for at least ``--follow-s`` that get a valid estimate
+(any OK window, and enough for scoring); and the window reasons. ``a`` is scored over the
+drivers whose a was updated at least once (its std below the prior's).
+
+Variants: the default (GA + eTS, Kalman memory), GA without clustering, GA + eTS with the EWMA
+memory, and the median of the OK window fits (no memory). ``--nuisance`` repeats the default
+with other fixed v0 / s0 (the effect of the nuisance defaults on T); ``--true-fixed`` replays
+every vehicle alone with its own true v0, s0 and b (what the fixed set costs; slow).
+
+SUMO's IDM (``MSCFModel_IDM``) at the 0.1 s step is one explicit Euler step of the textbook
+IDM with s0 = minGap and v0 = maxSpeed; the forward-difference acceleration of the recorded
+speeds equals the IDM at the start of the step, so at the true parameters the fitting error is
+about 1e-4 m/s^2 except where lane changes or a leader on the target lane override it. The
+recorded speeds are exact (a tracker would add noise): ``--noise`` adds NGSIM-like AR(1)
+noise to positions and speeds before the neighbourhoods are built.
 """
 
 from __future__ import annotations
@@ -30,236 +35,270 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Callable
 
 from lc_predictor.estimation.characteristics import car_following_step, estimate_characteristics
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
+from lc_predictor.estimation.identifiability import PRIOR_SD, VALIDITY_NAMES, VALIDITY_OK
 from lc_predictor.estimation.idm import IdmFixedParameters
-from lc_predictor.estimation.least_squares import LeastSquaresIdmEstimator
-from lc_predictor.estimation.replay import OnlineEstimator, replay
+from lc_predictor.estimation.replay import replay
 from lc_predictor.traffic.neighbourhood import build_neighbourhoods, Neighbourhoods, TARGET
 from lc_predictor.traffic.sumo_scenario import ScenarioConfig
 from lc_predictor.traffic.sumo_sim import simulate
+from lc_predictor.traffic.trajectories import Trajectories
 import numpy as np
 
 LANE_COUNT = 6  # mainline lanes of the generated scenario
+SCENARIOS = {'free': {}, 'congested': {'exit_lanes': 4}}
+TRUTH_KEYS = ('T_s', 'a_mps2', 'delta', 'b_mps2', 's0_m', 'v0_mps')
 
 
 @dataclass
-class Grid:
-    """Time-major (K, N) car-following arrays of a neighbourhoods table; column j = vehicle."""
+class Drivers:
+    """One row per driver of a run: truth, follow time, OK windows and final estimates."""
 
-    vehicle_ids: np.ndarray  # (N,)
-    frame_index: np.ndarray  # (rows,) row -> k
-    vehicle_index: np.ndarray  # (rows,) row -> j
-    v: np.ndarray
-    gap: np.ndarray
-    v_lead: np.ndarray
-    valid: np.ndarray
-    present: np.ndarray
-
-
-@dataclass
-class Estimates:
-    """(K, N) T, a and validity of one estimator run."""
-
+    truth: dict[str, np.ndarray]
+    follow_s: np.ndarray
+    ok_windows: np.ndarray
     time_headway: np.ndarray
     max_acceleration: np.ndarray
-    valid: np.ndarray
+    a_known: np.ndarray
+
+    @staticmethod
+    def concatenate(parts: list['Drivers']) -> 'Drivers':
+        """Join the drivers of several runs."""
+        return Drivers({k: np.concatenate([p.truth[k] for p in parts]) for k in TRUTH_KEYS},
+                       *(np.concatenate([getattr(p, name) for p in parts]) for name in (
+                           'follow_s', 'ok_windows', 'time_headway', 'max_acceleration',
+                           'a_known')))
 
 
-def to_grid(nbh: Neighbourhoods) -> Grid:
-    """Lay the targets' car-following steps out as (frame, vehicle) arrays."""
+def noisy(traj: Trajectories, seed: int, sd_m: float = 0.3, sd_mps: float = 0.1,
+          correlation_steps: float = 10.0) -> Trajectories:
+    """Return the trajectories with AR(1) noise on s and v per vehicle (tracker-like input)."""
+    rng = np.random.default_rng(seed)
+    rho = np.exp(-1.0 / correlation_steps)
+    out = {}
+    for name, sd in (('s', sd_m), ('v', sd_mps)):
+        e = rng.normal(0.0, sd * np.sqrt(1 - rho * rho), len(traj))
+        start = np.r_[True, traj.vehicle_id[1:] != traj.vehicle_id[:-1]]
+        e[start] = rng.normal(0.0, sd, int(start.sum()))
+        for k in range(1, e.size):  # rows are sorted by (vehicle, frame)
+            if not start[k]:
+                e[k] += rho * e[k - 1]
+        out[name] = getattr(traj, name) + e
+    return replace(traj, **out)
+
+
+def follow_seconds(nbh: Neighbourhoods, follow_gap_m: float) -> dict[int, float]:
+    """Return each target's time (s) behind a leader closer than ``follow_gap_m``."""
+    gap, _, lead = car_following_step(nbh)
+    ids = nbh.ids[:, TARGET]
+    close = lead & (gap < follow_gap_m)
+    unique, inverse = np.unique(ids, return_inverse=True)
+    return dict(zip(unique.tolist(), (np.bincount(inverse, weights=close) * 0.1).tolist()))
+
+
+def drivers_of(nbh: Neighbourhoods, ground_truth: dict[str, np.ndarray], time_headway,
+               max_acceleration, a_known, validity, follow: dict[int, float]) -> Drivers:
+    """Reduce per-row results to one row per driver (the estimate at its last frame)."""
+    ids = nbh.ids[:, TARGET]
+    order = np.lexsort((nbh.frame, ids))
+    ids_sorted = ids[order]
+    last = order[np.r_[ids_sorted[1:] != ids_sorted[:-1], True]]
+    vehicles = ids[last]
+    ok = np.bincount(np.unique(ids, return_inverse=True)[1], weights=validity == VALIDITY_OK)
+    row = {int(v): i for i, v in enumerate(ground_truth['vehicle_id'].tolist())}
+    index = np.array([row[int(v)] for v in vehicles])
+    return Drivers({k: np.asarray(ground_truth[k], dtype=float)[index] for k in TRUTH_KEYS},
+                   np.array([follow[int(v)] for v in vehicles]), ok.astype(int),
+                   np.asarray(time_headway)[last], np.asarray(max_acceleration)[last],
+                   np.asarray(a_known)[last])
+
+
+def run_tracker(nbh, ground_truth, config, follow) -> tuple[Drivers, np.ndarray]:
+    """Estimate through the node's path; return the drivers and the per-row reasons."""
+    ch = estimate_characteristics(nbh, config)
+    a_known = ch.max_acceleration_std < 0.999 * PRIOR_SD[1]
+    return drivers_of(nbh, ground_truth, ch.time_headway, ch.max_acceleration, a_known,
+                      ch.validity, follow), ch.validity
+
+
+def run_window_median(nbh, ground_truth, config, follow, fixed_of=None) -> Drivers:
+    """
+    Replay per vehicle and take the median of its OK window fits (no memory).
+
+    With ``fixed_of`` (vehicle id -> IdmFixedParameters) each vehicle is estimated with its own
+    fixed set and scored by its driver memory instead.
+    """
     gap, v_lead, valid = car_following_step(nbh)
     ids = nbh.ids[:, TARGET]
-    vehicle_ids, j = np.unique(ids, return_inverse=True)
-    k = nbh.frame - nbh.frame.min()
-    shape = (int(k.max()) + 1, vehicle_ids.size)
-    arrays = []
-    for values, fill in ((nbh.v[:, TARGET], 0.0), (gap, 0.0), (v_lead, 0.0), (valid, False),
-                         (np.ones(len(nbh), dtype=bool), False)):
-        grid = np.full(shape, fill, dtype=np.asarray(values).dtype)
-        grid[k, j] = values
-        arrays.append(grid)
-    return Grid(vehicle_ids, k, j, *arrays)
-
-
-def truth_columns(ground_truth: dict[str, np.ndarray], vehicle_ids: np.ndarray
-                  ) -> dict[str, np.ndarray]:
-    """Return the ground-truth columns reordered to ``vehicle_ids``."""
-    row = {int(v): i for i, v in enumerate(ground_truth['vehicle_id'].tolist())}
-    index = np.array([row[int(v)] for v in vehicle_ids], dtype=np.int64)
-    return {name: np.asarray(values)[index] for name, values in ground_truth.items()}
-
-
-def run_tracker(nbh: Neighbourhoods, grid: Grid, config: EstimatorConfig) -> Estimates:
-    """Estimate through the node's path and lay the result out on the grid."""
-    ch = estimate_characteristics(nbh, config)
-    out = Estimates(np.zeros(grid.v.shape), np.zeros(grid.v.shape),
-                    np.zeros(grid.v.shape, dtype=bool))
-    at = (grid.frame_index, grid.vehicle_index)
-    out.time_headway[at] = ch.time_headway
-    out.max_acceleration[at] = ch.max_acceleration
-    out.valid[at] = ch.idm_valid
-    return out
-
-
-def run_replay(grid: Grid, make: Callable[[int], OnlineEstimator], per_vehicle: bool,
-               window_steps: int) -> Estimates:
-    """
-    Replay the grid through estimators from ``make(j)``.
-
-    :param grid: the car-following arrays.
-    :param make: returns a fresh estimator for vehicle j (per_vehicle) or for all (j = -1).
-    :param per_vehicle: one estimator and replay per vehicle over its own frames.
-    :param window_steps: W of the history.
-    :return: the estimates on the grid.
-    """
-    shape = grid.v.shape
-    out = Estimates(np.zeros(shape), np.zeros(shape), np.zeros(shape, dtype=bool))
-    columns = [np.arange(shape[1])] if not per_vehicle else [
-        np.array([j]) for j in range(shape[1])]
-    for cols in columns:
-        rows = np.flatnonzero(grid.present[:, cols].any(axis=1))
-        if rows.size == 0:
+    frames = nbh.frame - nbh.frame.min()
+    t = np.zeros(len(nbh))
+    a = np.zeros(len(nbh))
+    a_known = np.zeros(len(nbh), dtype=bool)
+    validity = np.zeros(len(nbh), dtype=np.int64)
+    per_vehicle = fixed_of is not None
+    groups = [np.flatnonzero(ids == v) for v in np.unique(ids)] if per_vehicle else [
+        np.arange(len(nbh))]
+    for rows in groups:
+        vehicles, j = np.unique(ids[rows], return_inverse=True)
+        k0 = frames[rows].min()
+        k = frames[rows] - k0
+        shape = (int(k.max()) + 1, vehicles.size)
+        grids = []
+        for values in (nbh.v[rows, TARGET], gap[rows], v_lead[rows], valid[rows]):
+            grid = np.zeros(shape, dtype=np.asarray(values).dtype)
+            grid[k, j] = values
+            grids.append(grid)
+        present = np.zeros(shape, dtype=bool)
+        present[k, j] = True
+        cfg = replace(config, fixed=fixed_of(int(vehicles[0]))) if per_vehicle else config
+        result = replay(OnlineIdmEstimator(cfg), grids[0], None, grids[1], grids[2], grids[3],
+                        present, cfg.window_steps)
+        validity[rows] = result.validity[k, j]
+        if per_vehicle:
+            t[rows] = result.driver[k, j, 0]
+            a[rows] = result.driver[k, j, 1]
+            a_known[rows] = result.driver_std[k, j, 1] < 0.999 * PRIOR_SD[1]
             continue
-        span = slice(rows[0], rows[-1] + 1)
-        result = replay(make(int(cols[0]) if per_vehicle else -1), grid.v[span][:, cols], None,
-                        grid.gap[span][:, cols], grid.v_lead[span][:, cols],
-                        grid.valid[span][:, cols], grid.present[span][:, cols], window_steps)
-        out.time_headway[span, cols] = result.parameters[..., 0]
-        out.max_acceleration[span, cols] = result.parameters[..., 1]
-        out.valid[span, cols] = result.valid
-    return out
+        ok = result.validity == VALIDITY_OK
+        with np.errstate(all='ignore'):
+            t_med = np.nanmedian(np.where(ok, result.parameters[..., 0], np.nan), axis=0)
+            a_med = np.nanmedian(np.where(ok, result.parameters[..., 1], np.nan), axis=0)
+        t[rows] = np.nan_to_num(t_med)[j]
+        a[rows] = np.nan_to_num(a_med)[j]
+        a_known[rows] = ok.any(axis=0)[j]
+    return drivers_of(nbh, ground_truth, t, a, a_known, validity, follow)
 
 
-def per_vehicle_medians(est: Estimates, scored: np.ndarray, min_windows: int
-                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return (vehicle mask, median T, median a) over each vehicle's scored windows."""
-    mask = scored & est.valid
-    keep = mask.sum(axis=0) >= min_windows
-    t = np.where(mask, est.time_headway, np.nan)
-    a = np.where(mask, est.max_acceleration, np.nan)
-    with np.errstate(all='ignore'):
-        return keep, np.nanmedian(t[:, keep], axis=0), np.nanmedian(a[:, keep], axis=0)
+def figures(estimate: np.ndarray, truth: np.ndarray) -> tuple[float, float, float]:
+    """Return median absolute error, Pearson r and the constant guess's median error."""
+    if estimate.size < 3:
+        return np.nan, np.nan, np.nan
+    r = float(np.corrcoef(estimate, truth)[0, 1]) if np.std(estimate) > 0 else 0.0
+    return (float(np.median(np.abs(estimate - truth))), r,
+            float(np.median(np.abs(np.median(truth) - truth))))
 
 
-def recovery_figures(estimate: np.ndarray, truth: np.ndarray) -> tuple[float, ...]:
-    """Return MAE, median absolute error, correlation and share within 20 % of the truth."""
-    error = np.abs(estimate - truth)
-    corr = float(np.corrcoef(estimate, truth)[0, 1]) if estimate.size > 2 and np.std(
-        estimate) > 0 else 0.0
-    return (float(error.mean()), float(np.median(error)), corr,
-            float(np.mean(error <= 0.2 * truth)))
+def table_row(name: str, d: Drivers, min_windows: int, follow_s: float) -> str:
+    """Format one row: drivers scored, T and a figures, valid shares of the followers."""
+    scored = d.ok_windows >= min_windows
+    t_fig = figures(d.time_headway[scored], d.truth['T_s'][scored])
+    a_sel = scored & d.a_known
+    a_fig = figures(d.max_acceleration[a_sel], d.truth['a_mps2'][a_sel])
+    followers = d.follow_s >= follow_s
+    any_ok = (d.ok_windows[followers] > 0).mean() if followers.any() else np.nan
+    enough = scored[followers].mean() if followers.any() else np.nan
+    return (f'{name:30s} {scored.sum():4d} | {t_fig[0]:6.3f} {t_fig[1]:6.3f} {t_fig[2]:6.3f} | '
+            f'{a_sel.sum():4d} {a_fig[0]:6.3f} {a_fig[1]:6.3f} {a_fig[2]:6.3f} | '
+            f'{followers.sum():5d} {any_ok:5.2f} {enough:5.2f}')
 
 
-def print_table(title: str, runs: dict[str, Estimates], scored: np.ndarray,
-                truth: dict[str, np.ndarray], min_windows: int) -> dict[str, tuple]:
-    """Print one recovery table and return its rows (name -> (n, T figures, a figures))."""
-    print(f'\n{title}')
-    print(f'{"estimator":34s} {"veh":>4s} | {"T MAE":>6s} {"medAE":>6s} {"corr":>6s} '
-          f'{"<=20%":>6s} | {"a MAE":>6s} {"medAE":>6s} {"corr":>6s} {"<=20%":>6s}')
-    rows = {}
-    keep_any = None
-    for name, est in runs.items():
-        keep, t_med, a_med = per_vehicle_medians(est, scored, min_windows)
-        keep_any = keep if keep_any is None else keep_any
-        t_fig = recovery_figures(t_med, truth['T_s'][keep])
-        a_fig = recovery_figures(a_med, truth['a_mps2'][keep])
-        rows[name] = (int(keep.sum()), t_fig, a_fig)
-        print(f'{name:34s} {keep.sum():4d} | ' + ' '.join(f'{x:6.3f}' for x in t_fig) + ' | '
-              + ' '.join(f'{x:6.3f}' for x in a_fig))
-    if keep_any is not None and keep_any.any():
-        t_true, a_true = truth['T_s'][keep_any], truth['a_mps2'][keep_any]
-        t_fig = recovery_figures(np.full(t_true.shape, np.median(t_true)), t_true)
-        a_fig = recovery_figures(np.full(a_true.shape, np.median(a_true)), a_true)
-        print(f'{"constant guess (median truth)":34s} {keep_any.sum():4d} | '
-              + ' '.join(f'{x:6.3f}' for x in t_fig) + ' | '
-              + ' '.join(f'{x:6.3f}' for x in a_fig))
-    return rows
+HEADER = (f'{"variant":30s} {"drv":>4s} | {"T medAE":>6s} {"r":>6s} {"const":>6s} | '
+          f'{"drv":>4s} {"a medAE":>6s} {"r":>6s} {"const":>6s} | {"foll.":>5s} {"any":>5s} '
+          f'{"enough":>5s}')
 
 
-def plot(runs: dict[str, Estimates], scored: np.ndarray, truth: dict[str, np.ndarray],
-         min_windows: int, out: Path) -> None:
-    """Scatter per-vehicle median estimates of T and a against the truth."""
+def plot(d: Drivers, min_windows: int, out: Path, name: str) -> None:
+    """Scatter the per-driver T and a estimates against the truth."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     out.mkdir(parents=True, exist_ok=True)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
-    for name, est in runs.items():
-        keep, t_med, a_med = per_vehicle_medians(est, scored, min_windows)
-        axes[0].scatter(truth['T_s'][keep], t_med, s=8, label=name)
-        axes[1].scatter(truth['a_mps2'][keep], a_med, s=8, label=name)
-    for ax, label in zip(axes, ('T (s)', 'a (m/s^2)')):
-        lim = ax.get_xlim()
+    scored = d.ok_windows >= min_windows
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
+    for ax, key, est, sel in ((axes[0], 'T_s', d.time_headway, scored),
+                              (axes[1], 'a_mps2', d.max_acceleration, scored & d.a_known)):
+        ax.scatter(d.truth[key][sel], est[sel], s=8)
+        lim = [min(d.truth[key][sel].min(), est[sel].min()),
+               max(d.truth[key][sel].max(), est[sel].max())]
         ax.plot(lim, lim, 'k', lw=0.8)
-        ax.set_xlabel(f'true {label}')
-        ax.set_ylabel(f'per-vehicle median estimate {label}')
-    axes[0].legend(fontsize=7)
+        ax.set_xlabel(f'true {key}')
+        ax.set_ylabel(f'estimate {key}')
     fig.tight_layout()
-    fig.savefig(out / 'sumo_recovery.png', dpi=120)
+    fig.savefig(out / f'sumo_recovery_{name}.png', dpi=120)
     plt.close(fig)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Simulate, estimate and print the recovery tables."""
+    """Simulate the scenarios and seeds, estimate, print the recovery tables."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--scenarios', default='free,congested')
+    parser.add_argument('--seeds', default='11,12')
     parser.add_argument('--minutes', type=float, default=3.0, help='SUMO demand duration')
-    parser.add_argument('--seed', type=int, default=1)
-    parser.add_argument('--max-gap-m', type=float, default=50.0)
     parser.add_argument('--min-windows', type=int, default=10)
+    parser.add_argument('--follow-s', type=float, default=10.0)
+    parser.add_argument('--follow-gap-m', type=float, default=50.0)
+    parser.add_argument('--noise', action='store_true', help='AR(1) noise on s and v')
+    parser.add_argument('--variants', action='store_true',
+                        help='also no clustering, EWMA memory and window medians')
+    parser.add_argument('--nuisance', action='store_true', help='other fixed v0 / s0')
+    parser.add_argument('--true-fixed', action='store_true',
+                        help='each vehicle alone with its true v0, s0, b (slow)')
     parser.add_argument('--out', type=Path, default=Path('reports/estimator'))
     parser.add_argument('--no-plots', action='store_true')
-    parser.add_argument('--skip-true-fixed', action='store_true',
-                        help='leave out the per-vehicle runs with the true v0, s0, b')
     args = parser.parse_args(argv)
-    sim = simulate(ScenarioConfig(minutes=args.minutes, seed=args.seed))
-    nbh = build_neighbourhoods(sim.trajectories, LANE_COUNT)
-    grid = to_grid(nbh)
-    truth = truth_columns(sim.ground_truth, grid.vehicle_ids)
-    config = EstimatorConfig(seed=args.seed)
-    no_clustering = replace(config, use_clustering=False)
-    w = config.window_steps
-    print(f'SUMO {args.minutes:g} min, seed {args.seed}: {grid.vehicle_ids.size} vehicles, '
-          f'{len(nbh)} rows; true delta range {truth["delta"].min():.2f}-'
-          f'{truth["delta"].max():.2f} (estimator bounds 3.8-4.2)')
-    runs = {
-        'GA + eTS': run_tracker(nbh, grid, config),
-        'GA, no clustering': run_tracker(nbh, grid, no_clustering),
-        'Levenberg-Marquardt': run_replay(
-            grid, lambda _: LeastSquaresIdmEstimator(config), False, w),
-    }
-    close = grid.present & grid.valid & (grid.gap < args.max_gap_m)
-    free = grid.present & ~close
-    print(f'valid estimates (GA + eTS): {runs["GA + eTS"].valid.sum()} windows, of which '
-          f'{(runs["GA + eTS"].valid & close).sum()} with a leader < {args.max_gap_m:g} m')
-    print_table(f'Per-vehicle median over windows with a leader < {args.max_gap_m:g} m, '
-                f'estimator fixed v0/s0/b = defaults', runs, close, truth, args.min_windows)
-    print_table(f'Contrast: windows without a leader < {args.max_gap_m:g} m (no T information)',
-                {'GA + eTS': runs['GA + eTS']}, free, truth, args.min_windows)
-    if not args.skip_true_fixed:
-        def fixed_of(j: int) -> EstimatorConfig:
-            fixed = IdmFixedParameters(v0_mps=float(truth['v0_mps'][j]),
-                                       s0_m=float(truth['s0_m'][j]),
-                                       b_mps2=float(truth['b_mps2'][j]))
-            return replace(config, fixed=fixed)
+    base = EstimatorConfig()
+    variants = {'GA + eTS, Kalman (default)': base}
+    if args.variants:
+        variants.update({'GA, no clustering': replace(base, use_clustering=False),
+                         'GA + eTS, EWMA memory': replace(base, memory_kind='ewma')})
+    if args.nuisance:
+        for v0, s0 in ((25.0, 2.0), (40.0, 2.0), (33.3, 1.0), (33.3, 3.0)):
+            variants[f'fixed v0 {v0:g}, s0 {s0:g}'] = replace(
+                base, fixed=IdmFixedParameters(v0_mps=v0, s0_m=s0))
+    results: dict[str, dict[str, list[Drivers]]] = {}
+    for scenario in args.scenarios.split(','):
+        for seed in (int(s) for s in args.seeds.split(',')):
+            sim = simulate(ScenarioConfig(minutes=args.minutes, seed=seed,
+                                          **SCENARIOS[scenario]))
+            traj = noisy(sim.trajectories, seed) if args.noise else sim.trajectories
+            nbh = build_neighbourhoods(traj, LANE_COUNT)
+            follow = follow_seconds(nbh, args.follow_gap_m)
+            speed = float(np.median(nbh.v[:, TARGET]))
+            print(f'{scenario} seed {seed}: {np.unique(nbh.ids[:, TARGET]).size} vehicles, '
+                  f'{len(nbh)} rows, median speed {speed:.1f} m/s', flush=True)
+            runs = results.setdefault(scenario, {})
+            for name, config in variants.items():
+                drivers, validity = run_tracker(nbh, sim.ground_truth, config, follow)
+                runs.setdefault(name, []).append(drivers)
+                if config is base:
+                    codes, counts = np.unique(validity, return_counts=True)
+                    print('  window reasons: ' + ', '.join(
+                        f'{VALIDITY_NAMES[int(c)]} {n / len(nbh):.2f}'
+                        for c, n in zip(codes, counts)))
+            if args.variants:
+                runs.setdefault('window median (no memory)', []).append(
+                    run_window_median(nbh, sim.ground_truth, base, follow))
+            if args.true_fixed:
+                gt = sim.ground_truth
+                row = {int(v): i for i, v in enumerate(gt['vehicle_id'].tolist())}
 
-        true_fixed = {
-            'GA + eTS, true v0/s0/b': run_replay(
-                grid, lambda j: OnlineIdmEstimator(fixed_of(j)), True, w),
-            'GA, no clustering, true v0/s0/b': run_replay(
-                grid, lambda j: OnlineIdmEstimator(replace(fixed_of(j), use_clustering=False)),
-                True, w),
-            'Levenberg-Marquardt, true v0/s0/b': run_replay(
-                grid, lambda j: LeastSquaresIdmEstimator(fixed_of(j)), True, w),
-        }
-        print_table(f'Per-vehicle median over windows with a leader < {args.max_gap_m:g} m, '
-                    'each vehicle with its true v0/s0/b (replayed alone)', true_fixed, close,
-                    truth, args.min_windows)
-        runs.update(true_fixed)
-    if not args.no_plots:
-        plot(runs, close, truth, args.min_windows, args.out)
+                def fixed_of(vehicle: int) -> IdmFixedParameters:
+                    i = row[vehicle]
+                    return IdmFixedParameters(v0_mps=float(gt['v0_mps'][i]),
+                                              s0_m=float(gt['s0_m'][i]),
+                                              b_mps2=float(gt['b_mps2'][i]))
+
+                runs.setdefault('true v0/s0/b per vehicle', []).append(
+                    run_window_median(nbh, gt, base, follow, fixed_of))
+    print(f'\nPer driver: estimate at its last frame, drivers with >= {args.min_windows} OK '
+          f'windows; followers: >= {args.follow_s:g} s behind a leader < '
+          f'{args.follow_gap_m:g} m, share with any / enough OK windows; '
+          f'input {"with AR(1) noise" if args.noise else "exact SUMO speeds and positions"}')
+    everything: dict[str, list[Drivers]] = {}
+    for scenario, runs in results.items():
+        print(f'\n{scenario} (seeds {args.seeds}, {args.minutes:g} min each)\n{HEADER}')
+        for name, parts in runs.items():
+            joined = Drivers.concatenate(parts)
+            everything.setdefault(name, []).append(joined)
+            print(table_row(name, joined, args.min_windows, args.follow_s))
+            if not args.no_plots and name.endswith('(default)'):
+                plot(joined, args.min_windows, args.out, scenario)
+    if len(results) > 1:
+        print(f'\nall scenarios\n{HEADER}')
+        for name, parts in everything.items():
+            print(table_row(name, Drivers.concatenate(parts), args.min_windows, args.follow_s))
     return 0
 
 

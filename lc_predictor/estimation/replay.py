@@ -16,6 +16,7 @@ from typing import Protocol
 
 from lc_predictor.estimation.estimator import IdmEstimate
 from lc_predictor.estimation.history import VehicleHistory
+from lc_predictor.estimation.identifiability import VALIDITY_NO_DATA
 import numpy as np
 
 
@@ -32,12 +33,12 @@ class OnlineEstimator(Protocol):
 
 @dataclass
 class ReplayResult:
-    """(K, N) arrays of every cycle; entries of absent vehicles are 0 / False."""
+    """(K, N) arrays of every cycle; entries of absent vehicles are 0 / False / NO_DATA."""
 
     parameters: np.ndarray  # (K, N, 3) [T, a, delta]
     fitting_error: np.ndarray  # (K, N) m/s^2
     valid: np.ndarray  # (K, N) bool
-    validity: np.ndarray  # (K, N) int64 window reason code
+    validity: np.ndarray  # (K, N) int64 window reason code (NO_DATA where absent)
     driver: np.ndarray  # (K, N, 2) per-driver [T, a]
     driver_std: np.ndarray  # (K, N, 2) its sd
     driver_valid: np.ndarray  # (K, N) bool
@@ -68,7 +69,7 @@ def replay(estimator: OnlineEstimator, v: np.ndarray, a: np.ndarray | None, gap:
     history = VehicleHistory(window_steps, capacity=n)
     out = ReplayResult(parameters=np.zeros((steps, n, 3)), fitting_error=np.zeros((steps, n)),
                        valid=np.zeros((steps, n), dtype=bool),
-                       validity=np.zeros((steps, n), dtype=np.int64),
+                       validity=np.full((steps, n), VALIDITY_NO_DATA, dtype=np.int64),
                        driver=np.zeros((steps, n, 2)), driver_std=np.zeros((steps, n, 2)),
                        driver_valid=np.zeros((steps, n), dtype=bool),
                        window_length=np.zeros((steps, n), dtype=np.int64),
