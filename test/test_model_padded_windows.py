@@ -1,6 +1,6 @@
 """Tests of padded (short-history) windows: indices, dataset round trips, batched prediction."""
 
-from lc_predictor.maneuvers import LANE_KEEP
+from lc_predictor.model.baseline import baseline_probabilities
 from lc_predictor.model.checkpoint import LoadedModel
 from lc_predictor.model.dataset import build_windows, padded_windows, WindowDataset
 from lc_predictor.model.evaluate import baseline_prediction, predict_dataset
@@ -84,10 +84,22 @@ def test_baseline_on_padded_windows_only_sees_the_real_history():
     data = build_windows(scene.nbh, None, scene.label, scene.time_to_lane_change,
                          layout_features('P_B'), lk_stride=1, min_steps=10)
     predicted, p = baseline_prediction(data)
-    assert p.shape == (len(data), 3) and np.isfinite(p).all()
-    np.testing.assert_allclose(p.sum(axis=1), 1.0, atol=1e-12)
-    # the padding repeats the first real row: changing rows before it changes nothing
-    rows = data.window_rows
-    first = rows[np.arange(len(data)), 30 - data.lengths()]
-    assert (rows[:, 0] == first).all()
-    assert set(np.unique(predicted)) <= {0, 1, LANE_KEEP}
+    rows, lengths = data.window_rows, data.lengths()
+    assert lengths.min() < 30
+    left, right = data.row_left_lane_exists, data.row_right_lane_exists
+    for n in np.unique(lengths):
+        # the rule applied to the real (unpadded) history alone
+        which = lengths == n
+        real = rows[which, 30 - n:]
+        alone_predicted, alone = baseline_probabilities(
+            data.row_lateral_offset[real], data.row_vd[real], left[real[:, -1]],
+            right[real[:, -1]])
+        np.testing.assert_allclose(p[which], alone, atol=1e-12)
+        np.testing.assert_array_equal(predicted[which], alone_predicted)
+    # the check can fail: rows before the real history (here zeros) would change the result
+    short = lengths < 30
+    zero_padded = np.where(np.arange(30)[None, :] < (30 - lengths)[:, None], 0.0,
+                           data.row_vd[rows])
+    _, p_zero = baseline_probabilities(data.row_lateral_offset[rows], zero_padded,
+                                       left[rows[:, -1]], right[rows[:, -1]])
+    assert np.abs(p_zero[short] - p[short]).max() > 1e-3
