@@ -217,8 +217,9 @@ class RoadProjection:
         if np.any(np.diff(s_c) <= 0.0):
             raise LaneMapError(f'lane {piece.lane_ids[0]} does not run along the reference '
                                'line (folds back or is too far from it on a curve)')
-        heading = np.unwrap(np.arctan2(*np.diff(centre, axis=0)[:, ::-1].T))
-        heading = np.concatenate((heading, heading[-1:]))
+        segment = np.unwrap(np.arctan2(*np.diff(centre, axis=0)[:, ::-1].T))
+        # at a vertex, the mean of the two segments beside it (no half-segment lag)
+        heading = np.concatenate((segment[:1], 0.5 * (segment[:-1] + segment[1:]), segment[-1:]))
         offsets = []
         for bound in (piece.left, piece.right):
             s_b, o_b, _ = self.reference.project(_densify(bound, step_m))

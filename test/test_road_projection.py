@@ -1,0 +1,183 @@
+"""Tests of the lane map and its projection: a curved road with an on-ramp, YAML, US-101."""
+
+from __future__ import annotations
+
+import math
+
+from conftest import require_shared
+from lc_predictor.road import (from_road_frame, LaneMap, LaneMapError, load_lane_map,
+                               MapObjects, RoadProjection, to_object_frame)
+from lc_predictor.road.projection import Polyline
+from lc_predictor.traffic.tracked_objects import ObjectFrame
+from lc_predictor.traffic.trajectories import LANE_WIDTH_M
+import numpy as np
+import pytest
+import yaml
+
+RADIUS_M = 300.0  # left road edge; the road turns left (counter-clockwise)
+WIDTH_M = 3.5  # real lane width, d is expressed in LANE_WIDTH_M lanes
+RAMP_DEG = (30.0, 60.0)  # the fourth lane (on the right) begins and ends here
+STEP_DEG = 0.05
+
+
+def _arc(radius: float, start_deg: float, end_deg: float) -> list[list[float]]:
+    """Return an arc of the circle around the origin as [x, y] points."""
+    phi = np.radians(np.arange(start_deg, end_deg + 1e-9, STEP_DEG))
+    return np.column_stack((radius * np.cos(phi), radius * np.sin(phi))).tolist()
+
+
+def _lane(lane_id: int, column: int, start: float, end: float, **links) -> dict:
+    """Return one YAML lane entry of column ``column`` (0 = innermost = leftmost)."""
+    inner = RADIUS_M + column * WIDTH_M
+    return {'id': lane_id, 'left': _arc(inner, start, end),
+            'right': _arc(inner + WIDTH_M, start, end), **links}
+
+
+def _curved_map() -> dict:
+    """Three lanes over 90 degrees (lane 1 in two lanelets) and a ramp lane on the right."""
+    return {'format': 'lc_predictor.lane_map', 'version': 1, 'frame_id': 'map', 'lanes': [
+        _lane(11, 0, 0.0, 45.0, successors=[12], right_neighbour=2),
+        _lane(12, 0, 45.0, 90.0, right_neighbour=2),
+        _lane(2, 1, 0.0, 90.0, left_neighbour=11, right_neighbour=3),
+        _lane(3, 2, 0.0, 90.0, left_neighbour=2, right_neighbour=4),
+        _lane(4, 3, *RAMP_DEG, left_neighbour=3)]}
+
+
+@pytest.fixture(scope='module')
+def road() -> RoadProjection:
+    """Project with the curved map."""
+    return RoadProjection(LaneMap.from_dict(_curved_map()))
+
+
+def _polar(radius: np.ndarray, deg: np.ndarray) -> np.ndarray:
+    """Return points at radius and angle (degrees)."""
+    phi = np.radians(deg)
+    return np.column_stack((radius * np.cos(phi), radius * np.sin(phi)))
+
+
+def test_curved_road_projects_exactly(road):
+    """s along lane 1's centre, d in uniform lanes, the lane and its heading follow the arc."""
+    rng = np.random.default_rng(1)
+    deg = rng.uniform(2.0, 88.0, 400)
+    across = rng.uniform(0.05, 2.95, 400) * WIDTH_M
+    in_ramp = (deg > RAMP_DEG[0] + 1.0) & (deg < RAMP_DEG[1] - 1.0)
+    across = np.where(in_ramp & (rng.random(400) < 0.3), 3.0 * WIDTH_M + 1.7, across)
+    centre = _polar(RADIUS_M + across, deg)
+    s, d, lane, heading = road.project(centre, centre)
+    np.testing.assert_allclose(s, np.radians(deg) * (RADIUS_M + 0.5 * WIDTH_M), atol=2e-3)
+    np.testing.assert_allclose(d, across / WIDTH_M * LANE_WIDTH_M, atol=1e-3)
+    np.testing.assert_array_equal(lane, np.floor(across / WIDTH_M).astype(int) + 1)
+    expected = np.radians(deg) + math.pi / 2
+    np.testing.assert_allclose(np.angle(np.exp(1j * (heading - expected))), 0.0, atol=2e-3)
+
+
+def test_lane_count_follows_the_ramp(road):
+    """Three lanes before and after the ramp lane, four beside it; lanes counted from the left."""
+    assert road.lane_count == 4
+    s = np.radians([10.0, 45.0, 80.0]) * (RADIUS_M + 0.5 * WIDTH_M)
+    assert road.lane_count_at(s).tolist() == [3, 4, 3]
+    centre = _polar(np.full(2, RADIUS_M + 3.5 * WIDTH_M), np.array([45.0, 80.0]))
+    state = road.project_states(centre, np.radians([135.0, 170.0]), np.full(2, 4.0),
+                                np.zeros((2, 2)))
+    assert state.lane.tolist() == [4, 0]  # in the ramp lane; beyond the road where it ended
+    assert state.lane_count.tolist() == [4, 3]
+
+
+def test_velocity_and_acceleration_in_the_road_frame(road):
+    """v along the lane, vd the rate of d (scaled to uniform lanes), a along the lane."""
+    deg = np.array([20.0, 70.0])
+    centre = _polar(np.full(2, RADIUS_M + 1.5 * WIDTH_M), deg)
+    phi = np.radians(deg)
+    tangent = np.column_stack((-np.sin(phi), np.cos(phi)))
+    outward = np.column_stack((np.cos(phi), np.sin(phi)))  # to the right of the driving direction
+    velocity = 25.0 * tangent + 0.8 * outward
+    state = road.project_states(centre, phi + math.pi / 2, np.full(2, 4.0), velocity,
+                                -2.0 * tangent)
+    np.testing.assert_allclose(state.v, 25.0, atol=1e-3)
+    np.testing.assert_allclose(state.vd, 0.8 * LANE_WIDTH_M / WIDTH_M, atol=1e-3)
+    np.testing.assert_allclose(state.a, -2.0, atol=1e-3)
+
+
+def test_polyline_projection_is_continuous_around_bends():
+    """Far from a kinked line s still grows smoothly and point_at inverts project."""
+    line = Polyline(np.array([[0.0, 0.0], [10.0, 0.0], [20.0, -1.0], [30.0, -1.0]]))
+    points = np.column_stack((np.linspace(-5.0, 35.0, 801), np.full(801, -40.0)))
+    s, o, _ = line.project(points)
+    assert np.all(np.diff(s) > 0.0)
+    np.testing.assert_allclose(line.point_at(s, o), points, atol=1e-9)
+
+
+def test_map_objects_round_trip_and_drops(road):
+    """from_road_frame inverts to_object_frame; off-road, oncoming and NaN objects are dropped."""
+    n = 6
+    frame = ObjectFrame(ids=np.arange(n), is_host=np.zeros(n, bool),
+                        s=np.linspace(50.0, 400.0, n), d=np.array([1.0, 5.0, 9.0, 2.0, 6.0, 10.5]),
+                        v=np.linspace(20.0, 30.0, n), vd=np.linspace(-0.5, 0.5, n),
+                        has_vd=np.ones(n, bool), a=np.linspace(-1.0, 1.0, n),
+                        has_a=np.ones(n, bool), length=np.full(n, 4.6), width=np.full(n, 1.9),
+                        lane=np.array([1, 2, 3, 1, 2, 3]))
+    objects = from_road_frame(road, frame)
+    back, report = to_object_frame(objects, road)
+    assert report.dropped == {} and len(back) == n
+    for name in ('s', 'd', 'v', 'vd', 'a'):
+        np.testing.assert_allclose(getattr(back, name), getattr(frame, name), atol=1e-6)
+    np.testing.assert_array_equal(back.lane, frame.lane)
+    bad = objects.select(np.arange(4))
+    bad.x[0] += 200.0  # far off the road
+    bad.vx[1], bad.vy[1] = -bad.vx[1], -bad.vy[1]  # oncoming
+    bad.yaw[2] = np.nan
+    kept, report = to_object_frame(bad, road)
+    assert kept.ids.tolist() == [3]
+    assert report.dropped == {'off the road': 1, 'against the driving direction': 1,
+                              'non-finite pose or velocity': 1}
+
+
+def test_yaml_file_and_errors(tmp_path):
+    """The documented YAML format loads; malformed files raise LaneMapError with a reason."""
+    path = tmp_path / 'road.yaml'
+    path.write_text(yaml.safe_dump(_curved_map()))
+    lane_map = load_lane_map(path)
+    assert [p.lane_ids for p in lane_map.pieces()] == [(11, 12), (2,), (3,), (4,)]
+    assert [p.column for p in lane_map.pieces()] == [0, 1, 2, 3]
+    bad = _curved_map()
+    bad['lanes'][1]['successors'] = [99]
+    with pytest.raises(LaneMapError, match='unknown lane 99'):
+        LaneMap.from_dict(bad)
+    bad = _curved_map()
+    bad['lanes'][3]['left_neighbour'] = 11  # lane 3 cannot be right of lane 1 and of lane 2
+    with pytest.raises(LaneMapError, match='disagree'):
+        LaneMap.from_dict(bad).pieces()
+    with pytest.raises(LaneMapError, match='format'):
+        LaneMap.from_dict({'lanes': []})
+    (tmp_path / 'road.txt').write_text('x')
+    with pytest.raises(LaneMapError, match='expected a CommonRoad'):
+        load_lane_map(tmp_path / 'road.txt')
+
+
+def test_us101_lanes_agree_with_commonroad_lookups():
+    """On real US-101 lanelets the projected lane is the chain of the lanelet holding the car."""
+    from commonroad.common.file_reader import CommonRoadFileReader
+    from lc_predictor.shared_data import shared_file
+    from lc_predictor.traffic.commonroad_import import DEV_TARBALL, unpack
+    require_shared(*DEV_TARBALL)
+    folder = unpack(shared_file(*DEV_TARBALL))
+    checked = agree = 0
+    for path in sorted(folder.glob('*_T-1.xml'))[::6]:
+        scenario, _ = CommonRoadFileReader(str(path)).open()
+        network = scenario.lanelet_network
+        road = RoadProjection(LaneMap.from_lanelet_network(network))
+        rank_of = {}
+        for piece in road.profiles:
+            for lanelet in piece.lane_ids:
+                rank_of[lanelet] = piece.column + 1  # no lane begins on the left here
+        for obstacle in scenario.dynamic_obstacles[:20]:
+            states = obstacle.prediction.trajectory.state_list[::5]
+            xy = np.array([st.position for st in states])
+            found = network.find_lanelet_by_position(list(xy))
+            _, _, lane, _ = road.project(xy, xy)
+            for ids, got in zip(found, lane):
+                if len(ids) == 1:
+                    checked += 1
+                    agree += rank_of[ids[0]] == got
+    assert checked > 500
+    assert agree / checked >= 0.995
