@@ -6,7 +6,7 @@ import math
 
 from conftest import require_shared
 from lc_predictor.road import (from_road_frame, LaneMap, LaneMapError, load_lane_map,
-                               MapObjects, RoadProjection, to_object_frame)
+                               RoadProjection, to_object_frame)
 from lc_predictor.road.projection import Polyline
 from lc_predictor.traffic.tracked_objects import ObjectFrame
 from lc_predictor.traffic.trajectories import LANE_WIDTH_M
@@ -56,7 +56,7 @@ def _polar(radius: np.ndarray, deg: np.ndarray) -> np.ndarray:
 
 
 def test_curved_road_projects_exactly(road):
-    """s along lane 1's centre, d in uniform lanes, the lane and its heading follow the arc."""
+    """The s along lane 1's centre, d in uniform lanes, the lane and its heading follow the arc."""
     rng = np.random.default_rng(1)
     deg = rng.uniform(2.0, 88.0, 400)
     across = rng.uniform(0.05, 2.95, 400) * WIDTH_M
@@ -84,7 +84,7 @@ def test_lane_count_follows_the_ramp(road):
 
 
 def test_velocity_and_acceleration_in_the_road_frame(road):
-    """v along the lane, vd the rate of d (scaled to uniform lanes), a along the lane."""
+    """The v along the lane, vd the rate of d (scaled to uniform lanes), a along the lane."""
     deg = np.array([20.0, 70.0])
     centre = _polar(np.full(2, RADIUS_M + 1.5 * WIDTH_M), deg)
     phi = np.radians(deg)
@@ -103,7 +103,8 @@ def test_polyline_projection_is_continuous_around_bends():
     line = Polyline(np.array([[0.0, 0.0], [10.0, 0.0], [20.0, -1.0], [30.0, -1.0]]))
     points = np.column_stack((np.linspace(-5.0, 35.0, 801), np.full(801, -40.0)))
     s, o, _ = line.project(points)
-    assert np.all(np.diff(s) > 0.0)
+    steps = np.diff(s)
+    assert steps.min() > 0.5 * steps.max()  # plain nearest-segment projection sticks (step 0)
     np.testing.assert_allclose(line.point_at(s, o), points, atol=1e-9)
 
 
