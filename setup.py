@@ -34,6 +34,7 @@ setup(
             'pipeline = lc_predictor.nodes.pipeline:main',
             'replay = lc_predictor.nodes.replay:main',
             'recorder = lc_predictor.nodes.recorder:main',
+            'evaluate = lc_predictor.evaluation_cli:main',
         ],
     },
 )

@@ -53,7 +53,8 @@ def dataset_from_trajectories(traj: Trajectories, lane_count: int, layout: str, 
                               horizon_s: float = 3.0, lk_stride: int = 10,
                               estimator_config: object | None = None,
                               description: dict | None = None, progress: bool = True,
-                              min_steps: int | None = None) -> WindowDataset:
+                              min_steps: int | None = None,
+                              labels: object | None = None) -> WindowDataset:
     """
     Run the pipeline on a trajectory table and cut the labelled windows.
 
@@ -67,6 +68,8 @@ def dataset_from_trajectories(traj: Trajectories, lane_count: int, layout: str, 
     :param progress: show the pipeline stages with tqdm.
     :param min_steps: ``None``: full 30-step windows only; else also padded windows with at
         least this many steps of history (what the node predicts on).
+    :param labels: per-row ``label``/``time_to_change_s`` aligned with ``traj`` (e.g. a bag's
+        ground truth); ``None``: from the lanes (``labels.label_rows``).
     :return: the dataset.
     """
     from lc_predictor.traffic.labels import label_rows, lane_change_events
@@ -79,7 +82,8 @@ def dataset_from_trajectories(traj: Trajectories, lane_count: int, layout: str, 
     stages.update()
     stages.set_postfix_str('labels')
     events = lane_change_events(traj, lane_count=lane_count)
-    labels = label_rows(traj, events, horizon_s=horizon_s)
+    if labels is None:
+        labels = label_rows(traj, events, horizon_s=horizon_s)
     rows = row_lookup(traj.vehicle_id, traj.frame, nbh.ids[:, 0], nbh.frame)
     if (rows < 0).any():
         raise ValueError('neighbourhood rows without a trajectory row')
