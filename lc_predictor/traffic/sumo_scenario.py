@@ -42,7 +42,8 @@ GROUND_TRUTH_COLUMNS = ('vehicle_id', 'T_s', 'a_mps2', 'delta', 'b_mps2', 's0_m'
                         'length_m', 'vtype')
 # written after GROUND_TRUTH_COLUMNS by the sublane scenario (see draw_lateral_drivers)
 LATERAL_GROUND_TRUTH_COLUMNS = ('eagerness', 'lc_speed_gain', 'lc_assertive', 'lc_cooperative',
-                                'max_speed_lat_mps', 'accel_lat_mps2', 'lc_sigma')
+                                'max_speed_lat_mps', 'accel_lat_mps2', 'lc_sigma',
+                                'wander_sd_m', 'wander_tau_s')
 
 
 @dataclass
@@ -89,10 +90,12 @@ class ScenarioConfig:
     # and high a); see draw_lateral_drivers
     eagerness_correlation: float = 0.6
     # SL2015 parameters of a driver of eagerness 0; speed gain, assertiveness and cooperation
-    # are scaled per driver
+    # are scaled per driver. Keep-right and speed gain set the left:right mix (2 min, seed 1,
+    # left share: lcKeepRight 3 / lcSpeedGain 1.5 / lcSpeedGainRight 1: 0.44; 1 / 2 / 0.3:
+    # 0.53; 0.7 / 2.5 / 0.1: 0.64; real US-101 dev 0.67, I-80 0.75)
     sublane_lc_params: dict[str, float] = field(default_factory=lambda: {
-        'lcStrategic': 1.0, 'lcCooperative': 1.0, 'lcSpeedGain': 1.5, 'lcSpeedGainRight': 1.0,
-        'lcKeepRight': 3.0, 'lcOvertakeRight': 0.0, 'lcAssertive': 1.0})
+        'lcStrategic': 1.0, 'lcCooperative': 1.0, 'lcSpeedGain': 2.5, 'lcSpeedGainRight': 0.1,
+        'lcKeepRight': 0.7, 'lcOvertakeRight': 0.0, 'lcAssertive': 1.0})
     # per-driver lateral motion, lognormal around these medians; measured against the US-101
     # dev sets with tools/lateral_stats.py (lcSublane must stay 1: lower values leave cars
     # straddling the marking after a change, SUMO 1.28)
@@ -100,8 +103,16 @@ class ScenarioConfig:
     max_speed_lat_log_sd: float = 0.25
     accel_lat_median_mps2: float = 0.6  # lcAccelLat: sets the duration of most changes
     accel_lat_log_sd: float = 0.3
-    lc_sigma_median: float = 0.5  # lcSigma, SL2015's lateral imperfection: in-lane wander
+    # lcSigma, SL2015's lateral imperfection; 0: measured, 2 min, seed 1, a median of 0.5
+    # gives in-lane wander but blocks the merge (mean speed 20.4 -> 12.1 m/s, merges 23 -> 13)
+    lc_sigma_median: float = 0.0
     lc_sigma_log_sd: float = 0.5
+    # in-lane wander added to the recorded d instead (sumo_sim.add_lane_wander): per driver an
+    # Ornstein-Uhlenbeck offset of stationary sd ~ lognormal(median, log sd), time constant tau
+    wander_sd_median_m: float = 0.2
+    wander_sd_log_sd: float = 0.5
+    wander_tau_median_s: float = 2.0
+    wander_tau_log_sd: float = 0.3
 
     @property
     def observed_start_x(self) -> float:
@@ -212,7 +223,8 @@ def draw_lateral_drivers(rng: np.random.Generator, drivers: dict[str, np.ndarray
     accelerate hard also change lanes more eagerly and faster. From e (SL2015 parameters):
     lcSpeedGain x exp(0.5 e), lcAssertive x exp(0.25 e), lcCooperative x exp(-0.3 e) (at most
     1), maxSpeedLat x exp(0.1 e) and lcAccelLat x exp(0.2 e), each of the last two also with its
-    own lognormal spread; lcSigma (the in-lane wander) is lognormal and independent of e. These
+    own lognormal spread; lcSigma and the in-lane wander (sd and time constant of the offset
+    that ``sumo_sim.add_lane_wander`` adds) are lognormal and independent of e. These
     draws follow those of ``draw_drivers`` on the same generator, so a seed's car-following
     parameters are those of the lc2013 scenario.
 
@@ -232,6 +244,10 @@ def draw_lateral_drivers(rng: np.random.Generator, drivers: dict[str, np.ndarray
     accel_lat = config.accel_lat_median_mps2 * np.exp(
         0.2 * eagerness + config.accel_lat_log_sd * rng.standard_normal(n))
     lc_sigma = config.lc_sigma_median * np.exp(config.lc_sigma_log_sd * rng.standard_normal(n))
+    wander_sd = config.wander_sd_median_m * np.exp(
+        config.wander_sd_log_sd * rng.standard_normal(n))
+    wander_tau = config.wander_tau_median_s * np.exp(
+        config.wander_tau_log_sd * rng.standard_normal(n))
     return {
         'eagerness': eagerness,
         'lc_speed_gain': base['lcSpeedGain'] * np.exp(0.5 * eagerness),
@@ -240,6 +256,8 @@ def draw_lateral_drivers(rng: np.random.Generator, drivers: dict[str, np.ndarray
         'max_speed_lat_mps': np.clip(max_speed_lat, 0.5, 3.0),
         'accel_lat_mps2': np.clip(accel_lat, 0.2, 1.5),
         'lc_sigma': np.clip(lc_sigma, 0.0, 2.0),
+        'wander_sd_m': np.clip(wander_sd, 0.0, 0.5),
+        'wander_tau_s': np.clip(wander_tau, 0.5, 10.0),
     }
 
 

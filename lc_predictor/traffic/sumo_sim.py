@@ -43,6 +43,13 @@ from traci import constants as tc
 
 _SUBSCRIBED = (tc.VAR_LANE_ID, tc.VAR_LANEPOSITION, tc.VAR_LANEPOSITION_LAT, tc.VAR_SPEED,
                tc.VAR_ACCELERATION)
+WANDER_STREAM = 12  # the wander's generator is default_rng([seed, WANDER_STREAM])
+WANDER_MAX_M = 0.5
+WANDER_FADE_M = (0.3, 0.8)  # SUMO offsets from the lane centre where the wander fades out
+LATERAL_BAND_M = 0.5  # "at a lane centre": within this of it (lane-change start and end)
+LATERAL_SPEED_SPAN_S = 1.0  # lateral speed for the statistics: d difference over this span
+KEEP_MARGIN_S = 3.0  # in-lane rows are this far from every lane change of their vehicle
+MIN_KEEP_S = 3.0  # a vehicle's in-lane spread needs this much lane keeping
 
 
 @dataclass
@@ -118,10 +125,52 @@ def simulate(config: ScenarioConfig, work_dir: Path | None = None,
     vid, frame, s, d, v, a, lane, length, width = (
         c[order] for c in (vid, frame, s, d, v, a, lane, length, width))
     t = frame * FRAME_PERIOD_S
+    if 'wander_sd_m' in files.ground_truth:
+        d = add_lane_wander(vid, d, lane, files.ground_truth,
+                            np.random.default_rng([config.seed, WANDER_STREAM]),
+                            config.lane_width_m)
     traj = Trajectories(vehicle_id=vid, frame=frame, time_s=t, s=s, d=d, v=v, a=a, length=length,
                         width=width, lane=lane, vd=_lateral_speed(vid, t, d))
     return SimulationResult(trajectories=traj, ground_truth=files.ground_truth, config=config,
                             wall_time_s=wall, n_departed=n_departed)
+
+
+def add_lane_wander(vehicle_id: np.ndarray, d: np.ndarray, lane: np.ndarray,
+                    drivers: dict[str, np.ndarray], rng: np.random.Generator,
+                    lane_width_m: float = LANE_WIDTH_M) -> np.ndarray:
+    """
+    Add each driver's in-lane wander to recorded lateral positions.
+
+    The wander is an Ornstein-Uhlenbeck process per vehicle (stationary sd ``wander_sd_m``,
+    time constant ``wander_tau_s`` of the driver), clipped to +-``WANDER_MAX_M``, and fades out
+    while SUMO moves the car more than ``WANDER_FADE_M[0]`` off its lane centre (gone beyond
+    ``WANDER_FADE_M[1]``), so that a lane change keeps SUMO's motion and the lane stays the
+    one that contains d. SUMO itself never sees it (its lcSigma does the same inside SUMO but
+    blocks the merge, see ``ScenarioConfig.lc_sigma_median``).
+
+    :param vehicle_id: rows sorted by (vehicle_id, frame), consecutive frames
+    :param d: lateral positions, m
+    :param lane: NGSIM lane numbers of the rows
+    :param drivers: ground truth with ``vehicle_id``, ``wander_sd_m`` and ``wander_tau_s``
+    :param rng: the seeded generator of the wander
+    :param lane_width_m: lane width, m
+    :return: the new d
+    """
+    from scipy.signal import lfilter
+
+    offset = d - (lane - 0.5) * lane_width_m
+    lo, hi = WANDER_FADE_M
+    weight = np.clip((hi - np.abs(offset)) / (hi - lo), 0.0, 1.0)
+    row = {int(v): i for i, v in enumerate(drivers['vehicle_id'].tolist())}
+    wander = np.zeros_like(d)
+    for start, stop in _runs(vehicle_id):
+        i = row[int(vehicle_id[start])]
+        sd, tau = float(drivers['wander_sd_m'][i]), float(drivers['wander_tau_s'][i])
+        keep = math.exp(-FRAME_PERIOD_S / tau)
+        noise = rng.standard_normal(stop - start) * sd * math.sqrt(1.0 - keep * keep)
+        noise[0] = rng.standard_normal() * sd  # start in the stationary distribution
+        wander[start:stop] = lfilter([1.0], [1.0, -keep], noise)
+    return d + weight * np.clip(wander, -WANDER_MAX_M, WANDER_MAX_M)
 
 
 def _record(config: ScenarioConfig, progress: Callable[[float, int], None] | None
@@ -182,12 +231,6 @@ def lane_change_counts(traj: Trajectories) -> dict[str, int]:
     merge = (prev == RAMP_LANE) & (new == RAMP_LANE - 1)
     return {'left': int(np.sum((new < prev) & ~merge)), 'right': int(np.sum(new > prev)),
             'merge': int(np.sum(merge)), 'vehicles': int(np.unique(traj.vehicle_id).size)}
-
-
-LATERAL_BAND_M = 0.5  # "at a lane centre": within this of it (lane-change start and end)
-LATERAL_SPEED_SPAN_S = 1.0  # lateral speed for the statistics: d difference over this span
-KEEP_MARGIN_S = 3.0  # in-lane rows are this far from every lane change of their vehicle
-MIN_KEEP_S = 3.0  # a vehicle's in-lane spread needs this much lane keeping
 
 
 @dataclass
