@@ -16,6 +16,11 @@ against their own model), run with a lane-change duration > 0 so that lateral mo
 continuous. Demand swings between near-capacity and free flow (a raised cosine over the run);
 the merge queues the ramp, but the mainline does not break down into stop-and-go.
 
+``ScenarioConfig.lateral_model = 'sublane'`` switches to SUMO's sublane model with SL2015:
+per-driver lateral speed and acceleration (changes of varied duration), an in-lane wander and a
+lane-change eagerness drawn together with the car-following style (``draw_lateral_drivers``),
+all kept in the ground truth. The default stays ``'lc2013'`` (the shipped model's data).
+
 This module only writes files (plain XML, then ``netconvert``); running them is ``sumo_sim``.
 """
 

@@ -416,11 +416,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--exit-lanes', type=int, default=6,
                         help='lanes after the observed area; 4 = a lane-drop bottleneck with '
                              'stop-and-go traffic (default 6: free flow to near capacity)')
+    parser.add_argument('--lateral-model', choices=('lc2013', 'sublane'), default='lc2013',
+                        help='sublane: SL2015 with per-driver lateral motion, in-lane wander and '
+                             'eagerness (about 4x slower; see tools/lateral_stats.py)')
     parser.add_argument('--out', type=Path, required=True, help='output folder')
     parser.add_argument('--work-dir', type=Path, default=None,
                         help='keep the generated SUMO files here (default: a temp folder)')
     args = parser.parse_args(argv)
-    config = ScenarioConfig(minutes=args.minutes, seed=args.seed, exit_lanes=args.exit_lanes)
+    config = ScenarioConfig(minutes=args.minutes, seed=args.seed, exit_lanes=args.exit_lanes,
+                            lateral_model=args.lateral_model)
 
     def report(now: float, count: int) -> None:
         print(f'  simulated {now / 60.0:5.1f} min, {count} vehicles in the network', flush=True)
