@@ -6,7 +6,8 @@ estimator cycle per 0.1 s step (pair j is vehicle j). Every cycle whose 3 s wind
 usable gives one fitting error ``E`` = mean absolute error of IDM vs forward-difference
 acceleration over the window (m/s^2). Printed: share of windows per E bin (E < 0.1, 0.1-0.3,
 0.3-0.5, >= 0.5), the distribution of the estimated T, a, delta, and GA (with and without
-clustering) against the batched Levenberg-Marquardt estimator, with cycle times.
+clustering) against the batched Levenberg-Marquardt estimator, with cycle times; then the
+window reasons (issue 11) and the per-driver estimates with their standard deviations.
 ``--acceptance`` runs the same on the acceptance file (evaluation only, nothing tuned on it).
 """
 
@@ -16,6 +17,7 @@ import argparse
 from pathlib import Path
 
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
+from lc_predictor.estimation.identifiability import VALIDITY_NAMES
 from lc_predictor.estimation.least_squares import LeastSquaresIdmEstimator
 from lc_predictor.estimation.replay import replay, ReplayResult
 from lc_predictor.shared_data import shared_file
@@ -27,8 +29,8 @@ BINS = (0.1, 0.3, 0.5)
 REFERENCES = (
     ('Treiber & Kesting 2013, Table 11.2 (highway)', 'T 1.0 s, a 1.0 m/s^2, delta 4'),
     ('Treiber, Hennecke & Helbing 2000', 'T 1.6 s, a 0.73 m/s^2, delta 4'),
-    ('Punzo et al. / Kesting & Treiber 2008 (calibrations on trajectories)',
-     'T about 0.5-2 s, a about 0.5-2.5 m/s^2 (ranges over drivers)'),
+    ('Punzo et al. / Kesting & Treiber 2008 (calibrations on trajectories; unverified, '
+     'from memory)', 'T about 0.5-2 s, a about 0.5-2.5 m/s^2 (ranges over drivers)'),
 )
 
 
@@ -103,6 +105,25 @@ def run(path: Path, out: Path | None, config: EstimatorConfig) -> int:
         spread = [np.std(result.parameters[mask[:, j], j, 0])
                   for j in range(pairs.pair_count) if mask[:, j].sum() > 1]
         print(f'{name:22s} {np.mean(spread):6.3f}')
+    print('\nWindow reasons (share of the cycles of present pairs) and per-driver estimates')
+    for name in ('GA + eTS', 'GA, no clustering'):
+        result = results[name]
+        codes, counts = np.unique(result.validity[present], return_counts=True)
+        print(f'{name:22s} ' + ', '.join(f'{VALIDITY_NAMES[int(c)]} {n / present.sum():.3f}'
+                                         for c, n in zip(codes, counts)))
+        last = np.array([np.flatnonzero(present[:, j])[-1] for j in range(pairs.pair_count)])
+        cols = np.arange(pairs.pair_count)
+        known = result.driver_valid[last, cols]
+        final = result.driver[last, cols][known]
+        std = result.driver_std[last, cols][known]
+        t_q, a_q = (np.percentile(final[:, j], (25, 50, 75)) for j in (0, 1))
+        print(f'{"":22s} {known.sum()} of {pairs.pair_count} drivers with a T; final T '
+              '25/50/75 %: ' + ' '.join(f'{x:.2f}' for x in t_q)
+              + f' s, its std median {np.median(std[:, 0]):.3f} s; a 25/50/75 %: '
+              + ' '.join(f'{x:.2f}' for x in a_q))
+        spread = [np.std(result.driver[result.driver_valid[:, j], j, 0])
+                  for j in range(pairs.pair_count) if result.driver_valid[:, j].sum() > 1]
+        print(f'{"":22s} within-pair sd of the published driver T: {np.mean(spread):.3f} s')
     print('\nPublished references:')
     for source, values in REFERENCES:
         print(f'  {source}: {values}')

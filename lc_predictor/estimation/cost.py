@@ -55,6 +55,13 @@ class IdmWindows:
         """Return the number of vehicles."""
         return int(self.mask.shape[0])
 
+    def subset(self, rows: np.ndarray) -> 'IdmWindows':
+        """Return the windows of the selected vehicles (bool mask or indices), no recompute."""
+        out = object.__new__(IdmWindows)
+        for name, value in vars(self).items():
+            setattr(out, name, value[rows] if isinstance(value, np.ndarray) else value)
+        return out
+
     def _terms(self, params: np.ndarray, axis: int) -> tuple[np.ndarray, ...]:
         """Return per-step terms for params broadcast along a new axis before the window."""
         expand = (slice(None),) + (None,) * axis

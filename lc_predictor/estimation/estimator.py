@@ -51,7 +51,7 @@ from dataclasses import dataclass, field
 from lc_predictor.estimation.cost import IdmWindows
 from lc_predictor.estimation.driver_memory import DriverMemory, MemorySettings
 from lc_predictor.estimation.ets_clustering import EtsClusters
-from lc_predictor.estimation.ga import evolve, GaSettings, random_population
+from lc_predictor.estimation.ga import evolve, GaSettings, random_population, ranked
 from lc_predictor.estimation.identifiability import (data_reasons, fit_reasons,
                                                      IdentifiabilitySettings, parameter_sd,
                                                      PRIOR_SD, VALIDITY_NO_DATA, VALIDITY_OK)
@@ -99,6 +99,12 @@ class EstimatorConfig:
     :param memory_change_sigma: innovation (sd) that counts as a regime change.
     :param memory_change_steps: regime-change innovations in a row before a restart.
     :param memory_ewma_rate: weight of a new window in the EWMA memory.
+    :param settle_steps: a settled vehicle (driver sd(T) <= ``settle_std_s`` and its carried
+        population still fitting the new window within ``settle_error_ratio`` of the last
+        error) skips the GA generations for up to ``settle_steps - 1`` cycles in a row
+        (only evaluated); 1 = the GA runs every cycle.
+    :param settle_std_s: driver sd(T) below which a vehicle may settle.
+    :param settle_error_ratio: allowed growth of the fitting error while settled.
     :param fixed: fixed IDM parameters.
     """
 
@@ -132,6 +138,9 @@ class EstimatorConfig:
     memory_change_sigma: float = MemorySettings.change_sigma
     memory_change_steps: int = MemorySettings.change_steps
     memory_ewma_rate: float = MemorySettings.ewma_rate
+    settle_steps: int = 1
+    settle_std_s: float = 0.05
+    settle_error_ratio: float = 1.1
     fixed: IdmFixedParameters = field(default_factory=IdmFixedParameters)
 
     def validate(self) -> None:
@@ -170,6 +179,9 @@ class EstimatorConfig:
              f'max_time_headway_sd_s must be > 0, got {self.max_time_headway_sd_s}'),
             (self.noise_floor_mps2 > 0.0,
              f'noise_floor_mps2 must be > 0, got {self.noise_floor_mps2}'),
+            (self.settle_steps >= 1, f'settle_steps must be >= 1, got {self.settle_steps}'),
+            (self.settle_error_ratio >= 1.0,
+             f'settle_error_ratio must be >= 1, got {self.settle_error_ratio}'),
         )
         for ok, message in checks:
             if not ok:
@@ -395,6 +407,7 @@ class OnlineIdmEstimator(EstimatorBase):
         self._lower = np.tile(LOWER_BOUNDS, (capacity, 1))
         self._upper = np.tile(UPPER_BOUNDS, (capacity, 1))
         self._cluster = np.full(capacity, -1, dtype=np.int64)
+        self._skipped = np.zeros(capacity, dtype=np.int64)
 
     def _resize(self, capacity: int) -> None:
         old = self._population.shape[0] if hasattr(self, '_population') else None
@@ -406,6 +419,7 @@ class OnlineIdmEstimator(EstimatorBase):
         self._lower = np.concatenate([self._lower, np.tile(LOWER_BOUNDS, (capacity - old, 1))])
         self._upper = np.concatenate([self._upper, np.tile(UPPER_BOUNDS, (capacity - old, 1))])
         self._cluster = grow_rows(self._cluster, capacity, -1)
+        self._skipped = grow_rows(self._skipped, capacity)
         self._ets.resize(capacity)
 
     def _reset(self, slots: np.ndarray) -> None:
@@ -416,6 +430,7 @@ class OnlineIdmEstimator(EstimatorBase):
         self._lower[slots] = LOWER_BOUNDS
         self._upper[slots] = UPPER_BOUNDS
         self._cluster[slots] = -1
+        self._skipped[slots] = 0
         self._ets.reset(slots)
 
     def _initial_population(self, slots: np.ndarray) -> np.ndarray:
@@ -445,6 +460,17 @@ class OnlineIdmEstimator(EstimatorBase):
                                         pop[:, -n_seed:])
         return pop
 
+    def _settled(self, run: np.ndarray, costs: np.ndarray | None) -> np.ndarray:
+        """Return which vehicles skip this cycle's generations (see ``settle_steps``)."""
+        cfg = self.config
+        if cfg.settle_steps <= 1:
+            return np.zeros(run.size, dtype=bool)
+        stable = self._memory.known(run)[:, 0] & (
+            self._memory.std(run)[:, 0] <= cfg.settle_std_s)
+        fits = costs.min(axis=1) <= cfg.settle_error_ratio * self._error[run]
+        return (self._has_population[run] & stable & fits
+                & (self._skipped[run] < cfg.settle_steps - 1))
+
     def update(self, vehicle_ids: np.ndarray, v: np.ndarray, a: np.ndarray, gap: np.ndarray,
                v_lead: np.ndarray, valid: np.ndarray,
                observed: np.ndarray | None = None) -> IdmEstimate:
@@ -473,13 +499,24 @@ class OnlineIdmEstimator(EstimatorBase):
                                  mask[usable], cfg.fixed)
             population = self._initial_population(run)
             lower, upper = self._lower[run], self._upper[run]
-            if cfg.use_clustering and cfg.ets_probe:
-                costs = windows.errors(population)
+            probe = cfg.use_clustering and cfg.ets_probe
+            costs = windows.errors(population) if probe or cfg.settle_steps > 1 else None
+            if probe:
                 best = population[np.arange(run.size), costs.argmin(axis=1)]
                 outside = ((best < lower) | (best > upper)).any(axis=1)
                 lower = np.where(outside[:, None], LOWER_BOUNDS, lower)
                 upper = np.where(outside[:, None], UPPER_BOUNDS, upper)
-            result = evolve(windows.errors, population, lower, upper, self._ga, self._rng)
+            settled = self._settled(run, costs)
+            if not settled.any():
+                result = evolve(windows.errors, population, lower, upper, self._ga, self._rng)
+            else:
+                result = ranked(population, costs)
+                if not settled.all():
+                    active = evolve(windows.subset(~settled).errors, population[~settled],
+                                    lower[~settled], upper[~settled], self._ga, self._rng)
+                    for name in ('best', 'best_cost', 'population', 'costs'):
+                        getattr(result, name)[~settled] = getattr(active, name)
+            self._skipped[run] = np.where(settled, self._skipped[run] + 1, 0)
             self._params[run] = result.best
             self._error[run] = result.best_cost
             self._known[run] = True

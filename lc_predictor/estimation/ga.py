@@ -98,6 +98,13 @@ def evolve(cost: Callable[[np.ndarray], np.ndarray], population: np.ndarray,
                     costs=costs)
 
 
+def ranked(population: np.ndarray, costs: np.ndarray) -> GaResult:
+    """Return an already evaluated (N, P, D) population as a result, without evolving it."""
+    pop, costs = _sorted(population, costs)
+    return GaResult(best=pop[:, 0].copy(), best_cost=costs[:, 0].copy(), population=pop,
+                    costs=costs)
+
+
 def random_population(lower: np.ndarray, upper: np.ndarray, size: int,
                       rng: np.random.Generator) -> np.ndarray:
     """Return an (N, size, D) population drawn uniformly inside (N, D) bounds."""
