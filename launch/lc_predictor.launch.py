@@ -1,34 +1,42 @@
-"""Start tracker adapter, estimator and predictor with one params file and remappable topics."""
+"""Start the fused pipeline node (default) or the three-node graph, with one params file."""
 
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
-from launch.substitutions import LaunchConfiguration
+from launch.conditions import IfCondition, UnlessCondition
+from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 
 
 def generate_launch_description():
-    """Return the three-node graph; ``objects_topic`` remaps the tracker input."""
+    """Return the graph; ``graph:=three_nodes`` selects three nodes, ``objects_topic`` remaps."""
     default_params = os.path.join(get_package_share_directory('lc_predictor'), 'config',
                                   'lc_predictor.yaml')
     params_file = LaunchConfiguration('params_file')
     objects_topic = LaunchConfiguration('objects_topic')
     use_sim_time = LaunchConfiguration('use_sim_time')
+    fused = PythonExpression(["'", LaunchConfiguration('graph'), "' == 'fused'"])
     common = [params_file, {'use_sim_time': use_sim_time}]
+    remap = [('tracked_objects', objects_topic)]
     return LaunchDescription([
         DeclareLaunchArgument('params_file', default_value=default_params,
-                              description='YAML with the parameters of the three nodes'),
+                              description='YAML with the parameters of the nodes'),
         DeclareLaunchArgument('objects_topic', default_value='tracked_objects',
                               description='TrackedObjectArray topic of the perception stack'),
         DeclareLaunchArgument('use_sim_time', default_value='false',
                               description='use /clock (bag replay)'),
+        DeclareLaunchArgument('graph', default_value='fused', choices=['fused', 'three_nodes'],
+                              description='fused: one node, one callback; three_nodes: '
+                                          'tracker_adapter, estimator, predictor'),
+        Node(package='lc_predictor', executable='pipeline', name='pipeline', output='screen',
+             parameters=common, remappings=remap, condition=IfCondition(fused)),
         Node(package='lc_predictor', executable='tracker_adapter', name='tracker_adapter',
-             output='screen', parameters=common,
-             remappings=[('tracked_objects', objects_topic)]),
+             output='screen', parameters=common, remappings=remap,
+             condition=UnlessCondition(fused)),
         Node(package='lc_predictor', executable='estimator', name='estimator',
-             output='screen', parameters=common),
+             output='screen', parameters=common, condition=UnlessCondition(fused)),
         Node(package='lc_predictor', executable='predictor', name='predictor',
-             output='screen', parameters=common),
+             output='screen', parameters=common, condition=UnlessCondition(fused)),
     ])

@@ -1,10 +1,11 @@
 """
-make demo: replay the bundled bag through the three nodes and show what they predicted.
+make demo: replay the bundled bag through the nodes and show what they predicted.
 
-Starts tracker_adapter, estimator and predictor as separate processes (as ``ros2 run`` would),
-replays ``bags/sumo_i80_demo`` as fast as they keep up, records their predictions to an MCAP bag
-(open it in Foxglove beside the input bag), scores them against the bag's ground-truth topic and
-against the same method run offline, and writes a summary and a plot to ``reports/demo/``.
+Starts the fused ``pipeline`` node (or, with ``--three-nodes``, tracker_adapter, estimator and
+predictor as separate processes) as ``ros2 run`` would, replays ``bags/sumo_i80_demo`` as fast
+as they keep up, records their predictions to an MCAP bag (open it in Foxglove beside the input
+bag), scores them against the bag's ground-truth topic and against the same method run offline,
+and writes a summary and a plot to ``reports/demo/``.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from lc_predictor.nodes.launcher import replay_through_nodes
 from lc_predictor.offline_pipeline import (DEFAULT_MODEL, predict_traffic, PredictionTable,
                                            score_table)
 from lc_predictor.shared_data import PROJECT_ROOT
+from lc_predictor.stages.defaults import FRAME_PERIOD_S
 from lc_predictor.traffic.tracked_objects import LaneGeometry
 import numpy as np
 
@@ -45,7 +47,7 @@ def compare(online: PredictionTable, offline: PredictionTable) -> dict:
 
 
 def run(bag: Path, out_dir: Path, *, domain_id: int, model: Path = DEFAULT_MODEL,
-        single_process: bool = False, lane_count: int = 6, make_plot: bool = True) -> dict:
+        three_nodes: bool = False, lane_count: int = 6, make_plot: bool = True) -> dict:
     """Replay, record, score and compare; return the summary (also written as JSON)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     recorded = out_dir / 'predictions_bag'
@@ -53,7 +55,7 @@ def run(bag: Path, out_dir: Path, *, domain_id: int, model: Path = DEFAULT_MODEL
         shutil.rmtree(recorded)
     started = time.monotonic()
     processes = replay_through_nodes(bag, recorded, domain_id=domain_id, model_path=model,
-                                     single_process=single_process, lane_count=lane_count)
+                                     single_process=not three_nodes, lane_count=lane_count)
     wall_s = time.monotonic() - started
     traj, labels = read_traffic_bag(bag)
     frames_in_bag = int(np.unique(traj.frame).size)
@@ -88,7 +90,7 @@ def plot(traj, labels, online: PredictionTable, path: Path) -> None:
                              squeeze=False)
     for ax, vid in zip(axes[:, 0], chosen):
         rows = np.flatnonzero(online.vehicle_id == vid)
-        t = online.frame[rows] * 0.1
+        t = online.frame[rows] * FRAME_PERIOD_S
         for c, colour in zip(range(3), ('tab:blue', 'tab:red', 'tab:green')):
             ax.plot(t, online.probabilities[rows, c], color=colour, label=CLASS_NAMES[c])
         own = (traj.vehicle_id == vid)
@@ -133,11 +135,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--out', type=Path, default=PROJECT_ROOT / 'reports' / 'demo')
     parser.add_argument('--model', type=Path, default=DEFAULT_MODEL)
     parser.add_argument('--domain-id', type=int, default=17)
-    parser.add_argument('--single-process', action='store_true',
-                        help='run the one-process pipeline executable instead of three')
+    parser.add_argument('--three-nodes', action='store_true',
+                        help='run tracker_adapter, estimator and predictor as three processes '
+                             'instead of the fused pipeline node')
     args = parser.parse_args(argv)
     summary = run(args.bag, args.out, domain_id=args.domain_id, model=args.model,
-                  single_process=args.single_process)
+                  three_nodes=args.three_nodes)
     print_summary(summary)
     print(f"summary {args.out / 'summary.json'}, plot {args.out / 'demo.png'}")
     return 0 if not summary['tracebacks'] and not any(summary['exit_codes'].values()) else 1

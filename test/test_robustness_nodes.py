@@ -22,6 +22,8 @@ from lc_predictor.nodes.estimator import Estimator
 from lc_predictor.nodes.launcher import NodeProcess
 from lc_predictor.nodes.predictor import LaneChangePredictorNode
 from lc_predictor.nodes.tracker_adapter import TrackerAdapter
+from lc_predictor.stages.predictor import NO_CHARACTERISTICS
+from lc_predictor.stages.time_gate import LATE
 from lc_predictor.traffic.neighbourhood import LEFT_FOLLOWING, OLD_PRECEDING, TARGET
 from lc_predictor.traffic.trajectories import Trajectories
 from lc_predictor_msgs.msg import (DrivingCharacteristics, DrivingCharacteristicsArray,
@@ -86,6 +88,7 @@ class InProcess:
             if publisher is not None:
                 self.sent[attr] = []
                 publisher.publish = self.sent[attr].append
+                publisher.get_subscription_count = lambda: 1  # markers go to subscribers only
 
     def take(self, attr: str = '_publisher') -> list:
         out, self.sent[attr][:] = list(self.sent[attr]), []
@@ -142,6 +145,7 @@ def _check_good_answer(adapter: InProcess, stamp_s: float) -> None:
                                 st.integers(0, 255), FLOAT32), max_size=20),
        stamp=st.one_of(st.floats(0.0, 1e5), st.sampled_from([0.0, 2.0**31 - 1])))
 def test_adapter_publishes_only_finite_unique_neighbourhoods(adapter, items, stamp):
+    adapter.node.stage.gate.reset()  # random stamps: each example is a first message
     adapter.node.objects_callback(_objects(stamp, items))
     (msg,) = adapter.take()
     assert _all_finite(msg)
@@ -151,6 +155,7 @@ def test_adapter_publishes_only_finite_unique_neighbourhoods(adapter, items, sta
 
 
 def test_adapter_survives_big_empty_swapped_and_time_jumps(adapter):
+    adapter.node.stage.gate.reset()
     rng = np.random.default_rng(0)
     big = [(int(i), float(s), float(d), float(v), 0) for i, s, d, v in zip(
         rng.permutation(100_000)[:2000], rng.uniform(0, 8000, 2000),
@@ -161,10 +166,12 @@ def test_adapter_survives_big_empty_swapped_and_time_jumps(adapter):
     adapter.node.objects_callback(_objects(5.1, []))
     assert len(neighbourhoods_from_msg(adapter.take()[0])) == 0
     swapped = [(2, 100.0, 1.8, 20.0, 1), (1, 60.0, 1.8, 20.0, 1), (3, 80.0, 5.5, 20.0, 0)]
-    for stamp in (5.2, 1.0, 400.0, 0.5):  # backwards, minutes forward, backwards again
+    for stamp in (5.2, 1.0, 400.0, 400.1):  # on, back (late), minutes ahead, confirmed
         adapter.node.objects_callback(_objects(stamp, swapped))
-        (msg,) = adapter.take()
-        assert neighbour_ids(msg)[1]['old_preceding'] == 2
+    sent = adapter.take()
+    assert [neighbour_ids(m)[1]['old_preceding'] for m in sent] == [2, 2, 2]
+    assert [m.header.stamp.sec for m in sent] == [5, 400, 400]
+    assert adapter.node.diagnostics.dropped[LATE] == 1
     _check_good_answer(adapter, 401.0)
 
 
@@ -214,6 +221,7 @@ def estimator():
                                BAD_FLOATS), max_size=8),
        stamp=st.floats(0.0, 1e5))
 def test_estimator_publishes_only_finite_characteristics(estimator, rows, stamp):
+    estimator.node.stage.gate.reset()  # random stamps: each example is a first message
     estimator.node.neighbourhoods_callback(_neighbourhoods(stamp, rows))
     (msg,) = estimator.take()
     assert _all_finite(msg)
@@ -222,18 +230,22 @@ def test_estimator_publishes_only_finite_characteristics(estimator, rows, stamp)
 
 
 def test_estimator_resets_on_time_jumps_and_keeps_working(estimator):
-    for stamp in (1000.0, 10.0, 10.1, 600.0):  # a first frame, backwards, on, minutes ahead
+    estimator.node.stage.gate.reset()
+    before = estimator.node.stage.resets
+    # a first frame, far back and on (a loop, confirmed), minutes ahead and on (confirmed)
+    for stamp in (1000.0, 10.0, 10.1, 600.0, 600.1):
         estimator.node.neighbourhoods_callback(_neighbourhoods(stamp, _follow_rows(0)))
-    resets = estimator.node._resets
-    assert resets >= 2
+    resets = estimator.node.stage.resets
+    assert resets == before + 2
     for k in range(40):
-        estimator.node.neighbourhoods_callback(_neighbourhoods(600.1 + 0.1 * k, _follow_rows(k)))
+        estimator.node.neighbourhoods_callback(_neighbourhoods(600.2 + 0.1 * k, _follow_rows(k)))
     msgs = estimator.take()
     assert msgs and all(_all_finite(m) for m in msgs)
     last = msgs[-1].characteristics
     assert [c.vehicle_id for c in last] == [1, 2, 3]
-    assert all(c.idm_valid and c.window_length > 0 for c in last)
-    assert estimator.node._resets == resets
+    # full windows: no reset after the confirmed jump (validity depends on identifiability)
+    assert all(c.window_length > 20 for c in last)
+    assert estimator.node.stage.resets == resets
 
 
 def _chars(stamp_s: float, ids: list[int], valid: bool = True) -> DrivingCharacteristicsArray:
@@ -270,6 +282,7 @@ def _check_predictions(msg: LaneChangePredictionArray) -> None:
        stamp=st.floats(0.0, 1e5))
 def test_predictor_publishes_only_finite_predictions_and_markers(predictor, rows, stamp):
     ids = sorted({r[0] for r in rows})
+    predictor.node.stage.gate.reset()  # random stamps: each example is a first message
     predictor.node.neighbourhoods_callback(_neighbourhoods(stamp, rows))
     predictor.node.characteristics_callback(_chars(stamp, ids))
     for msg in predictor.take():
@@ -290,7 +303,8 @@ def test_predictor_without_estimator_publishes_nothing_it_cannot_stand_behind(mo
             for node in (strict, flagged):
                 node.node.neighbourhoods_callback(_neighbourhoods(1.0 + 0.1 * k,
                                                                   _follow_rows(k)))
-        assert strict.take() == [] and strict.node._skipped == 7
+        assert strict.take() == []
+        assert strict.node.diagnostics.dropped[NO_CHARACTERISTICS] == 7
         published = flagged.take()
         assert len(published) == 7
         for msg in published:
@@ -309,29 +323,32 @@ def test_predictor_without_estimator_publishes_nothing_it_cannot_stand_behind(mo
 
 def test_predictor_restarts_histories_on_a_looping_bag(predictor):
     predictor.take()
-    for stamp in [50.0 + 0.1 * k for k in range(5)] + [50.2, 1.0, 1.1, 900.0]:
+    late = predictor.node.diagnostics.dropped[LATE]
+    for stamp in [50.0 + 0.1 * k for k in range(5)] + [50.2, 1.0, 1.1, 900.0, 900.1]:
         predictor.node.characteristics_callback(_chars(stamp, [1, 2, 3]))
         predictor.node.neighbourhoods_callback(_neighbourhoods(stamp, _follow_rows(0)))
     lengths = [[p.history_length for p in m.predictions] for m in predictor.take()]
-    # 5 consecutive frames, the late copy of 50.2 ignored, the loop back restarts, then a jump
-    assert lengths == [[k] * 3 for k in range(1, 6)] + [[1] * 3, [2] * 3, [1] * 3]
+    # 5 consecutive frames, the late copy of 50.2 dropped and counted, the loop back (confirmed
+    # by the next frame) restarts the histories, and so does the jump ahead
+    assert lengths == [[k] * 3 for k in range(1, 6)] + [[1] * 3, [2] * 3] * 2
+    assert predictor.node.diagnostics.dropped[LATE] == late + 1
 
 
 @pytest.mark.parametrize('factory, name, value, needle', [
     (TrackerAdapter, 'lane_width_m', 9.0, '6.0'),
     (Estimator, 'politeness', 2.0, '1.0'),
     (LaneChangePredictorNode, 'min_history_steps', 0, '30')])
-def test_dynamic_changes_are_refused_with_the_range(factory, name, value, needle, model_path):
+def test_dynamic_changes_are_refused_as_read_only(factory, name, value, needle, model_path):
     node = InProcess(factory, 65, {'model_path': model_path}
                      if factory is LaneChangePredictorNode else {})
     try:
         before = node.node.get_parameter(name).value
-        result = node.node.set_parameters([Parameter(name, value=value)])[0]
-        assert not result.successful and needle in result.reason
         in_range = before + (1 if isinstance(before, int) else 0.1)
-        result = node.node.set_parameters([Parameter(name, value=in_range)])[0]
-        assert not result.successful and 'start-up' in result.reason and needle in result.reason
+        for new in (value, in_range):
+            result = node.node.set_parameters([Parameter(name, value=new)])[0]
+            assert not result.successful and 'read-only' in result.reason
         assert node.node.get_parameter(name).value == before
+        assert needle in node.node.describe_parameter(name).description  # the range is told
     finally:
         node.close()
 
@@ -426,13 +443,14 @@ def test_estimator_answers_two_inputs_in_one_frame_without_reset(estimator):
     rows = [(1, 100.0, 20.0, 130.0, 20.0)]
     for k in range(5):
         estimator.node.neighbourhoods_callback(_neighbourhoods(500.0 + 0.1 * k, rows))
-    resets = estimator.node._resets
+    resets = estimator.node.stage.resets
     estimator.node.neighbourhoods_callback(_neighbourhoods(500.42, rows))  # jitter: frame 5004
     estimator.node.neighbourhoods_callback(_neighbourhoods(500.44, rows))  # same frame again
     sent = estimator.take()
     assert len(sent) == 7  # every input answered
     assert [m.header.stamp.nanosec for m in sent[-2:]] == [420_000_000, 440_000_000]
-    assert estimator.node._resets == resets
+    assert estimator.node.stage.resets == resets
     estimator.node.neighbourhoods_callback(_neighbourhoods(400.0, rows))  # a bag that loops
-    estimator.take()
-    assert estimator.node._resets == resets + 1
+    estimator.node.neighbourhoods_callback(_neighbourhoods(400.1, rows))  # ... confirmed
+    assert len(estimator.take()) == 2
+    assert estimator.node.stage.resets == resets + 1

@@ -1,87 +1,84 @@
-"""What the three nodes share: QoS profiles, parameter descriptors, stamp conversion, main()."""
+"""What the nodes share: QoS profiles, read-only parameters, stamps, diagnostics, main()."""
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable
 import sys
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from lc_predictor.stages import Events
+from lc_predictor.stages.defaults import FRAME_PERIOD_S
 import numpy as np
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
                              SingleThreadedExecutor)
 from rclpy.node import Node
-from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSPolicyKind, QoSProfile,
+                       ReliabilityPolicy)
+from rclpy.qos_overriding_options import QoSOverridingOptions
 
 # Tracker input: the newest frame matters most, so best effort like qos_profile_sensor_data, but
-# with a deeper queue so a short CPU stall does not lose frames. Override from YAML.
+# with a deeper queue so a short CPU stall does not lose frames. Matches any publisher.
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                        reliability=ReliabilityPolicy.BEST_EFFORT)
-# Outputs a planner (or the next node) must not miss: reliable, and transient-local so that a
-# subscriber matched a moment after the first message (DDS discovery is not instantaneous, and
-# a node may restart) still receives the last 10 frames. Volatile subscribers stay compatible.
-RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                        reliability=ReliabilityPolicy.BEST_EFFORT,
+                        durability=DurabilityPolicy.VOLATILE)
+# Outputs, like Autoware's predicted objects: reliable, volatile, the newest frame only. A late
+# subscriber gets the next frame, never a stale one; every subscriber matches.
+OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+# Inputs from the other nodes: reliable and volatile (matches a reliable volatile publisher),
+# with a queue of a second so that a slow cycle does not drop a frame.
+INTERNAL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                           reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+                          durability=DurabilityPolicy.VOLATILE)
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+WARN_THROTTLE_S = 5.0
 
 
-def refuse_runtime_changes(node: Node) -> None:
-    """
-    Refuse every change of an already declared parameter (the nodes read them at start-up only).
+def overridable() -> QoSOverridingOptions:
+    """Return the QoS overrides every topic takes: history, depth, reliability, durability."""
+    return QoSOverridingOptions(policy_kinds=(
+        QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH, QoSPolicyKind.RELIABILITY,
+        QoSPolicyKind.DURABILITY))
 
-    rclpy checks a declared range before this callback runs, so an out-of-range value is refused
-    with the range; an in-range value is refused with the range too, rather than accepted and
-    silently ignored. Declarations (start-up values) and ``use_sim_time`` pass. Installed once
-    per node by the parameter helpers below.
-    """
-    if getattr(node, '_lc_refuses_runtime_changes', False):
-        return
-    node._lc_refuses_runtime_changes = True
 
-    def check(parameters: list[Parameter]) -> SetParametersResult:
-        for parameter in parameters:
-            if parameter.name == 'use_sim_time' or not node.has_parameter(parameter.name):
-                continue
-            valid = node.describe_parameter(parameter.name).description
-            return SetParametersResult(
-                successful=False,
-                reason=f'{parameter.name} is read at start-up only ({valid}); restart the node '
-                       f'with -p {parameter.name}:=<value>')
-        return SetParametersResult(successful=True)
-
-    node.add_on_set_parameters_callback(check)
+def _descriptor(description: str, **ranges: object) -> ParameterDescriptor:
+    """Return a read-only descriptor: the nodes read their parameters at start-up only."""
+    return ParameterDescriptor(description=description, read_only=True, **ranges)
 
 
 def float_param(node: Node, name: str, default: float, low: float, high: float,
                 description: str) -> float:
-    """Declare a floating-point parameter with a range rclpy enforces, and return its value."""
-    refuse_runtime_changes(node)
-    descriptor = ParameterDescriptor(
-        description=f'{description} [{low}, {high}]',
-        floating_point_range=[FloatingPointRange(from_value=low, to_value=high)])
+    """Declare a read-only floating-point parameter with a range rclpy enforces; return it."""
+    descriptor = _descriptor(f'{description} [{low}, {high}]', floating_point_range=[
+        FloatingPointRange(from_value=low, to_value=high)])
     return float(node.declare_parameter(name, float(default), descriptor).value)
 
 
 def int_param(node: Node, name: str, default: int, low: int, high: int,
               description: str) -> int:
-    """Declare an integer parameter with a range rclpy enforces, and return its value."""
-    refuse_runtime_changes(node)
-    descriptor = ParameterDescriptor(
-        description=f'{description} [{low}, {high}]',
-        integer_range=[IntegerRange(from_value=low, to_value=high, step=1)])
+    """Declare a read-only integer parameter with a range rclpy enforces; return it."""
+    descriptor = _descriptor(f'{description} [{low}, {high}]', integer_range=[
+        IntegerRange(from_value=low, to_value=high, step=1)])
     return int(node.declare_parameter(name, int(default), descriptor).value)
+
+
+def bool_param(node: Node, name: str, default: bool, description: str) -> bool:
+    """Declare a read-only boolean parameter and return it."""
+    return bool(node.declare_parameter(name, bool(default), _descriptor(description)).value)
 
 
 def choice_param(node: Node, name: str, default: str, choices: tuple[str, ...],
                  description: str) -> str:
-    """Declare a string parameter restricted to choices; raise ValueError for anything else."""
-    refuse_runtime_changes(node)
-    descriptor = ParameterDescriptor(description=f'{description} (one of {", ".join(choices)})')
+    """Declare a read-only string parameter restricted to choices; ValueError for others."""
+    descriptor = _descriptor(f'{description} (one of {", ".join(choices)})')
     value = str(node.declare_parameter(name, default, descriptor).value)
     if value not in choices:
         raise ValueError(f'parameter {name}={value!r} is not one of {", ".join(choices)}')
@@ -89,10 +86,8 @@ def choice_param(node: Node, name: str, default: str, choices: tuple[str, ...],
 
 
 def string_param(node: Node, name: str, default: str, description: str) -> str:
-    """Declare a free string parameter and return its value."""
-    refuse_runtime_changes(node)
-    descriptor = ParameterDescriptor(description=description)
-    return str(node.declare_parameter(name, default, descriptor).value)
+    """Declare a read-only free string parameter and return it."""
+    return str(node.declare_parameter(name, default, _descriptor(description)).value)
 
 
 def stamp_to_ns(stamp: Time) -> int:
@@ -105,19 +100,85 @@ def ns_to_stamp(ns: int) -> Time:
     return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
 
 
-def cycle_diagnostics(node: Node, name: str, cycle_ms: list[float], message: str,
-                      values: dict[str, object], level: bytes = DiagnosticStatus.OK
-                      ) -> DiagnosticArray:
-    """Return a diagnostics message with a node's cycle time (median, max) and counters."""
-    cycles = np.array(cycle_ms) if cycle_ms else np.zeros(1)
-    status = DiagnosticStatus(level=level, name=f'lc_predictor: {name}', message=message,
-                              hardware_id='lc_predictor')
-    status.values = [KeyValue(key='cycle_ms_median', value=f'{np.median(cycles):.2f}'),
-                     KeyValue(key='cycle_ms_max', value=f'{cycles.max():.2f}')]
-    status.values += [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-    out = DiagnosticArray(status=[status])
-    out.header.stamp = node.get_clock().now().to_msg()
-    return out
+def warn_events(node: Node, what: str, events: Events) -> None:
+    """Log one throttled warning when a step dropped or noted anything."""
+    if events:
+        node.get_logger().warning(f'{what}: {events.describe()}',
+                                  throttle_duration_sec=WARN_THROTTLE_S)
+
+
+class NodeDiagnostics:
+    """
+    One ``/diagnostics`` status per node, once a second: cycle times, counters and a level.
+
+    WARN when a cycle in the last period exceeded the budget (one frame period by default) or
+    anything was dropped in the last period (the message names what); OK otherwise. Totals since
+    start-up are in the key/values.
+    """
+
+    def __init__(self, node: Node, name: str, budget_s: float = FRAME_PERIOD_S,
+                 period_s: float = 1.0) -> None:
+        """Create the publisher (QoS overridable) and the timer."""
+        self._node = node
+        self.name = name
+        self.budget_ms = budget_s * 1e3
+        self._cycle_ms: list[float] = []
+        self._period_max_ms = 0.0
+        self.cycles = 0
+        self.dropped: Counter = Counter()
+        self.noted: Counter = Counter()
+        self._period = Events()
+        self.values: dict[str, object] = {}
+        self.publisher = node.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS,
+                                               qos_overriding_options=overridable())
+        node.create_timer(period_s, self.publish)
+
+    def cycle(self, seconds: float, events: Events | None = None) -> None:
+        """Record one cycle's duration and what it dropped or noted."""
+        ms = seconds * 1e3
+        self.cycles += 1
+        self._cycle_ms.append(ms)
+        del self._cycle_ms[:-200]
+        self._period_max_ms = max(self._period_max_ms, ms)
+        if events is not None:
+            self.count(events)
+
+    def count(self, events: Events) -> None:
+        """Add a step's events to the totals and to the current period."""
+        self.dropped.update(events.dropped)
+        self.noted.update(events.noted)
+        self._period.merge(events)
+
+    def status(self) -> DiagnosticStatus:
+        """Return the status of the last period (and reset the period)."""
+        level, message = DiagnosticStatus.OK, 'running' if self.cycles else 'waiting for input'
+        problems = []
+        if self._period_max_ms > self.budget_ms:
+            problems.append(f'cycle {self._period_max_ms:.1f} ms over the '
+                            f'{self.budget_ms:.0f} ms budget')
+        if self._period.dropped:
+            problems.append('dropped ' + ', '.join(
+                f'{k}: {v}' for k, v in sorted(self._period.dropped.items())))
+        if problems:
+            level, message = DiagnosticStatus.WARN, '; '.join(problems)
+        cycles = np.array(self._cycle_ms) if self._cycle_ms else np.zeros(1)
+        status = DiagnosticStatus(level=level, name=f'lc_predictor: {self.name}',
+                                  message=message, hardware_id='lc_predictor')
+        values = {'cycle_ms_median': f'{np.median(cycles):.2f}',
+                  'cycle_ms_max': f'{cycles.max():.2f}', 'cycles': self.cycles,
+                  **self.values,
+                  **{f'dropped: {k}': v for k, v in sorted(self.dropped.items())},
+                  **{f'noted: {k}': v for k, v in sorted(self.noted.items())}}
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        self._period = Events()
+        self._period_max_ms = 0.0
+        return status
+
+    def publish(self) -> None:
+        """Publish the status (timer callback)."""
+        out = DiagnosticArray(status=[self.status()])
+        out.header.stamp = self._node.get_clock().now().to_msg()
+        self.publisher.publish(out)
 
 
 def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None,
@@ -125,11 +186,9 @@ def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None
     """
     Init rclpy, build the nodes, spin until Ctrl-C or shutdown, and clean up (Jazzy pattern).
 
-    One node spins on a single-threaded executor. Several run on a multi-threaded executor: each
-    node's callbacks stay mutually exclusive within the node (its default callback group), and
-    the nodes run in parallel on the executor's threads, as separate processes would. A
-    ValueError from a constructor (a parameter outside its valid range) is reported as one line
-    on stderr and exit code 2, without a traceback.
+    One node spins on a single-threaded executor, several on a multi-threaded one. A ValueError
+    or ParameterException from a constructor (a parameter outside its valid range) is reported
+    as one line on stderr and exit code 2, without a traceback.
     """
     rclpy.init(args=args)
     nodes: list[Node] = []

@@ -107,6 +107,11 @@ CHARACTERISTICS = ('/driving_characteristics',
 MARKERS = ('/lane_change_markers', 'visualization_msgs/msg/MarkerArray')
 
 
+def _params(assignments: list[str]) -> list[str]:
+    """Return ``name:=value`` assignments as ROS arguments."""
+    return [arg for assignment in assignments for arg in ('-p', assignment)]
+
+
 def replay_through_nodes(bag: Path, record_to: Path, *, domain_id: int,
                          single_process: bool = False, model_path: Path | None = None,
                          lane_count: int | None = None, with_predictor: bool = True,
@@ -114,7 +119,7 @@ def replay_through_nodes(bag: Path, record_to: Path, *, domain_id: int,
     """
     Replay a bag through the nodes as fast as they keep up and record what they publish.
 
-    Starts tracker_adapter, estimator and predictor (or the one-process ``pipeline``; or only
+    Starts tracker_adapter, estimator and predictor (or the fused ``pipeline`` node; or only
     adapter and estimator when ``with_predictor`` is false) and a recorder, plays the bag's
     ``/tracked_objects`` waiting for each frame's answer on the last stage's topic, then stops
     everything with SIGINT.
@@ -122,20 +127,26 @@ def replay_through_nodes(bag: Path, record_to: Path, *, domain_id: int,
     :return: exit code and stderr of every process, by executable name.
     """
     bag, record_to = Path(bag).resolve(), Path(record_to).resolve()
-    adapter = [] if lane_count is None else ['-p', f'lane_count:={lane_count}']
-    model = ['-p', f'model_path:={Path(model_path).resolve()}'] if model_path else []
-    if single_process:
-        nodes = [NodeProcess('pipeline', domain_id=domain_id, ros_args=adapter + model)]
-    else:
-        nodes = [NodeProcess('tracker_adapter', domain_id=domain_id, ros_args=adapter),
-                 NodeProcess('estimator', domain_id=domain_id)]
-        if with_predictor:
-            nodes.append(NodeProcess('predictor', domain_id=domain_id, ros_args=model))
+    lanes = [] if lane_count is None else [f'lane_count:={lane_count}']
+    model = [f'model_path:={Path(model_path).resolve()}'] if model_path else []
     recorded = [PREDICTIONS, CHARACTERISTICS, MARKERS] if with_predictor else [CHARACTERISTICS]
     answer = recorded[0]
-    # subscribers before playing: the next stage(s), the recorder and the replay itself
-    require = (['/neighbourhoods:2', '/driving_characteristics:2', '/lane_change_predictions:2']
-               if with_predictor else ['/neighbourhoods:1', '/driving_characteristics:2'])
+    if single_process:
+        # the fused node: its parameters are the three nodes' under a prefix
+        params = [f'adapter.{p}' for p in lanes] + [f'predictor.{p}' for p in model]
+        nodes = [NodeProcess('pipeline', domain_id=domain_id, ros_args=_params(params))]
+        # subscribers before playing: the recorder and the replay itself
+        require = ['/lane_change_predictions:2', '/driving_characteristics:1']
+    else:
+        nodes = [NodeProcess('tracker_adapter', domain_id=domain_id, ros_args=_params(lanes)),
+                 NodeProcess('estimator', domain_id=domain_id)]
+        if with_predictor:
+            nodes.append(NodeProcess('predictor', domain_id=domain_id,
+                                     ros_args=_params(model)))
+        # subscribers before playing: the next stage(s), the recorder and the replay itself
+        require = (['/neighbourhoods:2', '/driving_characteristics:2',
+                    '/lane_change_predictions:2']
+                   if with_predictor else ['/neighbourhoods:1', '/driving_characteristics:2'])
     recorder = NodeProcess('recorder', [str(record_to), '--topics']
                            + [f'{topic}:{kind}' for topic, kind in recorded],
                            domain_id=domain_id)

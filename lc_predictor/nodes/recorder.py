@@ -35,14 +35,14 @@ class Recorder(Node):
     """Subscribe to topics and write every message to a bag."""
 
     def __init__(self, writer: Writer, topics: list[tuple[str, str]],
-                 durability: DurabilityPolicy = DurabilityPolicy.TRANSIENT_LOCAL) -> None:
+                 durability: DurabilityPolicy = DurabilityPolicy.VOLATILE) -> None:
         """Subscribe (reliable, deep queue, the given durability) to each (topic, type)."""
         super().__init__('recorder')
         self._writer = writer
         self.count = 0
         self.last_message = time.monotonic()
-        # transient-local (default) also receives what was published just before this reader
-        # matched; it needs transient-local publishers, as the lc_predictor nodes' outputs are.
+        # volatile (default) matches every publisher; transient-local also receives what was
+        # published just before this reader matched, but only from transient-local publishers.
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                          durability=durability)
         store = typestore()
@@ -96,9 +96,10 @@ def main(argv: list[str] | None = None) -> int:
                         help='topic:package/msg/Type items (default: predictions and '
                              'characteristics)')
     parser.add_argument('--durability', choices=('transient_local', 'volatile'),
-                        default='transient_local',
-                        help='subscription durability: transient_local (default, for the '
-                             'lc_predictor outputs) or volatile (any publisher)')
+                        default='volatile',
+                        help='subscription durability: volatile (default, matches any '
+                             'publisher, as the lc_predictor outputs) or transient_local '
+                             '(also the history of transient-local publishers)')
     parser.add_argument('--duration', type=float, default=0.0, help='stop after seconds')
     parser.add_argument('--idle', type=float, default=0.0,
                         help='stop after this many seconds without a message (after the first)')

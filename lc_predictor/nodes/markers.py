@@ -1,0 +1,65 @@
+"""
+Markers for RViz and Foxglove: one arrow per predicted target, and when to publish them.
+
+Colour = manoeuvre (blue left, red right, green keep), length = its probability, position = the
+target's s and its lateral position from the lane (lane centre plus offset, with the adapter's
+lane width). Published only when subscribed, at most ``marker_rate_hz`` by the input stamps.
+"""
+
+from __future__ import annotations
+
+from lc_predictor.stages import PredictorOutput
+import numpy as np
+from std_msgs.msg import Header
+from visualization_msgs.msg import Marker, MarkerArray
+
+_COLOURS = ((0.1, 0.4, 1.0), (1.0, 0.2, 0.1), (0.2, 0.8, 0.2))  # LCL blue, LCR red, LK green
+_YAW = (np.pi / 2, -np.pi / 2, 0.0)  # LCL points left (ROS +y), LCR right, LK ahead
+LIFETIME_NS = 300_000_000
+
+
+class MarkerRate:
+    """Decide by input stamps whether a frame's markers are due (at most ``rate_hz``)."""
+
+    def __init__(self, rate_hz: float) -> None:
+        """Create the limiter; rate 0 means never."""
+        self.period_s = 1.0 / rate_hz if rate_hz > 0.0 else None
+        self._last: float | None = None
+
+    def due(self, time_s: float) -> bool:
+        """Return whether to publish markers for a frame at time_s (time going back restarts)."""
+        if self.period_s is None:
+            return False
+        if self._last is None or time_s < self._last or time_s - self._last >= \
+                self.period_s - 1e-9:
+            self._last = time_s
+            return True
+        return False
+
+
+def marker_array(prediction: PredictorOutput, header: Header, lane_width_m: float
+                 ) -> MarkerArray:
+    """Return one arrow per predicted target after a DELETEALL (no NaN or inf in any field)."""
+    nbh, ready, probabilities = prediction.neighbourhoods, prediction.ready, \
+        prediction.probabilities
+    markers = MarkerArray()
+    markers.markers.append(Marker(header=header, action=Marker.DELETEALL))
+    s = np.nan_to_num(nbh.s[ready, 0], nan=0.0, posinf=0.0, neginf=0.0).tolist()
+    lateral = np.nan_to_num((nbh.lane[ready, 0] - 0.5) * lane_width_m
+                            + nbh.lateral_offset[ready, 0], nan=0.0, posinf=0.0,
+                            neginf=0.0).tolist()
+    for k, (vid, p) in enumerate(zip(prediction.vehicle_ids.tolist(), probabilities)):
+        maneuver = int(np.argmax(p))
+        marker = Marker(header=header, ns='lane_change', id=int(vid) % 2**31,
+                        type=Marker.ARROW, action=Marker.ADD)
+        marker.pose.position.x = float(s[k])
+        marker.pose.position.y = -float(lateral[k])  # ROS y points left, d points right
+        marker.pose.orientation.z = float(np.sin(_YAW[maneuver] / 2))
+        marker.pose.orientation.w = float(np.cos(_YAW[maneuver] / 2))
+        marker.scale.x = 1.0 + 4.0 * float(p[maneuver])
+        marker.scale.y = marker.scale.z = 0.6
+        marker.color.r, marker.color.g, marker.color.b = _COLOURS[maneuver]
+        marker.color.a = 0.9
+        marker.lifetime.nanosec = LIFETIME_NS
+        markers.markers.append(marker)
+    return markers

@@ -1,0 +1,109 @@
+"""
+The stages' settings as ROS parameters, declared once here for the separate and the fused nodes.
+
+Each function declares the parameters of one stage (read-only, with ranges) under an optional
+prefix (the fused node uses ``adapter.``, ``estimator.``, ``predictor.``) and returns the stage's
+settings object. Defaults come from :mod:`lc_predictor.stages.defaults` and ``EstimatorConfig``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from lc_predictor.estimation.estimator import EstimatorConfig
+from lc_predictor.model.checkpoint import ModelError
+from lc_predictor.model.inference import Predictor
+from lc_predictor.nodes.common import (bool_param, choice_param, float_param, int_param,
+                                       string_param)
+from lc_predictor.stages import AdapterSettings, EstimatorSettings, PredictorSettings
+from lc_predictor.stages import defaults
+from lc_predictor.stages.adapter import TARGET_SELECTIONS
+from lc_predictor.traffic.tracked_objects import LaneGeometry
+from rclpy.node import Node
+import torch
+
+MARKER_RATE_HZ = 2.0  # markers are for people: a few per second are enough
+
+
+def declare_adapter(node: Node, prefix: str = '') -> AdapterSettings:
+    """Declare the tracker adapter's parameters and return its settings."""
+    geometry = LaneGeometry(
+        lane_count=int_param(node, f'{prefix}lane_count', defaults.LANE_COUNT, 1, 20,
+                             'mainline lanes, 1 = leftmost'),
+        lane_width_m=float_param(node, f'{prefix}lane_width_m', defaults.LANE_WIDTH_M, 1.5, 6.0,
+                                 'lane width used to derive lanes from d (m)'),
+        ramp_lanes=int_param(node, f'{prefix}ramp_lanes', defaults.RAMP_LANES, 0, 2,
+                             'extra lanes right of the mainline (on-ramp)'))
+    return AdapterSettings(
+        geometry,
+        choice_param(node, f'{prefix}target_selection', 'all', TARGET_SELECTIONS,
+                     'which vehicles get a neighbourhood'),
+        float_param(node, f'{prefix}target_range_m', defaults.TARGET_RANGE_M, 1.0, 2000.0,
+                    'with host_range: targets within this distance of the host (m)'))
+
+
+def declare_estimator(node: Node, prefix: str = '') -> EstimatorSettings:
+    """Declare the estimator's parameters and return its settings (ValueError if invalid)."""
+    base = EstimatorConfig()
+    config = EstimatorConfig(
+        window_steps=int_param(node, f'{prefix}window_steps', base.window_steps, 5, 100,
+                               'steps of history per estimate (0.1 s each)'),
+        population=int_param(node, f'{prefix}population', base.population, 4, 500,
+                             'GA population per vehicle'),
+        generations=int_param(node, f'{prefix}generations', base.generations, 0, 100,
+                              'GA generations per cycle (warm-started)'),
+        seed=int_param(node, f'{prefix}seed', defaults.SEED, 0, 2**31 - 1,
+                       'random seed of the GA'),
+        use_clustering=bool_param(node, f'{prefix}use_clustering', True,
+                                  'eTS-guided GA bounds (the paper)'))
+    return EstimatorSettings(
+        config,
+        politeness=float_param(node, f'{prefix}politeness', defaults.POLITENESS, 0.0, 1.0,
+                               'MOBIL politeness p'),
+        b_safe_mps2=float_param(node, f'{prefix}b_safe_mps2', defaults.B_SAFE_MPS2, 0.5, 9.0,
+                                'MOBIL safe deceleration of the new follower (m/s^2)'),
+        forget_after_s=float_param(node, f'{prefix}forget_after_s', defaults.ESTIMATOR_FORGET_S,
+                                   0.1, 600.0, 'drop a vehicle unseen for this long (s)'),
+        reset_after_gap_s=float_param(node, f'{prefix}reset_after_gap_s',
+                                      defaults.RESET_AFTER_GAP_S, 0.5, 3600.0,
+                                      'restart all state after a confirmed jump in time (s)'))
+
+
+def declare_predictor(node: Node, prefix: str = '') -> tuple[Predictor, PredictorSettings]:
+    """
+    Declare the predictor's parameters, load its model and return it with the settings.
+
+    :raises ValueError: for a missing or unreadable checkpoint (naming the file).
+    """
+    model_path = string_param(node, f'{prefix}model_path', '',
+                              'checkpoint (.pt); empty: the model shipped with the package')
+    settings = PredictorSettings(
+        min_history_steps=int_param(node, f'{prefix}min_history_steps',
+                                    defaults.MIN_HISTORY_STEPS, 1, 30,
+                                    'steps of history before a target is predicted'),
+        forget_after_s=float_param(node, f'{prefix}forget_after_s', defaults.PREDICTOR_FORGET_S,
+                                   0.1, 600.0, 'drop a vehicle unseen for this long (s)'),
+        max_pending_frames=int_param(node, f'{prefix}max_pending_frames',
+                                     defaults.MAX_PENDING_FRAMES, 1, 1000,
+                                     'frames waiting for their characteristics'),
+        predict_without_characteristics=bool_param(
+            node, f'{prefix}predict_without_characteristics', False,
+            'predict frames whose characteristics never came (characteristics_valid=false)'))
+    # torch's default of one intra-op thread per core spin-waits when the machine is busy:
+    # measured 436 ms against 6.5 ms for 100 windows on 2 loaded cores. One thread is best.
+    torch.set_num_threads(int_param(node, f'{prefix}torch_threads', 1, 1, 64,
+                                    'intra-op threads of the LSTM inference'))
+    path = Path(model_path) if model_path else defaults.DEFAULT_MODEL
+    try:
+        predictor = Predictor.from_checkpoint(path)
+    except (ModelError, OSError) as err:
+        raise ValueError(f'cannot load model_path {path}: {err}') from err
+    node.get_logger().info(f'model {path.name}: layout {predictor.loaded.layout}, '
+                           f'{len(predictor.feature_names)} features, {predictor.steps} steps')
+    return predictor, settings
+
+
+def declare_marker_rate(node: Node, prefix: str = '') -> float:
+    """Declare the marker rate (Hz, 0 = never) and return it."""
+    return float_param(node, f'{prefix}marker_rate_hz', MARKER_RATE_HZ, 0.0, 100.0,
+                       'lane_change_markers per second at most (0 = none), when subscribed')
