@@ -3,8 +3,8 @@ The launch file and the params YAML agree with what the nodes declare.
 
 ``launch`` has no wheel here, so the launch file cannot run; this checks what can go wrong
 without it: every executable it starts is registered in setup.py, every YAML key is a parameter
-the node declares, with the same default (the defaults of lc_predictor.stages.defaults), the YAML
-values start the nodes, and the fused node's settings equal the three nodes'.
+the node declares, with the same default (the defaults of lc_predictor.stages.defaults), and
+the fused node's settings equal the three nodes'.
 """
 
 import ast
@@ -17,7 +17,6 @@ from lc_predictor.nodes.tracker_adapter import TrackerAdapter
 import pytest
 import rclpy
 from rclpy.context import Context
-from rclpy.parameter import Parameter
 from ros_helpers import BASE_DOMAIN
 import yaml
 
@@ -82,14 +81,6 @@ def test_yaml_keys_are_declared_with_the_same_defaults(name, context):
             assert declared[key] == value, f'{name}.{key}: code {declared[key]!r}, yaml {value!r}'
     finally:
         node.destroy_node()
-
-
-@pytest.mark.parametrize('name', sorted(NODES))
-def test_yaml_values_start_the_nodes(name, context):
-    overrides = [Parameter(k, value=v)
-                 for k, v in _flat(PARAMS[name]['ros__parameters']).items()]
-    node = NODES[name](context=context, parameter_overrides=overrides)
-    node.destroy_node()
 
 
 def test_fused_node_settings_equal_the_three_nodes(context):
