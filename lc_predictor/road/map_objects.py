@@ -116,7 +116,7 @@ def to_object_frame(objects: MapObjects, road: RoadProjection, *,
 
 
 def from_road_frame(road: RoadProjection, frame: ObjectFrame, *,
-                    iterations: int = 4) -> MapObjects:
+                    iterations: int = 10) -> MapObjects:
     """
     Return map-frame states whose projection on ``road`` gives the road-frame objects back.
 

@@ -138,6 +138,35 @@ class Polyline:
         return foot + np.asarray(offset, dtype=np.float64).reshape(-1)[:, None] * normal
 
 
+def smooth_reference(line: np.ndarray, spacing_m: float = 1.0,
+                     window_m: float = 20.0) -> np.ndarray:
+    """
+    Resample a centre line every spacing_m and smooth it with a window_m moving average.
+
+    Mapped centre lines zig-zag by centimetres over short segments; near such kinks the normals
+    of neighbouring segments cross a few metres from the line, where the projection would jump.
+    The reference only carries s (lanes are located by their own bounds), so a smoothed copy
+    loses nothing. The ends are padded by point reflection, which keeps them and a straight
+    line unchanged.
+
+    :param line: (m, 2) polyline
+    :param spacing_m: resampling step (m)
+    :param window_m: length of the moving average (m)
+    :return: the smoothed polyline
+    """
+    line = _densify(line, spacing_m)
+    arc = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))))
+    at = np.linspace(0.0, arc[-1], max(2, int(np.ceil(arc[-1] / spacing_m)) + 1))
+    dense = np.column_stack((np.interp(at, arc, line[:, 0]), np.interp(at, arc, line[:, 1])))
+    half = min(int(round(0.5 * window_m / spacing_m)), (len(dense) - 1) // 2)
+    if half < 1:
+        return dense
+    padded = np.concatenate((2.0 * dense[0] - dense[half:0:-1], dense,
+                             2.0 * dense[-1] - dense[-2:-half - 2:-1]))
+    total = np.concatenate((np.zeros((1, 2)), np.cumsum(padded, axis=0)))
+    return (total[2 * half + 1:] - total[:-2 * half - 1]) / (2 * half + 1)
+
+
 def _densify(line: np.ndarray, step_m: float) -> np.ndarray:
     """Drop repeated points and insert points so that no segment is longer than step_m."""
     line = line[np.concatenate(([True], np.hypot(*np.diff(line, axis=0).T) > 1e-9))]
@@ -198,7 +227,7 @@ class RoadProjection:
         self.frame_id = lane_map.frame_id
         leftmost = [p for p in pieces if p.column == 0]
         self.reference_piece = max(leftmost, key=lambda p: Polyline(p.centre).length)
-        self.reference = Polyline(self.reference_piece.centre)
+        self.reference = Polyline(smooth_reference(self.reference_piece.centre))
         self.profiles = [self._profile(piece, step_m) for piece in pieces]
         self.columns = np.array(sorted({p.column for p in self.profiles}))
         for i, a in enumerate(self.profiles):
