@@ -123,10 +123,12 @@ def test_predictions_are_distributions_and_bad_ids_are_left_out():
         conv.predictions_to_msg([1, 2], p, np.ones(6), np.ones(6, dtype=bool), _header())
 
 
-def test_rejections_are_logged_without_a_handler(caplog):
-    conv.predictions_to_msg([-3], np.array([[0.2, 0.2, 0.6]]), np.ones(1), np.ones(1, bool),
-                            _header())
-    assert '1 prediction(s) with an id outside' in caplog.text
+def test_rejections_are_logged_without_a_handler_throttled(caplog):
+    conv._LAST_FALLBACK_LOG.clear()
+    for _ in range(3):
+        conv.predictions_to_msg([-3], np.array([[0.2, 0.2, 0.6]]), np.ones(1), np.ones(1, bool),
+                                _header())
+    assert caplog.text.count('1 prediction(s) with an id outside') == 1
 
 
 def test_objects_from_msg_columns():

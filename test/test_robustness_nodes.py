@@ -22,6 +22,7 @@ from lc_predictor.nodes.estimator import Estimator
 from lc_predictor.nodes.launcher import NodeProcess
 from lc_predictor.nodes.predictor import LaneChangePredictorNode
 from lc_predictor.nodes.tracker_adapter import TrackerAdapter
+from lc_predictor.stages.adapter import INVALID_MESSAGE
 from lc_predictor.stages.predictor import NO_CHARACTERISTICS
 from lc_predictor.stages.time_gate import LATE
 from lc_predictor.traffic.neighbourhood import LEFT_FOLLOWING, OLD_PRECEDING, TARGET
@@ -454,3 +455,12 @@ def test_estimator_answers_two_inputs_in_one_frame_without_reset(estimator):
     estimator.node.neighbourhoods_callback(_neighbourhoods(400.1, rows))  # ... confirmed
     assert len(estimator.take()) == 2
     assert estimator.node.stage.resets == resets + 1
+
+
+def test_a_malformed_neighbourhoods_message_is_dropped_and_counted(estimator, predictor):
+    for node in (estimator, predictor):
+        msg = _neighbourhoods(700.0, _follow_rows(0))
+        msg.position = msg.position[:-1]  # columns of different lengths
+        node.node.neighbourhoods_callback(msg)
+        assert node.node.diagnostics.dropped[INVALID_MESSAGE] >= 1
+    assert estimator.take() == []

@@ -21,6 +21,7 @@ Writes ``reports/bench/curve.json``, ``curve.txt`` (the table) and ``curve.png``
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 from pathlib import Path
@@ -79,9 +80,8 @@ def rss_mb(pid: int) -> float:
 
 def pipeline_label() -> str:
     """Return "fused" when the installed pipeline runs the stages in one callback."""
-    from lc_predictor.nodes import pipeline
-    source = Path(pipeline.__file__).read_text()
-    return 'fused' if 'PipelineStage' in source else '1 process'
+    spec = importlib.util.find_spec('lc_predictor.nodes.pipeline')  # found, not imported
+    return 'fused' if 'PipelineStage' in Path(spec.origin).read_text() else '1 process'
 
 
 def run_case(config: str, vehicles: int, args: argparse.Namespace) -> dict:
@@ -135,6 +135,9 @@ def run_case(config: str, vehicles: int, args: argparse.Namespace) -> dict:
     node.destroy_node()
     rclpy.try_shutdown(context=context)
     exit_codes = [p.stop() for p in processes]
+    for p, code in zip(processes, exit_codes):
+        if code != 0 and hasattr(p, 'output'):
+            print(f'{p.name} exited with {code}:', p.output()[1][-2000:], file=sys.stderr)
     measured = sorted(sent)[int(round(args.warmup * 10)):]
     latency = np.array([(arrived[s] - sent[s]) * 1e3 for s in measured if s in arrived])
     return {'config': config, 'vehicles': vehicles, 'frames': len(measured),
@@ -168,7 +171,9 @@ def plot(results: list[dict], labels: dict[str, str], path: Path) -> None:
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
     for config in dict.fromkeys(r['config'] for r in results):
-        rows = [r for r in results if r['config'] == config]
+        rows = [r for r in results if r['config'] == config and np.isfinite(r['p99_ms'])]
+        if not rows:
+            continue
         n = np.array([r['vehicles'] for r in rows])
         label = labels.get(config, config)
         line, = axes[0].plot(n, [r['p99_ms'] for r in rows], 'o-', label=f'{label} p99')

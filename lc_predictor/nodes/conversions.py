@@ -16,7 +16,9 @@ from __future__ import annotations
 import array
 from collections.abc import Callable, Sequence
 import logging
+import math
 from operator import attrgetter
+import time
 
 from lc_predictor.traffic.neighbourhood import Neighbourhoods, NUM_SLOTS
 from lc_predictor.traffic.tracked_objects import ObjectFrame
@@ -30,6 +32,8 @@ from std_msgs.msg import Header
 _UINT32_MAX = 2**32 - 1
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
 _LOG = logging.getLogger(__name__)
+_FALLBACK_THROTTLE_S = 5.0
+_LAST_FALLBACK_LOG: dict[str, float] = {}
 if NeighbourhoodArray.SLOT_COUNT != NUM_SLOTS:
     raise ImportError('NeighbourhoodArray.msg SLOT_COUNT and traffic.neighbourhood.SLOTS differ')
 
@@ -61,12 +65,16 @@ def reject_out_of_range(count: int, what: str,
     :param count: number of entries left out.
     :param what: what an entry is (for the fallback log line).
     :param on_rejected: the caller's handler (a node logs a throttled warning and counts); when
-        None the count goes to Python logging, so it is never silent.
+        None the count goes to Python logging, throttled, so it is never silent.
     """
     if on_rejected is not None:
         on_rejected(count)
-    else:
-        _LOG.warning('%d %s(s) with an id outside 0..%d left out', count, what, _UINT32_MAX)
+        return
+    now = time.monotonic()
+    if now - _LAST_FALLBACK_LOG.get(what, -math.inf) >= _FALLBACK_THROTTLE_S:
+        _LAST_FALLBACK_LOG[what] = now
+        _LOG.warning('%d %s(s) with an id outside 0..%d left out (logged at most every %.0f s)',
+                     count, what, _UINT32_MAX, _FALLBACK_THROTTLE_S)
 
 
 def stamp_seconds(header: Header) -> float:

@@ -17,7 +17,8 @@ from lc_predictor.nodes.common import (INTERNAL_QOS, NodeDiagnostics, OUTPUT_QOS
 from lc_predictor.nodes.conversions import (characteristics_to_msg, neighbourhoods_from_msg,
                                             stamp_seconds)
 from lc_predictor.nodes.settings import declare_estimator
-from lc_predictor.stages import EstimatorStage
+from lc_predictor.stages import EstimatorStage, Events
+from lc_predictor.stages.adapter import INVALID_MESSAGE
 from lc_predictor_msgs.msg import DrivingCharacteristicsArray, NeighbourhoodArray
 from rclpy.node import Node
 
@@ -40,8 +41,16 @@ class Estimator(Node):
     def neighbourhoods_callback(self, msg: NeighbourhoodArray) -> None:
         """Run one estimation cycle per admitted frame and publish its characteristics."""
         start = time.perf_counter()
-        result = self.stage.step(neighbourhoods_from_msg(msg), stamp_seconds(msg.header),
-                                 msg.header)
+        try:
+            nbh = neighbourhoods_from_msg(msg)
+        except ValueError as err:  # a malformed message from another publisher
+            self.get_logger().warning(f'neighbourhoods message dropped: {err}',
+                                      throttle_duration_sec=5.0)
+            events = Events()
+            events.drop(INVALID_MESSAGE)
+            self.diagnostics.count(events)
+            return
+        result = self.stage.step(nbh, stamp_seconds(msg.header), msg.header)
         for out in result.outputs:
             self._publisher.publish(characteristics_to_msg(out.vehicle_ids,
                                                            out.message_values(), out.tag))

@@ -22,7 +22,9 @@ from lc_predictor.nodes.conversions import (characteristics_from_msg, neighbourh
                                             predictions_to_msg, stamp_seconds)
 from lc_predictor.nodes.markers import marker_array, MarkerRate
 from lc_predictor.nodes.settings import declare_marker_rate, declare_predictor
-from lc_predictor.stages import from_message_values, PredictorOutput, PredictorStage, StageResult
+from lc_predictor.stages import (Events, from_message_values, PredictorOutput, PredictorStage,
+                                 StageResult)
+from lc_predictor.stages.adapter import INVALID_MESSAGE
 from lc_predictor.stages.defaults import LANE_WIDTH_M
 from lc_predictor_msgs.msg import (DrivingCharacteristicsArray, LaneChangePredictionArray,
                                    NeighbourhoodArray)
@@ -78,8 +80,17 @@ class LaneChangePredictorNode(Node):
     def neighbourhoods_callback(self, msg: NeighbourhoodArray) -> None:
         """Store the frame; predict it if it is complete."""
         start = time.perf_counter()
+        try:
+            nbh = neighbourhoods_from_msg(msg)
+        except ValueError as err:  # a malformed message from another publisher
+            self.get_logger().warning(f'neighbourhoods message dropped: {err}',
+                                      throttle_duration_sec=5.0)
+            events = Events()
+            events.drop(INVALID_MESSAGE)
+            self.diagnostics.count(events)
+            return
         self._publish(self.stage.receive_neighbourhoods(
-            neighbourhoods_from_msg(msg), stamp_seconds(msg.header), msg.header), start)
+            nbh, stamp_seconds(msg.header), msg.header), start)
 
     def characteristics_callback(self, msg: DrivingCharacteristicsArray) -> None:
         """Store the characteristics of a frame; predict the frame if it is complete."""
