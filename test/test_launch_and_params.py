@@ -37,6 +37,7 @@ def _flat(params: dict, prefix: str = '') -> dict:
             out[f'{prefix}{key}'] = value
     return out
 
+
 pytestmark = pytest.mark.ros
 
 
