@@ -5,8 +5,8 @@ Prints a table and writes ``reports/lateral_stats/lateral_stats.png`` and ``.jso
 duration (from the last frame within 0.5 m of the old lane centre to the first within 0.5 m of
 the new one), peak lateral speed during the change (d difference over 1 s, the same for every
 source), in-lane lateral offset spread (per-vehicle sd of the offset from the lane centre, 3 s
-or more from any change), the left share of lane changes and the changes per vehicle-hour; see
-``sumo_sim.lateral_statistics``.
+or more from any change), the left share of lane changes and the changes per vehicle-hour and
+per vehicle-km; see ``sumo_sim.lateral_statistics``.
 
 Real reference: the CommonRoad US-101 dev sets (never the acceptance archives), as imported
 (``smooth=False``: raw positions, what a tracker delivers) and smoothed beside it, and the left
@@ -43,7 +43,7 @@ SIM_LANES = 6
 ROWS = ('lane_changes', 'complete_changes', 'duration_p10_s', 'duration_median_s',
         'duration_p90_s', 'peak_vd_median_mps', 'peak_vd_p90_mps', 'offset_sd_median_m',
         'offset_sd_p90_m', 'offset_pooled_sd_m', 'left_share', 'changes_per_vehicle_hour',
-        'mean_speed_mps')
+        'changes_per_vehicle_km', 'mean_speed_mps')
 
 
 def split_windows(traj: Trajectories, window_s: float) -> Trajectories:

@@ -94,13 +94,16 @@ class ScenarioConfig:
     # correlation of a driver's lane-change eagerness with its car-following style (short T
     # and high a); see draw_lateral_drivers
     eagerness_correlation: float = 0.6
+    speed_gain_eagerness: float = 1.0  # lcSpeedGain of a driver: base x exp(this x eagerness)
     # SL2015 parameters of a driver of eagerness 0; speed gain, assertiveness and cooperation
-    # are scaled per driver. Keep-right and speed gain set the left:right mix (2 min, seed 1,
-    # left share: lcKeepRight 3 / lcSpeedGain 1.5 / lcSpeedGainRight 1: 0.44; 1 / 2 / 0.3:
-    # 0.53; 0.7 / 2.5 / 0.1: 0.64; real US-101 dev 0.67, I-80 0.75)
+    # are scaled per driver. Keep-right and speed gain set the left:right mix and the rate
+    # (2 min, seed 1, left share: lcKeepRight 3 / lcSpeedGain 1.5 / lcSpeedGainRight 1: 0.44;
+    # 1 / 2 / 0.3: 0.53; 0.7 / 2.5 / 0.1: 0.64; 3 min, seed 2, changes per vehicle-hour in 8 s
+    # windows: 0.7 / 2.5: 12.7, 1 / 4 (k = 1): 20.1, 1.5 / 8: 18.2 with mean speed 22.8 ->
+    # 20.6 -> 14.3 m/s; real US-101 dev: left share 0.67 (I-80 0.75), 38 per vehicle-hour)
     sublane_lc_params: dict[str, float] = field(default_factory=lambda: {
-        'lcStrategic': 1.0, 'lcCooperative': 1.0, 'lcSpeedGain': 2.5, 'lcSpeedGainRight': 0.1,
-        'lcKeepRight': 0.7, 'lcOvertakeRight': 0.0, 'lcAssertive': 1.0})
+        'lcStrategic': 1.0, 'lcCooperative': 1.0, 'lcSpeedGain': 4.0, 'lcSpeedGainRight': 0.1,
+        'lcKeepRight': 1.0, 'lcOvertakeRight': 0.0, 'lcAssertive': 1.0})
     # per-driver lateral motion, lognormal around these medians; measured against the US-101
     # dev sets with tools/lateral_stats.py (lcSublane must stay 1: lower values leave cars
     # straddling the marking after a change, SUMO 1.28)
@@ -226,12 +229,12 @@ def draw_lateral_drivers(rng: np.random.Generator, drivers: dict[str, np.ndarray
     a lognormal with sd 0.3 around 1.2), and the eagerness ``e = rho style + sqrt(1 - rho^2) z``
     with ``rho = config.eagerness_correlation``, z ~ N(0, 1): drivers who follow closely and
     accelerate hard also change lanes more eagerly and faster. From e (SL2015 parameters):
-    lcSpeedGain x exp(0.5 e), lcAssertive x exp(0.25 e), lcCooperative x exp(-0.3 e) (at most
-    1), maxSpeedLat x exp(0.1 e) and lcAccelLat x exp(0.2 e), each of the last two also with its
-    own lognormal spread; lcSigma and the in-lane wander (sd and time constant of the offset
-    that ``sumo_sim.add_lane_wander`` adds) are lognormal and independent of e. These
-    draws follow those of ``draw_drivers`` on the same generator, so a seed's car-following
-    parameters are those of the lc2013 scenario.
+    lcSpeedGain x exp(k e) (k = ``config.speed_gain_eagerness``), lcAssertive x exp(0.25 e),
+    lcCooperative x exp(-0.3 e) (at most 1), maxSpeedLat x exp(0.1 e) and lcAccelLat x
+    exp(0.2 e), each of the last two also with its own lognormal spread; lcSigma and the
+    in-lane wander (sd and time constant of the offset that ``sumo_sim.add_lane_wander`` adds)
+    are lognormal and independent of e. These draws follow those of ``draw_drivers`` on the
+    same generator, so a seed's car-following parameters are those of the lc2013 scenario.
 
     :param rng: the generator that drew ``drivers``
     :param drivers: columns from ``draw_drivers``
@@ -255,7 +258,7 @@ def draw_lateral_drivers(rng: np.random.Generator, drivers: dict[str, np.ndarray
         config.wander_tau_log_sd * rng.standard_normal(n))
     return {
         'eagerness': eagerness,
-        'lc_speed_gain': base['lcSpeedGain'] * np.exp(0.5 * eagerness),
+        'lc_speed_gain': base['lcSpeedGain'] * np.exp(config.speed_gain_eagerness * eagerness),
         'lc_assertive': base['lcAssertive'] * np.exp(0.25 * eagerness),
         'lc_cooperative': np.minimum(base['lcCooperative'] * np.exp(-0.3 * eagerness), 1.0),
         'max_speed_lat_mps': np.clip(max_speed_lat, 0.5, 3.0),
@@ -348,7 +351,7 @@ def _vtype_xml(index: int, drivers: dict[str, np.ndarray], config: ScenarioConfi
                       lcCooperative=drivers['lc_cooperative'][index],
                       lcAccelLat=drivers['accel_lat_mps2'][index],
                       lcSigma=drivers['lc_sigma'][index])
-        model = 'SL2015'
+        model = 'SL2015'  # SUMO 1.28 refuses LC2013 in a sublane simulation
         extra = (f'maxSpeedLat="{drivers["max_speed_lat_mps"][index]:.4f}" '
                  'latAlignment="center" ')
     else:

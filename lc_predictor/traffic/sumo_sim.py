@@ -253,6 +253,7 @@ class LateralStatistics:
     truncated: int
     vehicles: int
     vehicle_hours: float
+    vehicle_km: float
 
     _ARRAYS = ('durations_s', 'peak_lateral_speed_mps', 'offset_sd_m', 'offset_m')
 
@@ -284,6 +285,8 @@ class LateralStatistics:
             'left_share': self.left / changes if changes else float('nan'),
             'changes_per_vehicle': changes / self.vehicles if self.vehicles else float('nan'),
             'changes_per_vehicle_hour': changes / self.vehicle_hours if self.vehicle_hours > 0
+            else float('nan'),
+            'changes_per_vehicle_km': changes / self.vehicle_km if self.vehicle_km > 0
             else float('nan'),
         }
 
@@ -362,13 +365,14 @@ def lateral_statistics(traj: Trajectories, *, lane_count: int,
         mask = keep[start:stop]
         if mask.sum() >= min_rows:
             sds.append(float(np.std(offset[start:stop][mask])))
-    _, hours = exposure(srt)
+    km, hours = exposure(srt)
     return LateralStatistics(
         durations_s=np.asarray(durations, dtype=np.float64),
         peak_lateral_speed_mps=np.asarray(peaks, dtype=np.float64),
         offset_sd_m=np.asarray(sds, dtype=np.float64), offset_m=offset[keep],
         left=int(np.sum(events.kind == LEFT)), right=int(np.sum(events.kind == RIGHT)),
-        truncated=truncated, vehicles=int(np.unique(srt.vehicle_id).size), vehicle_hours=hours)
+        truncated=truncated, vehicles=int(np.unique(srt.vehicle_id).size), vehicle_hours=hours,
+        vehicle_km=km)
 
 
 def summarize(result: SimulationResult) -> dict:
