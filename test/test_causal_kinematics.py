@@ -119,6 +119,14 @@ def test_state_dropped_with_the_track_and_on_time_going_back():
         bank.update(np.array([1, 1]), 0.7, np.array([0.0, 0.0]))
 
 
+def test_a_jumping_track_reads_a_bounded_rate():
+    """A tracker id switch (d jumps 1e6 m) gives at most the sanitiser's 10 m/s, finite."""
+    bank = CausalKinematics()
+    bank.update(np.array([1]), 0.0, np.array([2.0]), np.array([20.0]))
+    vd, a = bank.update(np.array([1]), 0.1, np.array([1e6]), np.array([-1e6]))
+    assert vd[0] == 10.0 and a[0] == -15.0
+
+
 def test_input_modes():
     """Tracker mode keeps raw positions and reported speed; as-recorded is the smoothing."""
     traj = random_traffic(3)

@@ -50,20 +50,22 @@ class RateFilterSettings:
     initial_rate_sd: float  # prior sd of the rate of a new track (unit / s)
     max_gap_s: float = 0.35  # a track silent longer restarts (three lost frames at 10 Hz)
     forget_after_s: float = 1.0  # state of tracks silent this long is dropped
+    max_abs_rate: float = 1e3  # reported rates are clipped to this (a jump of a track's value)
 
     def __post_init__(self) -> None:
         """Refuse settings that make the filter meaningless."""
         for name in ('measurement_sd', 'rate_change_sd', 'initial_rate_sd', 'max_gap_s',
-                     'forget_after_s'):
+                     'forget_after_s', 'max_abs_rate'):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f'{name} must be positive and finite, got {value}')
 
 
+# rates clipped to what sanitize_objects accepts from a tracker (10 m/s lateral, 15 m/s^2)
 LATERAL_SETTINGS = RateFilterSettings(measurement_sd=0.05, rate_change_sd=5.0,
-                                      initial_rate_sd=0.5)
+                                      initial_rate_sd=0.5, max_abs_rate=10.0)
 LONGITUDINAL_SETTINGS = RateFilterSettings(measurement_sd=0.3, rate_change_sd=3.0,
-                                           initial_rate_sd=1.0)
+                                           initial_rate_sd=1.0, max_abs_rate=15.0)
 
 _SAME_STAMP_S = 1e-6
 
@@ -100,7 +102,8 @@ class TrackRateFilter:
         :param ids: (n,) distinct track ids of this message.
         :param time_s: the message stamp (s).
         :param z: (n,) measurements; a non-finite one leaves its track unchanged.
-        :return: filtered values and rates (n,); a new track's rate is 0, its value ``z``.
+        :return: filtered values and rates (n,); a new track's rate is 0, its value ``z``;
+            rates are clipped to ``max_abs_rate`` (the state is not).
         :raises ValueError: on repeated ids.
         """
         ids = np.asarray(ids, dtype=np.int64).reshape(-1)
@@ -135,7 +138,7 @@ class TrackRateFilter:
         write = step | new
         self._store(ids, x, p, time_s, pos, write & known, write & ~known)
         value = np.where(known | new, x[:, 0], z)
-        rate = np.where(known | new, x[:, 1], 0.0)
+        rate = np.clip(np.where(known | new, x[:, 1], 0.0), -cfg.max_abs_rate, cfg.max_abs_rate)
         return value, rate
 
     def _store(self, ids: np.ndarray, x: np.ndarray, p: np.ndarray, time_s: float,
@@ -152,10 +155,11 @@ class TrackRateFilter:
             self._t = np.concatenate((self._t, np.full(np.count_nonzero(insert), time_s)))[order]
 
     def _forget(self, time_s: float, keep: np.ndarray) -> None:
-        """Drop tracks silent for ``forget_after_s`` (tracks updated now excepted)."""
+        """Drop tracks not updated within ``forget_after_s`` of now (this update's excepted)."""
         if not len(self._ids):
             return
-        stale = (time_s - self._t > self.settings.forget_after_s) & ~np.isin(self._ids, keep)
+        age = np.abs(time_s - self._t)  # a stamp far in a track's past counts as silence too
+        stale = (age > self.settings.forget_after_s) & ~np.isin(self._ids, keep)
         if stale.any():
             live = ~stale
             self._ids, self._x = self._ids[live], self._x[live]
