@@ -1,12 +1,10 @@
-"""A recording fed frame by frame as a tracker sends it gives the training rows of tracker mode."""
+"""A recording fed to the adapter stage as a tracker sends it gives the tracker-mode training rows."""
 
-from lc_predictor.estimation.characteristics import CharacteristicsTracker
 from lc_predictor.model.features import layout_features, row_features
 from lc_predictor.model.sources import dataset_from_trajectories, row_lookup
-from lc_predictor.traffic.causal_kinematics import apply_input_mode, CausalKinematics
-from lc_predictor.traffic.neighbourhood import build_neighbourhoods
-from lc_predictor.traffic.tracked_objects import (fill_causal_rates, LaneGeometry, ObjectFrame,
-                                                  sanitize_objects, to_trajectories)
+from lc_predictor.stages import AdapterSettings, AdapterStage, EstimatorStage
+from lc_predictor.traffic.causal_kinematics import apply_input_mode
+from lc_predictor.traffic.tracked_objects import LaneGeometry, ObjectFrame
 from lc_predictor.traffic.trajectories import Trajectories
 import numpy as np
 import pytest
@@ -22,23 +20,20 @@ def tracker_objects(traj: Trajectories, rows: np.ndarray) -> ObjectFrame:
 
 
 def online_rows(raw: Trajectories, lane_count: int, names: tuple[str, ...]):
-    """Run the adapter's and estimator's per-message core over the frames of a raw table."""
-    geometry = LaneGeometry(lane_count=lane_count, ramp_lanes=0)
-    kinematics = CausalKinematics()
-    tracker = CharacteristicsTracker()
+    """Step the adapter and estimator stages (the nodes' core) over the frames of a raw table."""
+    adapter = AdapterStage(AdapterSettings(LaneGeometry(lane_count=lane_count, ramp_lanes=0)))
+    estimator = EstimatorStage()
     ids, frames, rows_out = [], [], []
     order = np.lexsort((raw.vehicle_id, raw.frame))
     for rows in np.split(order, np.flatnonzero(np.diff(raw.frame[order])) + 1):
         time_s = float(raw.time_s[rows[0]])
-        objects, report = sanitize_objects(tracker_objects(raw, rows), geometry)
-        assert report.total_dropped == 0
-        objects = fill_causal_rates(objects, time_s, kinematics)
-        nbh = build_neighbourhoods(to_trajectories(objects, time_s), lane_count,
-                                   target_ids=objects.ids)
-        chars = tracker.step(nbh)
+        adapted = adapter.step(tracker_objects(raw, rows), time_s)
+        assert not adapted.events.dropped
+        estimated = estimator.step(adapted.outputs[0].neighbourhoods, time_s).outputs[0]
+        nbh = estimated.neighbourhoods
         ids.append(nbh.target_id)
         frames.append(nbh.frame)
-        rows_out.append(row_features(nbh, chars, names))
+        rows_out.append(row_features(nbh, estimated.characteristics, names))
     return np.concatenate(ids), np.concatenate(frames), np.concatenate(rows_out)
 
 
@@ -82,3 +77,26 @@ def test_synthetic_traffic_with_lane_changes(seed):
             s=25.0 * (k // 3) + np.cumsum(v) * 0.1, d=d, v=v, a=rng.normal(0, 0.2, n),
             length=np.full(n, 4.5), width=np.full(n, 1.8), lane=lane))
     assert check_equal(Trajectories.concatenate(parts), 3) > 100
+
+
+def test_adapter_restarts_its_filters_when_time_goes_back():
+    """A looping bag: the second pass gives the first pass's lateral speeds again."""
+    rng = np.random.default_rng(1)
+    adapter = AdapterStage(AdapterSettings(LaneGeometry(lane_count=3, ramp_lanes=0)))
+    frame = np.arange(60)  # 6 s: going back further than the gate's loop-back limit
+    d = 5.0 + 0.05 * frame + rng.normal(0, 0.03, frame.size)
+    passes = []
+    for ids in ([4, 5], [4]):  # vehicle 5 only in the first pass
+        vd = []
+        for k in frame:
+            n = len(ids)
+            objects = ObjectFrame(ids=ids, is_host=[False] * n, s=[10.0 * k] * n,
+                                  d=[d[k]] * n, v=[20.0] * n, vd=[0.0] * n, has_vd=[False] * n,
+                                  a=[0.0] * n, has_a=[True] * n, length=[4.5] * n,
+                                  width=[1.8] * n, lane=[0] * n)
+            for out in adapter.step(objects, 100.0 + 0.1 * k).outputs:
+                vd.append(out.neighbourhoods.vd[0, 0])
+        passes.append(vd)
+    assert len(passes[1]) >= 55 and abs(passes[0][-1] - 0.5) < 0.2
+    assert len(adapter.kinematics) == 1  # the restart dropped vehicle 5's state
+    np.testing.assert_allclose(passes[1][-10:], passes[0][-10:], atol=1e-12)

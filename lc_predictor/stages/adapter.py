@@ -4,8 +4,10 @@ AdapterStage: the objects of one tracker message -> the neighbourhoods of its ta
 Validates the objects (:func:`~lc_predictor.traffic.tracked_objects.sanitize_objects`), selects
 the targets (every non-host object, or with ``host_range`` those within ``target_range_m`` of the
 host along the road) and builds their seven-vehicle neighbourhoods. The host counts as traffic
-for its neighbours but is never a target. Stateless per vehicle today; a per-track filter or a
-resampler plugs in between the gate and :meth:`AdapterStage.process`.
+for its neighbours but is never a target. Objects without lateral speed (acceleration) get the
+causal estimate of their track (:func:`~lc_predictor.traffic.tracked_objects.fill_causal_rates`,
+per-track state dropped with the track and when time goes back), as training's tracker mode
+computes it (``causal_rates``; off: 0, as before).
 """
 
 from __future__ import annotations
@@ -15,9 +17,11 @@ from typing import Any
 
 from lc_predictor.stages.defaults import TARGET_RANGE_M
 from lc_predictor.stages.time_gate import Admitted, Events, StageResult, TimeGate
+from lc_predictor.traffic.causal_kinematics import CausalKinematics
 from lc_predictor.traffic.neighbourhood import build_neighbourhoods, Neighbourhoods
-from lc_predictor.traffic.tracked_objects import (LaneGeometry, ObjectFrame, sanitize_objects,
-                                                  SanitizeReport, to_trajectories)
+from lc_predictor.traffic.tracked_objects import (fill_causal_rates, LaneGeometry, ObjectFrame,
+                                                  sanitize_objects, SanitizeReport,
+                                                  to_trajectories)
 import numpy as np
 
 TARGET_SELECTIONS = ('all', 'host_range')
@@ -32,6 +36,7 @@ class AdapterSettings:
     geometry: LaneGeometry = field(default_factory=LaneGeometry)
     target_selection: str = 'all'  # one of TARGET_SELECTIONS
     target_range_m: float = TARGET_RANGE_M
+    causal_rates: bool = True  # estimate missing lateral speed / acceleration per track
 
     def __post_init__(self) -> None:
         """Refuse an unknown selection or a non-positive range."""
@@ -87,6 +92,7 @@ class AdapterStage:
         """
         self.settings = settings
         self.gate = TimeGate() if gate is None else gate
+        self.kinematics = CausalKinematics()
 
     def step(self, objects: ObjectFrame, time_s: float, tag: Any = None) -> StageResult:
         """Gate one message by its stamp and process what the gate admits."""
@@ -108,6 +114,10 @@ class AdapterStage:
             return None
         for reason, count in report.dropped.items():
             events.drop(f'objects: {reason}', count)
+        if message.restart:
+            self.kinematics.reset()
+        if self.settings.causal_rates:
+            objects = fill_causal_rates(objects, message.time_s, self.kinematics)
         targets = select_targets(objects, self.settings, events)
         nbh = build_neighbourhoods(to_trajectories(objects, message.time_s), geometry.lane_count,
                                    lane_width_m=geometry.lane_width_m, target_ids=targets)
