@@ -1,4 +1,4 @@
-"""A recording fed to the adapter stage as a tracker sends it gives the tracker-mode training rows."""
+"""A recording fed to the adapter stage as a tracker sends it gives the tracker-mode rows."""
 
 from lc_predictor.model.features import layout_features, row_features
 from lc_predictor.model.sources import dataset_from_trajectories, row_lookup
