@@ -72,6 +72,10 @@ def test_absent_class_keeps_its_row_and_bins_are_right_closed():
     r = reliability(np.array([0.0, 0.1, 0.1000001, 1.0]), np.array([0, 1, 0, 1]), bins=10)
     assert r['count'] == [2, 1, 0, 0, 0, 0, 0, 0, 0, 1]
     assert r['observed'][0] == 0.5 and r['mean_predicted'][0] == pytest.approx(0.05)
+    rounded = reliability(np.array([-1e-16, 1.0 + 1e-16]), np.array([0, 1]), bins=10)
+    assert rounded['count'] == [1] + [0] * 8 + [1] and rounded['ece'] == 0.0
+    with pytest.raises(ValueError, match='within'):
+        reliability(np.array([0.5, 1.2]), np.array([0, 1]))
     empty = reliability(np.array([]), np.array([], dtype=bool))
     assert empty['count'] == [0] * 10 and empty['ece'] == 0.0
     fpr, tpr, _ = roc_curve(np.array([0.1, 0.2]), np.array([1, 1]))

@@ -98,14 +98,19 @@ def reliability(probability: np.ndarray, positive: np.ndarray,
     """
     Return the reliability diagram data of one class's probabilities.
 
-    :param probability: (N,) predicted probability of the class, in [0, 1].
+    :param probability: (N,) predicted probability of the class; values a rounding error
+        outside [0, 1] (such as ``1 - P(LK)``) are clipped into it.
     :param positive: (N,) whether the class is true.
     :param bins: equal-width probability bins on [0, 1], each (low, high] except the first,
         which also holds 0 (scikit-learn's binning).
     :return: per bin the mean predicted probability, the observed frequency (NaN when empty)
         and the count, plus the expected calibration error (count-weighted mean gap).
+    :raises ValueError: for probabilities more than 1e-9 outside [0, 1] or not finite.
     """
     p = np.asarray(probability, dtype=np.float64)
+    if not (np.isfinite(p).all() and (p >= -1e-9).all() and (p <= 1.0 + 1e-9).all()):
+        raise ValueError('probabilities must be finite and within [0, 1]')
+    p = np.clip(p, 0.0, 1.0)
     y = np.asarray(positive, dtype=bool)
     which = np.searchsorted(np.linspace(0.0, 1.0, bins + 1)[1:-1], p)
     count = np.bincount(which, minlength=bins)
