@@ -5,10 +5,10 @@ Publishes synthetic highway traffic (100 vehicles on 6 lanes, some changing lane
 TrackedObjectArray at a real 10 Hz, with stamps on the 0.1 s grid, and records the wall time each
 stage's output for a stamp arrives: per-stage and end-to-end latency (input publish -> prediction
 received) median and p99, CPU use of each node process and dropped frames (inputs with no
-prediction). Runs the three nodes as separate processes, then the one-process pipeline with its
-default single-threaded executor and with a three-thread MultiThreadedExecutor, side by side in
-one run. Anchor: Autoware's map_based_prediction averages 3-6 ms per cycle for about
-12 objects.
+prediction). Runs the three nodes as separate processes, then the fused ``pipeline`` node, side
+by side in one run (subscribing the intermediate topics makes the fused node publish them too).
+The curve against the number of vehicles is ``tools/bench_curve.py``. Anchor: Autoware's
+map_based_prediction averages 3-6 ms per cycle for about 12 objects.
 
     source tools/env.sh && python tools/bench_nodes.py [--vehicles 100] [--seconds 60]
 """
@@ -158,8 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     results = [
         run_case('3 processes', [('tracker_adapter', []), ('estimator', []), ('predictor', [])],
                  args, 91),
-        run_case('1 process', [('pipeline', [])], args, 92),
-        run_case('1 proc, MT', [('pipeline', ['--threads', '3'])], args, 93)]
+        run_case('fused', [('pipeline', [])], args, 92)]
     print(f'{args.vehicles} vehicles at 10 Hz for {args.seconds:.0f} s; latency from input '
           'publish to each output received (ms), after the first 5 s')
     print(f"{'case':12s}{'stage':18s}{'median':>9s}{'p99':>9s}")
