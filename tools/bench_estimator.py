@@ -5,14 +5,17 @@ Synthetic IDM car-following (:mod:`lc_predictor.estimation.synthetic`) is replay
 estimators; after the windows have filled, each cycle's wall time is recorded. Printed: median
 and p99 per cycle for 100 vehicles with the default GA settings, as a ratio to the 100 ms
 real-time budget (target: median <= 25 ms, p99 < 100 ms), then the cost against the number of
-vehicles and against GA population and generations, and the least-squares estimator.
-The process is pinned to one CPU. Nothing here reads the real data.
+vehicles and against GA population and generations, settling (``settle_steps``) and the
+least-squares estimator. ``--profile`` prints a cProfile summary of the default 100-vehicle
+run instead. The process is pinned to one CPU. Nothing here reads the real data.
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
 import os
+import pstats
 
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
 from lc_predictor.estimation.least_squares import LeastSquaresIdmEstimator
@@ -40,12 +43,20 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--cycles', type=int, default=300)
     parser.add_argument('--cpu', type=int, default=None, help='CPU to pin to (default: first)')
+    parser.add_argument('--profile', action='store_true', help='cProfile the default run')
     args = parser.parse_args(argv)
     if hasattr(os, 'sched_setaffinity'):
         cpu = args.cpu if args.cpu is not None else min(os.sched_getaffinity(0))
         os.sched_setaffinity(0, {cpu})
         print(f'pinned to CPU {cpu}')
     base = EstimatorConfig()
+    if args.profile:
+        profile = cProfile.Profile()
+        profile.enable()
+        time_cycles(OnlineIdmEstimator(base), 100, args.cycles)
+        profile.disable()
+        pstats.Stats(profile).sort_stats('tottime').print_stats(12)
+        return 0
     print(f'default GA: population {base.population}, generations {base.generations}, '
           f'window {base.window_steps}, clustering {base.use_clustering}')
     median, p99, error = time_cycles(OnlineIdmEstimator(base), 100, args.cycles)
@@ -57,6 +68,11 @@ def main(argv: list[str] | None = None) -> int:
     median, p99, error = time_cycles(OnlineIdmEstimator(no_clustering), 100, args.cycles)
     print(f'100 vehicles, no clustering: median {median:.2f} ms, p99 {p99:.2f} ms, '
           f'mean E {error:.4f} m/s^2')
+    for steps in (4, 8):
+        median, p99, error = time_cycles(
+            OnlineIdmEstimator(EstimatorConfig(settle_steps=steps)), 100, args.cycles)
+        print(f'100 vehicles, settle_steps {steps}: median {median:.2f} ms, p99 {p99:.2f} ms, '
+              f'mean E {error:.4f} m/s^2')
     print('\nvehicles   median ms   p99 ms   ratio(median)')
     for n in (10, 50, 100, 200):
         median, p99, _ = time_cycles(OnlineIdmEstimator(base), n, args.cycles // 2)

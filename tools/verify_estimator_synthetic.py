@@ -7,6 +7,9 @@ with NGSIM-like noise. Printed per estimator: the fitting error E (MAE, m/s^2) o
 and over "clean" cycles whose 3 s window lies inside one parameter regime, and the parameter
 recovery error (mean absolute error against the truth of the window's last step) on clean
 cycles. The paper reports a fitting MAE of 0.0015 with and 0.0032 without clustering.
+Also printed: the share of scored cycles whose window straddles a parameter switch and their
+mean E (no single parameter set fits them: they set "E all"), and the mean |dT| of the
+per-driver memory on clean cycles.
 """
 
 from __future__ import annotations
@@ -42,17 +45,21 @@ def summarise(name: str, result: ReplayResult, truth: np.ndarray, window_steps: 
     lagged_truth = np.concatenate([truth[:1], truth[:-1]])
     recovery = np.abs(result.parameters - lagged_truth)[scored & clean]
     time_ms = np.median(result.cycle_time_s) * 1e3
+    straddle = scored & ~clean
+    driver_t = np.abs(result.driver[..., 0] - lagged_truth[..., 0])[scored & clean]
     print(f'{name:24s} {error[scored].mean():9.4f} {error[scored & clean].mean():9.4f} '
+          f'{straddle.sum() / scored.sum():6.3f} {error[straddle].mean():8.4f} '
           + ' '.join(f'{x:7.3f}' for x in recovery.mean(axis=0))
-          + f' {np.median(recovery[:, 0]):8.3f} {time_ms:8.2f}')
+          + f' {np.median(recovery[:, 0]):8.3f} {driver_t.mean():8.3f} {time_ms:8.2f}')
 
 
 def run_case(label: str, run: CarFollowingRun, config: EstimatorConfig, warmup: int
              ) -> dict[str, ReplayResult]:
     """Replay one data set through all estimators and print the table."""
     print(f'\n{label}: {run.v.shape[1]} followers x {run.v.shape[0]} steps')
-    print(f'{"estimator":24s} {"E all":>9s} {"E clean":>9s} {"|dT|":>7s} {"|da|":>7s} '
-          f'{"|ddelta|":>7s} {"med|dT|":>8s} {"ms/cycle":>8s}')
+    print(f'{"estimator":24s} {"E all":>9s} {"E clean":>9s} {"strad.":>6s} {"E strad":>8s} '
+          f'{"|dT|":>7s} {"|da|":>7s} {"|ddelta|":>7s} {"med|dT|":>8s} {"drv|dT|":>8s} '
+          f'{"ms/cycle":>8s}')
     no_clustering = EstimatorConfig(**{**config.__dict__, 'use_clustering': False})
     estimators = {
         'GA + eTS': OnlineIdmEstimator(config),
