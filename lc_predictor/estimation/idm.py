@@ -43,10 +43,17 @@ class IdmFixedParameters:
     """
     IDM parameters that are not estimated.
 
-    Defaults are Treiber & Kesting (2013), Table 11.2 (highway): desired speed 120 km/h,
-    minimum gap 2 m, comfortable deceleration 1.5 m/s^2. On the congested I-80/US-101 data
-    ``v / v0`` is small, so ``v0`` barely matters; ``s0`` and ``b`` are within the range of
-    published NGSIM calibrations (Punzo, Montanino & Ciuffo 2015: s0 about 1-3 m, b 1-2 m/s^2).
+    Defaults are Treiber & Kesting, *Traffic Flow Dynamics* (2013), Table 11.2 (highway):
+    desired speed 120 km/h, minimum gap 2 m, comfortable deceleration 1.5 m/s^2. On the
+    congested I-80/US-101 data ``v / v0`` is small, so ``v0`` matters little; that ``s0`` and
+    ``b`` lie within published NGSIM calibrations (Punzo, Montanino & Ciuffo 2015: s0 about
+    1-3 m, b 1-2 m/s^2) is unverified (from memory, not checked against the paper).
+
+    They are not estimated: within a 3 s window s0 trades off against T (``s* = s0 + v T`` at
+    nearly constant v) and v0 against delta. Instead the window's uncertainty of T treats them
+    as nuisance parameters (:func:`~lc_predictor.estimation.identifiability.parameter_sd`), so
+    only windows where they cannot absorb T count. Effect of other defaults on T recovery:
+    ``tools/verify_estimator_sumo.py --nuisance``.
 
     :param v0_mps: desired speed (m/s).
     :param s0_m: minimum (standstill) gap (m).
