@@ -109,3 +109,101 @@ def test_one_feature_path_for_estimator_message_and_offline_characteristics():
     assert (~nbh.left_lane_exists).any() and (~nbh.right_lane_exists).any()
     np.testing.assert_array_equal(np.isnan(training[:, left]), ~nbh.left_lane_exists)
     np.testing.assert_array_equal(np.isnan(training[:, right]), ~nbh.right_lane_exists)
+
+
+def _header(time_s: float):
+    """Return a std_msgs Header stamped time_s."""
+    from builtin_interfaces.msg import Time
+    from std_msgs.msg import Header
+    sec = int(time_s)
+    return Header(stamp=Time(sec=sec, nanosec=int(round((time_s - sec) * 1e9))), frame_id='road')
+
+
+def _message_rows(frames, lane_count: int, names):
+    """
+    Run (time, objects) frames through the nodes' path: adapter -> NeighbourhoodArray -> estimator
+    -> DrivingCharacteristicsArray -> the predictor's alignment -> feature rows.
+    """
+    from lc_predictor.nodes.conversions import (characteristics_from_msg,
+                                                characteristics_to_msg, neighbourhoods_from_msg,
+                                                neighbourhoods_to_msg)
+    from lc_predictor.stages import (AdapterSettings, AdapterStage, align_characteristics,
+                                     EstimatorStage, from_message_values)
+    from lc_predictor.traffic.tracked_objects import LaneGeometry
+    adapter = AdapterStage(AdapterSettings(LaneGeometry(lane_count=lane_count)))
+    estimator = EstimatorStage()
+    ids, frame_of, rows = [], [], []
+    for time_s, objects in frames:
+        header = _header(time_s)
+        for adapted in adapter.step(objects, time_s).outputs:
+            nbh = neighbourhoods_from_msg(neighbourhoods_to_msg(adapted.neighbourhoods, header))
+            for out in estimator.step(nbh, time_s).outputs:
+                char_ids, values = characteristics_from_msg(
+                    characteristics_to_msg(out.vehicle_ids, out.message_values(), header))
+                chars = align_characteristics(nbh.target_id, char_ids,
+                                              from_message_values(values))
+                ids.append(nbh.target_id)
+                frame_of.append(nbh.frame)
+                rows.append(row_features(nbh, chars, names))
+    return np.concatenate(ids), np.concatenate(frame_of), np.concatenate(rows)
+
+
+def _assert_message_rows_equal_table_rows(traj, lane_count, frames, labels=None):
+    """Compare every training window's last row with the row the nodes compute."""
+    from lc_predictor.model.sources import dataset_from_trajectories, row_lookup
+    names = layout_features('P_C')
+    data = dataset_from_trajectories(traj, lane_count, 'P_C', lk_stride=1, min_steps=10,
+                                     labels=labels, progress=False)
+    ids, frame, online = _message_rows(frames, lane_count, names)
+    at = row_lookup(ids, frame, data.vehicle_id, data.end_frame)
+    assert len(data) > 100 and (at >= 0).all()
+    table = data.features[data.end_rows()]
+    np.testing.assert_array_equal(np.isnan(online[at]), np.isnan(table))
+    np.testing.assert_array_equal(online[at], table)
+    left = names.index('I_lcl')
+    assert np.isnan(table[:, left]).any()  # vehicles on the leftmost lane were compared
+
+
+def test_message_rows_equal_table_rows_on_the_bundled_bag():
+    """The first 12 s of the bundled bag: node messages and the training table agree."""
+    from pathlib import Path
+
+    from lc_predictor.bag.convert import read_bag, read_traffic_bag
+    from lc_predictor.nodes.conversions import objects_from_msg, stamp_seconds
+    from lc_predictor.traffic.trajectories import Trajectories
+    bag = Path(__file__).resolve().parents[1] / 'bags' / 'sumo_i80_demo'
+    traj, labels = read_traffic_bag(bag)
+    first = traj.frame.min()
+    keep = traj.frame < first + 120
+    traj = traj.select(keep)
+    labels.label, labels.time_to_change_s = labels.label[keep], labels.time_to_change_s[keep]
+    frames = []
+    for topic, _, msg in read_bag(bag, ['/tracked_objects']):
+        time_s = stamp_seconds(msg.header)
+        if round(time_s / 0.1) < first + 120:
+            frames.append((time_s, objects_from_msg(msg)))
+    assert isinstance(traj, Trajectories) and len(frames) == 120
+    _assert_message_rows_equal_table_rows(traj, 6, frames, labels)
+
+
+def test_message_rows_equal_table_rows_on_a_real_recording(shared_path):
+    """The shortest US-101 dev recording sent as a tracker would (positions, no lateral speed)."""
+    shared_path('commonroad', 'commonroad_us101_dev.tar.xz')
+    from lc_predictor.bag.convert import frame_slices
+    from lc_predictor.traffic.causal_kinematics import apply_input_mode
+    from lc_predictor.traffic.commonroad_import import load_dev_set
+    from lc_predictor.traffic.tracked_objects import ObjectFrame
+    recording = min(load_dev_set(smooth=False), key=lambda r: len(r.trajectories))
+    raw = recording.trajectories
+    raw.length = raw.length.astype(np.float32).astype(np.float64)  # a tracker sends float32
+    raw.width = raw.width.astype(np.float32).astype(np.float64)
+    frames = []
+    for _, rows in frame_slices(raw):
+        n = rows.size
+        frames.append((float(raw.time_s[rows[0]]), ObjectFrame(
+            ids=raw.vehicle_id[rows], is_host=np.zeros(n, bool), s=raw.s[rows], d=raw.d[rows],
+            v=raw.v_raw[rows], vd=np.zeros(n), has_vd=np.zeros(n, bool), a=raw.a_raw[rows],
+            has_a=np.ones(n, bool), length=raw.length[rows], width=raw.width[rows],
+            lane=raw.lane[rows])))
+    _assert_message_rows_equal_table_rows(apply_input_mode(raw, 'tracker'),
+                                          recording.lane_count, frames)
