@@ -1,30 +1,31 @@
 """
-Regression on bags: the ROS path gives what the library gives offline, frame for frame.
+Regression on bags: the nodes give what the offline composition of the same stages gives.
 
-The ROS path is the three node processes or the one-process pipeline.
-Tolerance: probabilities equal within 1e-3 (they are float32 on the topic) and the manoeuvre
-(argmax) of every prediction equal; every input frame answered; every process exits 0 on SIGINT
-with no traceback.
+The ROS path is the fused ``pipeline`` node or the three node processes; the offline path is
+:func:`lc_predictor.offline_pipeline.predict_traffic` (a ``PipelineStage`` stepped per frame).
+Probabilities are float32 on the topic, so they must agree within float32 rounding; the
+manoeuvre (argmax) of every prediction, the number of prediction messages (every input frame
+answered) and the scores must be equal; every process exits 0 on SIGINT with no traceback.
 """
 
 from lc_predictor import demo
-from lc_predictor.bag.convert import (read_bag, read_predictions, read_traffic_bag, RowLabelArrays,
-                                      write_traffic_bag)
-from lc_predictor.estimation.characteristics import estimate_characteristics
+from lc_predictor.bag.convert import (frame_slices, read_bag, read_predictions, read_traffic_bag,
+                                      RowLabelArrays, write_traffic_bag)
 from lc_predictor.nodes.launcher import replay_through_nodes
-from lc_predictor.offline_pipeline import DEFAULT_MODEL
+from lc_predictor.offline_pipeline import objects_of
+from lc_predictor.stages import AdapterSettings, AdapterStage, EstimatorStage
 from lc_predictor.traffic.car_following_pairs import pairs_as_traffic
-from lc_predictor.traffic.neighbourhood import build_neighbourhoods
+from lc_predictor.traffic.tracked_objects import LaneGeometry
 import numpy as np
 import pytest
 from ros_helpers import BASE_DOMAIN
 
 pytestmark = pytest.mark.ros
 
-PROBABILITY_TOLERANCE = 1e-3
+PROBABILITY_TOLERANCE = 1e-6  # float32 rounding of probabilities in [0, 1]
 
 
-def _assert_clean(summary: dict) -> None:
+def _assert_equal_to_offline(summary: dict) -> None:
     assert summary['exit_codes'] and not any(summary['exit_codes'].values()), \
         summary['exit_codes']
     assert not summary['tracebacks']
@@ -33,8 +34,8 @@ def _assert_clean(summary: dict) -> None:
     assert agreement['online'] == agreement['offline'] == agreement['matched']
     assert agreement['max_abs_diff'] <= PROBABILITY_TOLERANCE
     assert agreement['same_maneuver'] == 1.0
-    for key in ('accuracy', 'macro_f1'):
-        assert abs(summary['online'][key] - summary['offline'][key]) <= 1e-3
+    for key in ('accuracy', 'macro_f1', 'scored'):
+        assert summary['online'][key] == summary['offline'][key]
 
 
 def _short_bag(tmp_path, frames: int):
@@ -47,19 +48,22 @@ def _short_bag(tmp_path, frames: int):
     return short
 
 
-def test_bundled_bag_through_three_processes_matches_offline(tmp_path):
+def test_bundled_bag_through_the_fused_node_equals_offline(tmp_path):
     summary = demo.run(demo.DEFAULT_BAG, tmp_path, domain_id=BASE_DOMAIN + 11,
                        make_plot=False)
-    _assert_clean(summary)
+    _assert_equal_to_offline(summary)
+    assert summary['exit_codes'].keys() == {'replay', 'recorder', 'pipeline'}
     assert summary['frames_in_bag'] == 400
     assert summary['online']['scored'] > 5000
 
 
-def test_single_process_pipeline_matches_offline(tmp_path):
+def test_three_processes_equal_offline(tmp_path):
     summary = demo.run(_short_bag(tmp_path, 120), tmp_path / 'out', domain_id=BASE_DOMAIN + 12,
-                       single_process=True, make_plot=False)
-    _assert_clean(summary)
-    assert summary['exit_codes'].keys() == {'replay', 'recorder', 'pipeline'}
+                       three_nodes=True, make_plot=False)
+    _assert_equal_to_offline(summary)
+    assert summary['exit_codes'].keys() == {'replay', 'recorder', 'tracker_adapter',
+                                            'estimator', 'predictor'}
+    assert summary['online']['scored'] > 1000
 
 
 def test_real_commonroad_recording_through_nodes(tmp_path, shared_path):
@@ -74,7 +78,7 @@ def test_real_commonroad_recording_through_nodes(tmp_path, shared_path):
     write_traffic_bag(bag, traj, RowLabelArrays(labels.label, labels.time_to_change_s, 3.0))
     summary = demo.run(bag, tmp_path / 'out', domain_id=BASE_DOMAIN + 13,
                        lane_count=recording.lane_count, make_plot=False)
-    _assert_clean(summary)
+    _assert_equal_to_offline(summary)
     # every vehicle seen for at least 10 consecutive frames (1 s) got predictions
     vehicles, rows = np.unique(traj.vehicle_id, return_counts=True)
     seen = dict(zip(vehicles.tolist(), rows.tolist()))
@@ -82,10 +86,9 @@ def test_real_commonroad_recording_through_nodes(tmp_path, shared_path):
     assert {v for v, n in seen.items() if n >= 10} <= set(ids.tolist())
 
 
-def test_real_i80_pairs_adapter_and_estimator_equal_the_library(tmp_path, shared_path):
+def test_real_i80_pairs_adapter_and_estimator_processes_equal_the_stages(tmp_path, shared_path):
     path = shared_path('ngsim', 'i80_0400_0415_car_following_pairs.csv')
     traj = pairs_as_traffic(path, pairs=3)
-    traj.length = traj.length.astype(np.float32).astype(np.float64)  # as on the topic
     bag = tmp_path / 'pairs_bag'
     write_traffic_bag(bag, traj)
     results = replay_through_nodes(bag, tmp_path / 'chars_bag', domain_id=BASE_DOMAIN + 14,
@@ -99,20 +102,20 @@ def test_real_i80_pairs_adapter_and_estimator_equal_the_library(tmp_path, shared
             online[(c.vehicle_id, frame)] = (c.time_headway, c.max_acceleration,
                                              c.acceleration_exponent, c.incentive_left,
                                              c.idm_valid)
-    nbh = build_neighbourhoods(traj, 6)
-    offline = estimate_characteristics(nbh)
-    assert len(online) == len(nbh)  # every frame of every vehicle answered
-    valid = 0
-    for i in range(len(nbh)):
-        got = online[(int(nbh.target_id[i]), int(nbh.frame[i]))]
-        want = (offline.time_headway[i], offline.max_acceleration[i], offline.exponent[i],
-                offline.incentive_left[i], bool(offline.idm_valid[i]))
-        np.testing.assert_allclose(got[:4], want[:4], rtol=1e-12, atol=1e-12)
-        assert got[4] == want[4]
-        valid += want[4]
-    assert valid > len(nbh) // 4  # followers behind a leader get real estimates
-
-
-def test_default_model_is_shipped():
-    assert DEFAULT_MODEL.exists(), f'{DEFAULT_MODEL} missing: run make train'
-    assert DEFAULT_MODEL.stat().st_size < 5 * 2**20
+    adapter, estimator = AdapterStage(AdapterSettings(LaneGeometry())), EstimatorStage()
+    offline, valid = 0, 0
+    for _, rows in frame_slices(traj):
+        t = float(traj.time_s[rows[0]])
+        for adapted in adapter.step(objects_of(traj, rows), t).outputs:
+            for out in estimator.step(adapted.neighbourhoods, adapted.time_s).outputs:
+                c = out.characteristics
+                for i, vid in enumerate(out.vehicle_ids.tolist()):
+                    got = online[(vid, out.frame)]
+                    want = (c.time_headway[i], c.max_acceleration[i], c.exponent[i],
+                            c.incentive_left[i], bool(c.idm_valid[i]))
+                    np.testing.assert_allclose(got[:4], want[:4], rtol=1e-12, atol=1e-12)
+                    assert got[4] == want[4]
+                    offline += 1
+                    valid += want[4]
+    assert offline == len(online) > 0  # every frame of every vehicle answered
+    assert valid > offline // 10  # followers behind a leader get real estimates

@@ -137,6 +137,7 @@ def replay_through_nodes(bag: Path, record_to: Path, *, domain_id: int,
         nodes = [NodeProcess('pipeline', domain_id=domain_id, ros_args=_params(params))]
         # subscribers before playing: the recorder and the replay itself
         require = ['/lane_change_predictions:2', '/driving_characteristics:1']
+        settle_s = 1.0
     else:
         nodes = [NodeProcess('tracker_adapter', domain_id=domain_id, ros_args=_params(lanes)),
                  NodeProcess('estimator', domain_id=domain_id)]
@@ -147,15 +148,20 @@ def replay_through_nodes(bag: Path, record_to: Path, *, domain_id: int,
         require = (['/neighbourhoods:2', '/driving_characteristics:2',
                     '/lane_change_predictions:2']
                    if with_predictor else ['/neighbourhoods:1', '/driving_characteristics:2'])
+        # outputs are volatile: the graph seen from the replay can be complete a moment before
+        # each node's writer has matched the next node's reader (busy machine), so wait longer
+        settle_s = 3.0
     recorder = NodeProcess('recorder', [str(record_to), '--topics']
                            + [f'{topic}:{kind}' for topic, kind in recorded],
                            domain_id=domain_id)
     results = {}
     try:
-        replay = NodeProcess('replay', [str(bag), '--rate', '0', '--topics', '/tracked_objects',
-                                        '--wait-for', answer[0], '--wait-for-type', answer[1],
-                                        '--wait-timeout', str(wait_timeout_s),
-                                        '--require'] + require, domain_id=domain_id)
+        # a long subscriber timeout: node start-up (torch, the model) on a busy machine
+        replay = NodeProcess('replay', [
+            str(bag), '--rate', '0', '--topics', '/tracked_objects', '--wait-for', answer[0],
+            '--wait-for-type', answer[1], '--wait-timeout', str(wait_timeout_s), '--settle',
+            str(settle_s), '--subscriber-timeout', '60', '--require'] + require,
+            domain_id=domain_id)
         replay.wait(timeout_s=3600.0)
         results['replay'] = (replay.returncode, replay.output()[1])
     finally:
