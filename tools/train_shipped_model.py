@@ -51,7 +51,6 @@ from typing import Sequence
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the source tree, not install/
 
 from lc_predictor.maneuvers import LANE_KEEP, NUM_CLASSES  # noqa: E402
-from lc_predictor.model import metrics  # noqa: E402
 from lc_predictor.model.checkpoint import load_checkpoint, LoadedModel  # noqa: E402
 from lc_predictor.model.checkpoint import ModelError, save_checkpoint  # noqa: E402
 from lc_predictor.model.dataset import cached_dataset, split_vehicles  # noqa: E402
@@ -61,11 +60,11 @@ from lc_predictor.model.evaluate import predict_dataset, score  # noqa: E402
 from lc_predictor.model.features import layout_features  # noqa: E402
 from lc_predictor.model.inference import Predictor  # noqa: E402
 from lc_predictor.model.prior import prior_corrected  # noqa: E402
-from lc_predictor.model.sources import RECORDING_VEHICLE_ID_STRIDE  # noqa: E402
+from lc_predictor.model.selection import recall_at_false_alarm_rate  # noqa: E402
+from lc_predictor.model.selection import recording_folds  # noqa: E402
 from lc_predictor.model.train import train_model, TrainConfig  # noqa: E402
 from lc_predictor.model.ttlc import ttlc_errors  # noqa: E402
 from lc_predictor.shared_data import PROJECT_ROOT  # noqa: E402
-from lc_predictor.traffic.trajectories import FRAME_PERIOD_S  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
@@ -134,7 +133,9 @@ def build_dev_data(input_mode: str) -> tuple[WindowDataset, list[str]]:
     names = [rec.name for rec in recordings]
     stamps = [f'{p.stat().st_size}_{p.stat().st_mtime_ns}'
               for p in (shared_file(*a) for a in DEV_ARCHIVES)]
+    from lc_predictor.traffic.commonroad_import import _CACHE_VERSION as importer_version
     settings = {'kind': 'commonroad_dev_union', 'stamps': stamps, 'input_mode': input_mode,
+                'importer': importer_version,
                 'layout': 'P_C', 'features': list(layout_features('P_C')), 'lk_stride': 1,
                 'min_steps': 10, 'recordings': names}
     data = cached_dataset(None, settings, lambda: dataset_from_recordings(
@@ -230,37 +231,6 @@ def predict_windows(loaded: LoadedModel, data: WindowDataset, batch: int = 4096
     return p, mean, spread
 
 
-def change_decision(p: np.ndarray, threshold: float) -> np.ndarray:
-    """Return LCL/LCR (the likelier side) where P(change) >= threshold, else LK."""
-    side = np.where(p[:, 0] >= p[:, 1], 0, 1)
-    return np.where(1.0 - p[:, LANE_KEEP] >= threshold, side, LANE_KEEP)
-
-
-def recall_at_false_alarms(p: np.ndarray, data: WindowDataset, rate: float) -> dict:
-    """
-    Return the change recall (right side) at the lowest P(change) threshold within ``rate``.
-
-    Bisection over the threshold: false-alarm onsets per vehicle-hour fall as it rises.
-    """
-    def at(threshold: float) -> tuple[float, float]:
-        predicted = change_decision(p, threshold)
-        fa = metrics.false_alarm_rate(data.vehicle_id, data.end_frame, data.label, predicted,
-                                      stride_frames=data.lk_stride,
-                                      frame_period_s=FRAME_PERIOD_S)['per_hour']
-        lc = data.label != LANE_KEEP
-        return fa, float(np.mean(predicted[lc] == data.label[lc])) if lc.any() else np.nan
-
-    low, high = 0.0, 1.0 + 1e-9
-    for _ in range(30):
-        mid = (low + high) / 2.0
-        if at(mid)[0] <= rate:
-            high = mid
-        else:
-            low = mid
-    fa, recall = at(high)
-    return {'threshold': high, 'fa_per_hour': fa, 'recall': recall, 'target_rate': rate}
-
-
 def score_real(p: np.ndarray, ttlc: tuple | None, data: WindowDataset, bootstrap: int,
                rule_rate: float | None = None, predicted: np.ndarray | None = None) -> dict:
     """Score one candidate on real windows: classes, calibration, TTLC, recall at rule FA."""
@@ -269,24 +239,16 @@ def score_real(p: np.ndarray, ttlc: tuple | None, data: WindowDataset, bootstrap
     if ttlc is not None and ttlc[0] is not None:
         out['ttlc'] = ttlc_errors(ttlc[0], data.time_to_lane_change, data.label, ttlc[1])
     if rule_rate is not None:
-        out['at_rule_fa'] = recall_at_false_alarms(p, data, rule_rate)
+        out['at_rule_fa'] = recall_at_false_alarm_rate(p, data, rule_rate)
     return out
-
-
-def fold_of_windows(data: WindowDataset, folds: int, seed: int = 0) -> np.ndarray:
-    """Return each window's fold: recordings (``vehicle_id // stride``) dealt round-robin."""
-    recording = data.vehicle_id // RECORDING_VEHICLE_ID_STRIDE
-    ids = np.unique(recording)
-    order = ids[np.random.default_rng(seed).permutation(len(ids))]
-    fold_of = {int(r): k % folds for k, r in enumerate(order)}
-    return np.array([fold_of[int(r)] for r in recording], dtype=np.int64)
 
 
 def fine_tune_config(args: argparse.Namespace, seed: int) -> TrainConfig:
     """Return the fine-tuning settings: real lateral motion, so no lateral-noise augmentation."""
     return TrainConfig(seed=seed, epochs=args.tune_epochs, learning_rate=args.tune_lr,
-                       patience=2, lateral_bias_m=0.0, lateral_wobble_m=0.0,
-                       lateral_speed_noise_mps=0.0, threads=args.threads)
+                       patience=2, max_epoch_windows=args.tune_epoch_windows,
+                       lateral_bias_m=0.0, lateral_wobble_m=0.0, lateral_speed_noise_mps=0.0,
+                       threads=args.threads)
 
 
 def cross_validate(dev: WindowDataset, initial: dict, args: argparse.Namespace
@@ -297,7 +259,7 @@ def cross_validate(dev: WindowDataset, initial: dict, args: argparse.Namespace
     :return: per layout the pooled out-of-fold (p, ttlc mean, ttlc spread), and per layout the
         best epochs of the folds.
     """
-    fold = fold_of_windows(dev, args.folds)
+    fold = recording_folds(dev.vehicle_id, args.folds)
     out, epochs = {}, {}
     for layout, loaded in initial.items():
         data = dev.project(layout_features(layout))
@@ -349,7 +311,8 @@ def write_report(out: Path, args: argparse.Namespace, data: WindowDataset, split
                   'US-101 dev + dev_extra merged per recording; every frame with >= 10 steps '
                   'of history is a window (padded like the node). "tuned": pre-trained on '
                   'simulation, moved to the every-frame prior, fine-tuned on the other folds '
-                  f'(AdamW lr {args.tune_lr}, up to {args.tune_epochs} epochs, early stopping on '
+                  f'(AdamW lr {args.tune_lr}, up to {args.tune_epochs} epochs of '
+                  f'{args.tune_epoch_windows} windows, early stopping on '
                   '20 % of the training-fold vehicles; best epochs '
                   + ', '.join(f'{k} {v}' for k, v in cv_epochs.items()) + '), pooled '
                   'out-of-fold predictions. "sim": the same pre-trained models without '
@@ -360,8 +323,9 @@ def write_report(out: Path, args: argparse.Namespace, data: WindowDataset, split
                   'by time to the crossing. FA/veh-h: onsets of a predicted change during true '
                   'lane keeping per vehicle-hour. ECE: of P(change) = 1 - P(LK), 10 bins. '
                   'TTLC RMSE: expected time of the TTLC head against the true time, on true '
-                  'changes. "recall at the rule\'s FA": change recall of the model with its '
-                  'P(change) threshold set so that its false-alarm rate is the rule\'s.', '']
+                  'changes. "recall at the rule FA": change recall of the model with its '
+                  'P(change) threshold set so that its false-alarm rate is that of the rule.',
+                  '']
         pa, pb = dev_scores.get('P_A tuned'), dev_scores.get('P_B tuned')
         if pa and pb:
             lines += [f'**P_A vs P_B on real data** (characteristics or not, both tuned): '
@@ -405,7 +369,7 @@ def real_table(scores: dict, counts: str) -> list[str]:
     """Return the Markdown table of candidates scored on real windows."""
     lines = [f'Windows (LCL, LCR, LK): {counts}.', '',
              '| model | macro-F1 [95 % CI] | recall LCL | recall LCR | recall 0-1 s | 1-2 s '
-             "| 2-3 s | FA/veh-h | ECE | Brier | TTLC RMSE (s) | recall at the rule's FA |",
+             '| 2-3 s | FA/veh-h | ECE | Brier | TTLC RMSE (s) | recall at the rule FA |',
              '|---' * 12 + '|']
     for name, s in scores.items():
         ci = s.get('ci95', {}).get('macro_f1')
@@ -536,7 +500,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the whole pipeline; print the report; optionally ship the chosen model."""
     parser = argparse.ArgumentParser(description=__doc__.strip().split('\n')[0])
     parser.add_argument('--input-mode', default='tracker', choices=['tracker', 'as-recorded'])
-    parser.add_argument('--minutes', type=float, default=20.0, help='minutes per SUMO run')
+    parser.add_argument('--minutes', type=float, default=10.0, help='minutes per SUMO run')
     parser.add_argument('--sim-seeds', nargs='+', type=int, default=[0, 1, 2, 3])
     parser.add_argument('--workers', type=int, default=2, help='processes for data building')
     parser.add_argument('--layouts', nargs='+', default=['P_A', 'P_B', 'P_C'])
@@ -552,7 +516,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help='training windows drawn per epoch (time budget)')
     parser.add_argument('--val-windows', type=int, default=6000)
     parser.add_argument('--folds', type=int, default=4, help='CV groups of dev recordings')
-    parser.add_argument('--tune-epochs', type=int, default=6)
+    parser.add_argument('--tune-epochs', type=int, default=5)
+    parser.add_argument('--tune-epoch-windows', type=int, default=4000,
+                        help='dev windows drawn per fine-tuning epoch (time budget)')
     parser.add_argument('--tune-lr', type=float, default=3e-4)
     parser.add_argument('--no-real', action='store_true',
                         help='simulation only: no dev cross-validation, no fine-tuning')
