@@ -121,8 +121,10 @@ def _header(time_s: float):
 
 def _message_rows(frames, lane_count: int, names):
     """
-    Run (time, objects) frames through the nodes' path: adapter -> NeighbourhoodArray -> estimator
-    -> DrivingCharacteristicsArray -> the predictor's alignment -> feature rows.
+    Run (time, objects) frames through the nodes' path and return the feature rows.
+
+    Adapter -> NeighbourhoodArray -> estimator -> DrivingCharacteristicsArray -> the predictor's
+    alignment -> ``row_features``.
     """
     from lc_predictor.nodes.conversions import (characteristics_from_msg,
                                                 characteristics_to_msg, neighbourhoods_from_msg,
