@@ -68,6 +68,11 @@ def test_absent_class_keeps_its_row_and_bins_are_right_closed():
     np.testing.assert_array_equal(cm, [[1, 0, 0], [0, 0, 0], [0, 0, 1]])
     p = np.array([[0.2, 0.8, 0.0], [0.0, 0.0, 1.0]])
     assert brier_score(p, np.array([0, 2])) == pytest.approx((0.64 + 0.64 + 0) / 2)
+    # 1 - u - 0 style rounding below 0 is clipped, a real excursion refused
+    p_rounded = np.array([[1.0, 1e-17, -1e-17], [0.0, 0.0, 1.0]])
+    assert brier_score(p_rounded, np.array([0, 2])) == pytest.approx(0.0)
+    with pytest.raises(ValueError, match='within'):
+        brier_score(np.array([[1.5, -0.5, 0.0]]), np.array([0]))
     # 0 and 0.1 fall into the first bin (0, 0.1], 0.1000001 into the second, 1 into the last
     r = reliability(np.array([0.0, 0.1, 0.1000001, 1.0]), np.array([0, 1, 0, 1]), bins=10)
     assert r['count'] == [2, 1, 0, 0, 0, 0, 0, 0, 0, 1]

@@ -86,9 +86,25 @@ def roc_auc(score: np.ndarray, positive: np.ndarray) -> float:
     return float(skm.roc_auc_score(positive, np.asarray(score, dtype=np.float64)))
 
 
-def brier_score(probabilities: np.ndarray, y_true: np.ndarray) -> float:
-    """Return the multi-class Brier score of (N, C) probabilities (0 perfect, 2 worst)."""
+def _probabilities(probabilities: np.ndarray, tolerance: float = 1e-9) -> np.ndarray:
+    """
+    Return probabilities as float64 clipped into [0, 1] (scikit-learn refuses rounding errors).
+
+    :raises ValueError: for values more than ``tolerance`` outside [0, 1] or not finite.
+    """
     p = np.asarray(probabilities, dtype=np.float64)
+    if not (np.isfinite(p).all() and (p >= -tolerance).all() and (p <= 1.0 + tolerance).all()):
+        raise ValueError('probabilities must be finite and within [0, 1]')
+    return np.clip(p, 0.0, 1.0)
+
+
+def brier_score(probabilities: np.ndarray, y_true: np.ndarray) -> float:
+    """
+    Return the multi-class Brier score of (N, C) probabilities (0 perfect, 2 worst).
+
+    :raises ValueError: for probabilities more than 1e-9 outside [0, 1] or not finite.
+    """
+    p = _probabilities(probabilities)
     return float(skm.brier_score_loss(np.asarray(y_true, dtype=np.int64), p,
                                       labels=np.arange(p.shape[1]), scale_by_half=False))
 
@@ -107,10 +123,7 @@ def reliability(probability: np.ndarray, positive: np.ndarray,
         and the count, plus the expected calibration error (count-weighted mean gap).
     :raises ValueError: for probabilities more than 1e-9 outside [0, 1] or not finite.
     """
-    p = np.asarray(probability, dtype=np.float64)
-    if not (np.isfinite(p).all() and (p >= -1e-9).all() and (p <= 1.0 + 1e-9).all()):
-        raise ValueError('probabilities must be finite and within [0, 1]')
-    p = np.clip(p, 0.0, 1.0)
+    p = _probabilities(probability)
     y = np.asarray(positive, dtype=bool)
     which = np.searchsorted(np.linspace(0.0, 1.0, bins + 1)[1:-1], p)
     count = np.bincount(which, minlength=bins)
