@@ -5,18 +5,20 @@ Each test drives the stage objects directly (no ROS), as nodes, offline pipeline
 builder do.
 """
 
+from dataclasses import fields
+
 from lc_predictor.estimation.estimator import EstimatorConfig
 from lc_predictor.model.dataset import padded_windows
 from lc_predictor.model.inference import Predictor
 from lc_predictor.model.online import FeatureHistory
-from lc_predictor.stages import (AdapterSettings, AdapterStage, Admitted, EstimatorSettings,
-                                 EstimatorStage, Events, from_message_values,
-                                 PipelineStage, PredictorSettings,
-                                 PredictorStage, TimeGate)
+from lc_predictor.stages import (AdapterSettings, AdapterStage, Admitted, as_arrays,
+                                 EstimatorSettings, EstimatorStage, Events, from_message_values,
+                                 PipelineStage, PredictorSettings, PredictorStage, TimeGate)
 from lc_predictor.stages import time_gate
 from lc_predictor.stages.adapter import NO_HOST
-from lc_predictor.stages.estimator import DUPLICATE_TARGET, RESET
+from lc_predictor.stages.estimator import DUPLICATE_TARGET, estimate_table, RESET
 from lc_predictor.stages.predictor import NO_CHARACTERISTICS
+from lc_predictor.traffic.neighbourhood import Neighbourhoods
 from lc_predictor.traffic.tracked_objects import LaneGeometry, ObjectFrame
 import numpy as np
 import pytest
@@ -183,3 +185,21 @@ def test_training_windows_and_served_histories_follow_one_rule():
         got, got_n = served[int(window[-1])]
         assert got_n == n
         np.testing.assert_array_equal(got, features[window[-n:]])
+
+
+def test_training_characteristics_come_from_the_estimator_stage_as_served():
+    traj_rows = [(_scene(k), 20.0 + 0.1 * k) for k in range(35)]
+    adapter = AdapterStage(AdapterSettings(GEOMETRY))
+    parts = [adapter.step(objects, t).outputs[0].neighbourhoods for objects, t in traj_rows]
+    table = Neighbourhoods(**{f.name: np.concatenate([getattr(p, f.name) for p in parts])
+                              for f in fields(Neighbourhoods)})
+    shuffled = np.random.default_rng(0).permutation(len(table))
+    trained = estimate_table(table.select(shuffled), FAST)
+    served = EstimatorStage(FAST)
+    got = []
+    for nbh, (_, t) in zip(parts, traj_rows):
+        got.append(as_arrays(served.step(nbh, t).outputs[0].characteristics))
+    for name, column in as_arrays(trained).items():
+        np.testing.assert_array_equal(column[np.argsort(shuffled)],
+                                      np.concatenate([g[name] for g in got]), err_msg=name)
+    assert trained.window_length.max() > 20

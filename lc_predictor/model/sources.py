@@ -2,8 +2,9 @@
 Build window datasets from trajectories and NGSIM-format files, through the project pipeline.
 
 Trajectories -> ``build_neighbourhoods`` -> ``lane_change_events`` / ``label_rows`` (labels of
-the trajectory rows, matched to the neighbourhood rows by (vehicle, frame)) -> the batched
-estimator ``estimate_characteristics`` (skipped for sensing-only layouts) -> windows. NGSIM
+the trajectory rows, matched to the neighbourhood rows by (vehicle, frame)) -> the estimator
+node's stage, frame by frame (``stages.estimator.estimate_table``; skipped for sensing-only
+layouts) -> windows. NGSIM
 ``.txt`` files are read by :func:`lc_predictor.traffic.ngsim.read_txt`, which converts feet
 to metres; nothing here sees feet. Datasets built from a file are cached on disk under a hash of
 the file bytes and every setting (:func:`lc_predictor.model.dataset.cached_dataset`).
@@ -91,9 +92,11 @@ def dataset_from_trajectories(traj: Trajectories, lane_count: int, layout: str, 
     characteristics = None
     if needs_characteristics:
         stages.set_postfix_str('characteristics')
-        from lc_predictor.estimation.characteristics import estimate_characteristics
         from lc_predictor.estimation.estimator import EstimatorConfig
-        characteristics = estimate_characteristics(nbh, estimator_config or EstimatorConfig())
+        from lc_predictor.stages.estimator import estimate_table, EstimatorSettings
+        # the estimator node's stage and defaults (politeness, b_safe, forgetting, time rules)
+        characteristics = estimate_table(
+            nbh, EstimatorSettings(estimator_config or EstimatorConfig()))
     stages.update()
     stages.set_postfix_str('windows')
     data = build_windows(nbh, characteristics, labels.label[rows],

@@ -16,7 +16,7 @@ from typing import Any
 
 from lc_predictor.estimation.characteristics import Characteristics, CharacteristicsTracker
 from lc_predictor.estimation.estimator import EstimatorConfig
-from lc_predictor.stages.characteristics import to_message_values
+from lc_predictor.stages.characteristics import as_arrays, to_message_values
 from lc_predictor.stages.defaults import (B_SAFE_MPS2, ESTIMATOR_FORGET_S, POLITENESS,
                                           RESET_AFTER_GAP_S)
 from lc_predictor.stages.time_gate import Admitted, Events, StageResult, TimeGate
@@ -116,3 +116,41 @@ class EstimatorStage:
         nbh = first_of_each_target(message.payload, events)
         chars = self._tracker.step(nbh)
         return EstimatorOutput(message.time_s, message.frame, message.tag, nbh, chars, reset)
+
+
+def estimate_table(nbh: Neighbourhoods, settings: EstimatorSettings = EstimatorSettings()
+                   ) -> Characteristics:
+    """
+    Replay a table frame by frame through an :class:`EstimatorStage`, as the node runs it.
+
+    What training data is built from: the same stage, time gate and rules as serving. A frame
+    the gate drops keeps zero, invalid characteristics; a jump held at the end is admitted.
+
+    :param nbh: neighbourhood rows (one row per target and frame, any order).
+    :param settings: estimator settings (the node's defaults).
+    :return: characteristics aligned with the rows of ``nbh``.
+    """
+    stage = EstimatorStage(settings)
+    n = len(nbh)
+    columns: dict[str, np.ndarray] = {}
+    frames = np.asarray(nbh.frame)
+    order = np.argsort(frames, kind='stable')
+    splits = np.split(order, np.flatnonzero(np.diff(frames[order])) + 1) if n else []
+
+    def store(out: EstimatorOutput) -> None:
+        rows = out.tag
+        if len(rows) != len(out.neighbourhoods):
+            raise ValueError('a table repeats a (vehicle, frame) row')
+        for name, value in as_arrays(out.characteristics).items():
+            if name not in columns:
+                columns[name] = np.zeros(n, dtype=value.dtype)
+            columns[name][rows] = value
+
+    for rows in splits:
+        for out in stage.step(nbh.select(rows), float(nbh.time_s[rows[0]]), rows).outputs:
+            store(out)
+    for message in stage.gate.flush():
+        store(stage.process(message, Events()))
+    if not columns:
+        return stage._tracker.step(nbh.select(np.zeros(0, dtype=np.int64)))
+    return Characteristics(**columns)

@@ -181,6 +181,11 @@ class TimeGate(Generic[T]):
             self._held = message
         return out, events
 
+    def flush(self) -> list[Admitted[T]]:
+        """Admit a held message at the end of the input (nothing will contradict it)."""
+        held, self._held = self._held, None
+        return [] if held is None else [self._take(held)]
+
     def _take(self, message: Admitted[T]) -> Admitted[T]:
         """Mark a message admitted: its restart flag and gap follow from the last stamp."""
         if self._last is not None:
