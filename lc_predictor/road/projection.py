@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from lc_predictor.road.lane_map import LaneMap, LaneMapError, LanePiece
 from lc_predictor.traffic.trajectories import LANE_WIDTH_M
 import numpy as np
+from scipy.signal import savgol_filter
 from scipy.spatial import cKDTree
 
 _BELOW_ONE = 1.0 - 1e-9  # keeps a car on a marking inside its lane: floor(d / W) + 1 == lane
@@ -141,30 +142,28 @@ class Polyline:
 def smooth_reference(line: np.ndarray, spacing_m: float = 1.0,
                      window_m: float = 20.0) -> np.ndarray:
     """
-    Resample a centre line every spacing_m and smooth it with a window_m moving average.
+    Resample a centre line every spacing_m and smooth it with a local quadratic fit.
 
     Mapped centre lines zig-zag by centimetres over short segments; near such kinks the normals
     of neighbouring segments cross a few metres from the line, where the projection would jump.
     The reference only carries s (lanes are located by their own bounds), so a smoothed copy
-    loses nothing. The ends are padded by point reflection, which keeps them and a straight
-    line unchanged.
+    loses nothing. A Savitzky-Golay fit of order 2 over window_m keeps straight lines and arcs
+    (a moving average would shorten a 300 m radius by 5 cm).
 
     :param line: (m, 2) polyline
     :param spacing_m: resampling step (m)
-    :param window_m: length of the moving average (m)
+    :param window_m: length of the fit window (m)
     :return: the smoothed polyline
     """
     line = _densify(line, spacing_m)
     arc = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))))
     at = np.linspace(0.0, arc[-1], max(2, int(np.ceil(arc[-1] / spacing_m)) + 1))
     dense = np.column_stack((np.interp(at, arc, line[:, 0]), np.interp(at, arc, line[:, 1])))
-    half = min(int(round(0.5 * window_m / spacing_m)), (len(dense) - 1) // 2)
-    if half < 1:
+    window = min(2 * int(round(0.5 * window_m / spacing_m)) + 1,
+                 len(dense) - 1 + len(dense) % 2)
+    if window < 5:
         return dense
-    padded = np.concatenate((2.0 * dense[0] - dense[half:0:-1], dense,
-                             2.0 * dense[-1] - dense[-2:-half - 2:-1]))
-    total = np.concatenate((np.zeros((1, 2)), np.cumsum(padded, axis=0)))
-    return (total[2 * half + 1:] - total[:-2 * half - 1]) / (2 * half + 1)
+    return savgol_filter(dense, window, 2, axis=0, mode='interp')
 
 
 def _densify(line: np.ndarray, step_m: float) -> np.ndarray:
@@ -303,6 +302,14 @@ class RoadProjection:
         return {'piece': piece, 'rank': rank, 'count': count.copy(), 'frac': frac,
                 'width': width, 'heading': heading, 'outside': outside[piece, cols]}
 
+    def _reference_coordinates(self, centre_xy: np.ndarray, front_xy: np.ndarray
+                               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return s of the fronts and s, offset of the centres on the reference (one search)."""
+        n = centre_xy.shape[0]
+        s, o, _ = self.reference.project(np.concatenate(
+            (np.asarray(front_xy, dtype=np.float64).reshape(-1, 2), centre_xy)))
+        return s[:n], s[n:], o[n:]
+
     def project(self, centre_xy: np.ndarray, front_xy: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """
@@ -313,8 +320,7 @@ class RoadProjection:
         :return: s (m), d (m), lane (1 = leftmost) and the lane heading (rad), each (n,)
         """
         centre_xy = np.asarray(centre_xy, dtype=np.float64).reshape(-1, 2)
-        s_front = self.reference.project(front_xy)[0]
-        s_c, o_c, _ = self.reference.project(centre_xy)
+        s_front, s_c, o_c = self._reference_coordinates(centre_xy, front_xy)
         where = self._locate(s_c, o_c)
         d = (where['rank'] + where['frac']) * self.lane_width_m
         return s_front, d, where['rank'] + 1, where['heading']
@@ -337,8 +343,7 @@ class RoadProjection:
         yaw = np.asarray(yaw, dtype=np.float64).reshape(-1)
         front = xy + 0.5 * np.asarray(length, dtype=np.float64).reshape(-1, 1) * np.column_stack(
             (np.cos(yaw), np.sin(yaw)))
-        s_front = self.reference.project(front)[0]
-        s_c, o_c, _ = self.reference.project(xy)
+        s_front, s_c, o_c = self._reference_coordinates(xy, front)
         where = self._locate(s_c, o_c)
         tangent = np.column_stack((np.cos(where['heading']), np.sin(where['heading'])))
         normal = np.column_stack((tangent[:, 1], -tangent[:, 0]))
