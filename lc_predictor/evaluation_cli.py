@@ -142,6 +142,27 @@ def build_dataset(sources: list[Source], layout: str, min_steps: int,
     return WindowDataset.concatenate(parts), np.concatenate(owner)
 
 
+def predict_rows(predictor: Predictor, data: WindowDataset, batch: int = 4096
+                 ) -> tuple[np.ndarray, np.ndarray | None]:
+    """
+    Return the probabilities (N, 3) and, with the model's head, the expected time to change.
+
+    Windows are materialised ``batch`` at a time (15 min of NGSIM are a million windows).
+    """
+    lengths = data.lengths()
+    probabilities = np.zeros((len(data), 3))
+    ttc = np.zeros(len(data)) if predictor.has_ttlc else None
+    for start in range(0, len(data), batch):
+        part = slice(start, start + batch)
+        windows = data.windows(part)
+        if ttc is None:
+            probabilities[part] = predictor.predict(windows, lengths[part])
+        else:
+            probabilities[part], ttc[part], _ = predictor.predict_with_ttlc(windows,
+                                                                             lengths[part])
+    return probabilities, ttc
+
+
 def _interval(metric, cluster: np.ndarray, bootstrap: int, seed: int) -> list[float] | None:
     """Return the bootstrap 95 % interval of a metric, ``None`` without resamples."""
     if not bootstrap:
@@ -317,11 +338,7 @@ def evaluate_data(data_path: Path, out_dir: Path, *, model_path: Path = DEFAULT_
                            location=location)
     data, owner = build_dataset(sources, predictor.loaded.layout, min_steps, progress)
     data = data.project(predictor.feature_names)
-    windows, lengths = data.windows(), data.lengths()
-    if predictor.has_ttlc:
-        probabilities, predicted_ttc, _ = predictor.predict_with_ttlc(windows, lengths)
-    else:
-        probabilities, predicted_ttc = predictor.predict(windows, lengths), None
+    probabilities, predicted_ttc = predict_rows(predictor, data)
     rule_class, rule_p = baseline_prediction(data)
     results = {'data': str(data_path), 'model': str(model_path), 'input_mode': input_mode,
                'min_steps': min_steps, 'bootstrap': bootstrap, 'sources': len(sources),

@@ -72,16 +72,17 @@ def test_vehicle_bootstrap_intervals_cover_the_value():
 
 @pytest.fixture(scope='module')
 def sensing_model(tmp_path_factory) -> Path:
-    """Write a tiny untrained P_B checkpoint (no characteristics: no estimator run, fast)."""
+    """Write a tiny untrained P_B checkpoint with a TTLC head (no estimator run: fast)."""
     from lc_predictor.model.checkpoint import LoadedModel, save_checkpoint
     from lc_predictor.model.features import layout_features, Normalisation
     from lc_predictor.model.lstm import LaneChangeLSTM, set_deterministic
     set_deterministic(0)
     names = layout_features('P_B')
-    loaded = LoadedModel(LaneChangeLSTM(len(names), hidden_size=8).eval(),
+    loaded = LoadedModel(LaneChangeLSTM(len(names), hidden_size=8, ttlc_bins=6).eval(),
                          Normalisation(np.zeros(len(names), np.float32),
                                        np.ones(len(names), np.float32)),
-                         names, 'P_B', 3.0, 30, {}, {})
+                         names, 'P_B', 3.0, 30, {}, {},
+                         ttlc_edges=tuple(np.arange(7) * 0.5))
     path = tmp_path_factory.mktemp('model') / 'sensing.pt'
     save_checkpoint(path, loaded)
     return path
@@ -108,6 +109,10 @@ def test_bundled_bag_report_csv_and_rule(tmp_path, capsys, sensing_model):
     changes = [r for r in rows if r['label'] != 'LK']
     assert changes and all(0 < float(r['time_to_change_s']) <= 3.0 for r in changes)
     assert all(r['time_to_change_s'] == '' for r in rows if r['label'] == 'LK')
+    predicted = np.array([float(r['predicted_time_to_change_s']) for r in rows])
+    assert ((predicted > 0) & (predicted < 3)).all()
+    assert model['time_to_change_rmse_s']['count'] == len(changes)
+    assert 'time_to_change_rmse_s' not in rule
     assert 'lateral rule' in capsys.readouterr().out
 
 
