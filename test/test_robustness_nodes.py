@@ -15,16 +15,18 @@ from __future__ import annotations
 import array
 import math
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from hypothesis import given, HealthCheck, settings, strategies as st
 from lc_predictor.bag.convert import write_traffic_bag
 from lc_predictor.nodes.conversions import neighbourhoods_from_msg
 from lc_predictor.nodes.estimator import Estimator
 from lc_predictor.nodes.launcher import NodeProcess
+from lc_predictor.nodes.pipeline import FusedPipeline
 from lc_predictor.nodes.predictor import LaneChangePredictorNode
 from lc_predictor.nodes.tracker_adapter import TrackerAdapter
 from lc_predictor.stages.adapter import INVALID_MESSAGE
 from lc_predictor.stages.predictor import NO_CHARACTERISTICS
-from lc_predictor.stages.time_gate import LATE
+from lc_predictor.stages.time_gate import LATE, SAME_FRAME, STRAY
 from lc_predictor.traffic.neighbourhood import LEFT_FOLLOWING, OLD_PRECEDING, TARGET
 from lc_predictor.traffic.trajectories import Trajectories
 from lc_predictor_msgs.msg import (DrivingCharacteristics, DrivingCharacteristicsArray,
@@ -464,3 +466,85 @@ def test_a_malformed_neighbourhoods_message_is_dropped_and_counted(estimator, pr
         node.node.neighbourhoods_callback(msg)
         assert node.node.diagnostics.dropped[INVALID_MESSAGE] >= 1
     assert estimator.take() == []
+
+
+@pytest.fixture
+def fused(model_path):
+    node = InProcess(FusedPipeline, 70, {
+        'predictor.model_path': model_path, 'predictor.min_history_steps': 1,
+        'estimator.population': 6, 'estimator.generations': 1, 'adapter.lane_count': 3,
+        'adapter.ramp_lanes': 0})
+    yield node
+    node.close()
+
+
+def _scene_at(k: int) -> list[tuple]:
+    return [(vid, s + 2.0 * k, d, v, lane) for vid, s, d, v, lane in GOOD_SCENE]
+
+
+def _stamps(msgs: list) -> list[float]:
+    return [round(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, 3) for m in msgs]
+
+
+def test_fused_node_loses_no_frame_to_a_stray_stamp(fused):
+    frames = [10.0 + 0.1 * k for k in range(30)]
+    for k, stamp in enumerate(frames):
+        fused.node.objects_callback(_objects(stamp, _scene_at(k)))
+        if k in (10, 20):  # one message 3 s ahead, one 3 s behind
+            fused.node.objects_callback(_objects(stamp + (3.05 if k == 10 else -3.05),
+                                                 _scene_at(k)))
+    sent = fused.take()
+    assert _stamps(sent) == [round(t, 3) for t in frames]  # every frame answered, in order
+    assert [len(m.predictions) for m in sent[-1:]] == [3]
+    assert max(p.history_length for p in sent[-1].predictions) == 30  # no history restart
+    dropped = fused.node.diagnostics.dropped
+    assert dropped[STRAY] == 1 and dropped[LATE] == 1
+
+
+def test_fused_node_answers_20_hz_input_and_counts_shared_frames(fused):
+    for k in range(30):
+        fused.node.objects_callback(_objects(50.0 + 0.05 * k + 0.001, _scene_at(k // 2)))
+    assert len(fused.take()) == 30  # every message answered
+    assert fused.node.diagnostics.noted[SAME_FRAME] >= 10  # counted (and logged, throttled)
+    assert not fused.node.diagnostics.dropped
+
+
+def test_adapter_node_selects_targets_in_host_range():
+    node = InProcess(TrackerAdapter, 71, {'lane_count': 3, 'ramp_lanes': 0,
+                                          'target_selection': 'host_range',
+                                          'target_range_m': 30.0})
+    try:
+        msg = _objects(1.0, GOOD_SCENE + [(9, 300.0, 1.8, 20.0, 1)])
+        msg.objects[2].is_host = True  # id 3 at s = 80: ids 1 (100) and 2 (60) are in range
+        node.node.objects_callback(msg)
+        (out,) = node.take()
+        assert sorted(neighbour_ids(out)) == [1, 2]
+        assert neighbour_ids(out)[2]['right_preceding'] == 3  # the host is still traffic
+    finally:
+        node.close()
+
+
+def test_diagnostics_levels_say_what_went_wrong(adapter, estimator, model_path):
+    adapter.node.stage.gate.reset()
+    adapter.node.diagnostics.status()  # start a new period
+    adapter.node.objects_callback(_objects(1.0, GOOD_SCENE + [(7, math.nan, 1.8, 20.0, 1)]))
+    adapter.take()
+    status = adapter.node.diagnostics.status()
+    assert status.level == DiagnosticStatus.WARN and 'non-finite' in status.message
+    assert adapter.node.diagnostics.status().level == DiagnosticStatus.OK  # the next period
+    estimator.node.diagnostics.budget_ms = 0.0  # every cycle is past a zero budget
+    estimator.node.stage.gate.reset()
+    estimator.node.neighbourhoods_callback(_neighbourhoods(1.0, _follow_rows(0)))
+    estimator.take()
+    status = estimator.node.diagnostics.status()
+    assert status.level == DiagnosticStatus.WARN and 'budget' in status.message
+    strict = InProcess(LaneChangePredictorNode, 72, {'model_path': model_path,
+                                                     'max_pending_frames': 1})
+    try:
+        for k in range(3):
+            strict.node.neighbourhoods_callback(_neighbourhoods(1.0 + 0.1 * k, _follow_rows(k)))
+        status = strict.node.diagnostics.status()
+        assert status.level == DiagnosticStatus.WARN and 'without characteristics' in \
+            status.message
+    finally:
+        strict.close()

@@ -42,6 +42,7 @@ class FusedPipeline(Node):
         self.stage = PipelineStage(predictor, adapter, estimator, prediction)
         self.output = PredictionPublisher(self, declare_marker_rate(self),
                                           adapter.geometry.lane_width_m)
+        self._publisher, self._markers = self.output.predictions, self.output.markers
         self._neighbourhoods = self.create_publisher(
             NeighbourhoodArray, 'neighbourhoods', OUTPUT_QOS,
             qos_overriding_options=overridable())
