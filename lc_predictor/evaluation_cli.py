@@ -158,8 +158,8 @@ def predict_rows(predictor: Predictor, data: WindowDataset, batch: int = 4096
         if ttc is None:
             probabilities[part] = predictor.predict(windows, lengths[part])
         else:
-            probabilities[part], ttc[part], _ = predictor.predict_with_ttlc(windows,
-                                                                             lengths[part])
+            p, t, _ = predictor.predict_with_ttlc(windows, lengths[part])
+            probabilities[part], ttc[part] = p, t
     return probabilities, ttc
 
 
