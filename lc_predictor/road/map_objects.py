@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from lc_predictor.road.projection import RoadProjection
+from lc_predictor.road.resampling import GridResampler, ResamplerConfig
 from lc_predictor.traffic.tracked_objects import ObjectFrame
 import numpy as np
 
@@ -73,6 +74,13 @@ class ConversionReport:
         """Return a one-line summary of the dropped objects."""
         reasons = ', '.join(f'{k}: {v}' for k, v in sorted(self.dropped.items()))
         return f'dropped {sum(self.dropped.values())} of {self.received} map objects ({reasons})'
+
+    def merge(self, other: ConversionReport) -> None:
+        """Add another report's counts to this one."""
+        self.received += other.received
+        self.kept += other.kept
+        for reason, count in other.dropped.items():
+            self.add(reason, count)
 
 
 def to_object_frame(objects: MapObjects, road: RoadProjection, *,
@@ -149,3 +157,33 @@ def from_road_frame(road: RoadProjection, frame: ObjectFrame, *,
                       yaw=yaw, vx=velocity[:, 0], vy=velocity[:, 1], has_acceleration=frame.has_a,
                       ax=acceleration[:, 0], ay=acceleration[:, 1], length=frame.length,
                       width=frame.width)
+
+
+class MapInput:
+    """
+    Map-frame tracker messages -> road-frame objects on the 0.1 s grid (what a node calls).
+
+    Each message is projected (:func:`to_object_frame`) and resampled per track
+    (:class:`~lc_predictor.road.resampling.GridResampler`); :attr:`conversion` and
+    ``resampler.report`` count everything dropped, bridged or flagged since the start.
+    """
+
+    def __init__(self, road: RoadProjection, config: ResamplerConfig = ResamplerConfig()
+                 ) -> None:
+        """Start with no messages."""
+        self.road = road
+        self.resampler = GridResampler(config)
+        self.conversion = ConversionReport()
+
+    def push(self, stamp_s: float, objects: MapObjects) -> list[tuple[float, ObjectFrame]]:
+        """
+        Take one message; return the grid frames it completes.
+
+        :param stamp_s: the message's measurement time (s)
+        :param objects: its objects in the lane map's frame
+        :return: (grid time in s, road-frame objects) in time order
+        """
+        frame, report = to_object_frame(objects, self.road)
+        self.conversion.merge(report)
+        period = self.resampler.config.period_s
+        return [(k * period, grid) for k, grid in self.resampler.push(stamp_s, frame)]

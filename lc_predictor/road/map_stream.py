@@ -21,14 +21,14 @@ from typing import Iterator
 from lc_predictor.maneuvers import NUM_CLASSES
 from lc_predictor.model.inference import Predictor
 from lc_predictor.offline_pipeline import objects_of, PredictionTable
-from lc_predictor.road.map_objects import (ConversionReport, from_road_frame, MapObjects,
-                                           to_object_frame)
+from lc_predictor.road.map_objects import (ConversionReport, from_road_frame, MapInput,
+                                           MapObjects)
 from lc_predictor.road.projection import RoadProjection
-from lc_predictor.road.resampling import GridResampler, ResamplerConfig, ResampleReport
+from lc_predictor.road.resampling import ResamplerConfig, ResampleReport
 from lc_predictor.stages import AdapterSettings, PipelineStage
 from lc_predictor.stages.defaults import DEFAULT_MODEL
 from lc_predictor.traffic.tracked_objects import LaneGeometry
-from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, Trajectories
+from lc_predictor.traffic.trajectories import Trajectories
 import numpy as np
 import torch
 
@@ -130,17 +130,11 @@ def predict_map_stream(messages: Iterator[tuple[float, MapObjects]], road: RoadP
     """
     torch.set_num_threads(1)  # as the predictor node does
     pipeline = PipelineStage(Predictor.from_checkpoint(model_path), AdapterSettings(geometry))
-    resampler = GridResampler(config)
-    total = ConversionReport()
+    adapter = MapInput(road, config)
     parts: list[tuple] = []
     for stamp, objects in messages:
-        frame, report = to_object_frame(objects, road)
-        total.received += report.received
-        total.kept += report.kept
-        for reason, count in report.dropped.items():
-            total.add(reason, count)
-        for k, grid in resampler.push(stamp, frame):
-            for out in pipeline.step(grid, k * FRAME_PERIOD_S).outputs:
+        for time_s, grid in adapter.push(stamp, objects):
+            for out in pipeline.step(grid, time_s).outputs:
                 p = out.predictor
                 parts.append((p.vehicle_ids, np.full(p.vehicle_ids.shape[0], p.frame),
                               p.probabilities, p.history_length))
@@ -150,7 +144,7 @@ def predict_map_stream(messages: Iterator[tuple[float, MapObjects]], road: RoadP
     else:
         table = PredictionTable(np.zeros(0, np.int64), np.zeros(0, np.int64),
                                 np.zeros((0, NUM_CLASSES)), np.zeros(0, np.int64))
-    return MapPathResult(table, resampler.report, total)
+    return MapPathResult(table, adapter.resampler.report, adapter.conversion)
 
 
 def compare_predictions(reference: PredictionTable, other: PredictionTable,
