@@ -50,6 +50,7 @@ from typing import Sequence
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the source tree, not install/
 
+from lc_predictor.estimation.estimator import EstimatorConfig  # noqa: E402
 from lc_predictor.maneuvers import LANE_KEEP, NUM_CLASSES  # noqa: E402
 from lc_predictor.model.checkpoint import load_checkpoint, LoadedModel  # noqa: E402
 from lc_predictor.model.checkpoint import ModelError, save_checkpoint  # noqa: E402
@@ -71,8 +72,12 @@ import torch  # noqa: E402
 MODELS_DIR = PROJECT_ROOT / 'lc_predictor' / 'models'
 SHIPPED_NAME = 'lane_change_lstm.pt'
 SIM_PNGS = ('time_to_lane_change.png', 'roc_reliability_sim_rule.png')
-NODE_ESTIMATOR = {'config': 'EstimatorConfig() defaults',
+_ESTIMATOR = EstimatorConfig()
+NODE_ESTIMATOR = {'config': f'EstimatorConfig() defaults (population {_ESTIMATOR.population}, '
+                            f'generations {_ESTIMATOR.generations}, use_clustering '
+                            f'{_ESTIMATOR.use_clustering})',
                   'politeness': 0.35, 'b_safe': 4.0, 'stale_after_s': 1.0}
+TUNE_LK_STRIDE = 10  # LK windows kept for fine-tuning (then the every-frame prior correction)
 GOAL = {'macro_f1': 0.80, 'recall_0_1': 0.8, 'recall_1_2': 0.6, 'fa_per_hour': 5.0,
         'ece': 0.05, 'ttlc_rmse': 0.7}
 
@@ -243,6 +248,28 @@ def score_real(p: np.ndarray, ttlc: tuple | None, data: WindowDataset, bootstrap
     return out
 
 
+def subsample_lane_keeping(data: WindowDataset, stride: int) -> WindowDataset:
+    """Return the windows with LK kept every ``stride`` end frames (as in pre-training)."""
+    keep = (data.label != LANE_KEEP) | (data.end_frame % stride == 0)
+    out = data.select(keep)
+    out.lk_stride = int(stride) * int(data.lk_stride)
+    return out
+
+
+def fine_tune(data: WindowDataset, layout: str, initial: LoadedModel,
+              config: TrainConfig) -> LoadedModel:
+    """
+    Fine-tune on every-frame windows: LK subsampled like pre-training, then the prior moved back.
+
+    The initial model is the pre-trained one as trained (one LK window in ``TUNE_LK_STRIDE``);
+    fine-tuning keeps that sampling, so the every-frame prior correction of the result is the
+    same analytic log(stride) shift (:mod:`lc_predictor.model.prior`).
+    """
+    tuned, _ = train_model(subsample_lane_keeping(data, TUNE_LK_STRIDE), layout, config,
+                           progress=False, initial=initial)
+    return prior_corrected(tuned, TUNE_LK_STRIDE)
+
+
 def fine_tune_config(args: argparse.Namespace, seed: int) -> TrainConfig:
     """Return the fine-tuning settings: real lateral motion, so no lateral-noise augmentation."""
     return TrainConfig(seed=seed, epochs=args.tune_epochs, learning_rate=args.tune_lr,
@@ -269,8 +296,7 @@ def cross_validate(dev: WindowDataset, initial: dict, args: argparse.Namespace
         for k in range(args.folds):
             held = fold == k
             started = time.monotonic()
-            tuned, _ = train_model(data.select(~held), layout, fine_tune_config(args, k),
-                                   progress=False, initial=loaded)
+            tuned = fine_tune(data.select(~held), layout, loaded, fine_tune_config(args, k))
             epochs[layout].append(tuned.training['best_epoch'])
             p[held], mean[held], spread[held] = predict_windows(tuned, data.select(held))
             _log(f'CV {layout} fold {k}: {int(held.sum())} held-out windows, best epoch '
@@ -310,7 +336,9 @@ def write_report(out: Path, args: argparse.Namespace, data: WindowDataset, split
         lines += [f'## Dev cross-validation over recordings ({args.folds} folds)', '',
                   'US-101 dev + dev_extra merged per recording; every frame with >= 10 steps '
                   'of history is a window (padded like the node). "tuned": pre-trained on '
-                  'simulation, moved to the every-frame prior, fine-tuned on the other folds '
+                  f'simulation, fine-tuned on the other folds (LK windows every '
+                  f'{TUNE_LK_STRIDE} frames like pre-training, then the every-frame prior '
+                  f'correction) '
                   f'(AdamW lr {args.tune_lr}, up to {args.tune_epochs} epochs of '
                   f'{args.tune_epoch_windows} windows, early stopping on '
                   '20 % of the training-fold vehicles; best epochs '
@@ -516,7 +544,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help='training windows drawn per epoch (time budget)')
     parser.add_argument('--val-windows', type=int, default=6000)
     parser.add_argument('--folds', type=int, default=4, help='CV groups of dev recordings')
-    parser.add_argument('--tune-epochs', type=int, default=5)
+    parser.add_argument('--tune-epochs', type=int, default=8)
     parser.add_argument('--tune-epoch-windows', type=int, default=4000,
                         help='dev windows drawn per fine-tuning epoch (time budget)')
     parser.add_argument('--tune-lr', type=float, default=3e-4)
@@ -560,7 +588,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         dev, rec_names = build_dev_data(args.input_mode)
         dev_counts = str(dev.class_counts().tolist())
         _log(f'dev: {len(rec_names)} recordings, {len(dev)} windows {dev_counts}')
-        oof, cv_epochs = cross_validate(dev, every_frame, args)
+        as_trained = {lay: models[(lay, best_seed[lay])] for lay in args.layouts}
+        oof, cv_epochs = cross_validate(dev, as_trained, args)
         candidates = {f'{lay} tuned': oof[lay] for lay in args.layouts}
         candidates.update({f'{lay} sim': predict_windows(m, dev)
                            for lay, m in every_frame.items()})
@@ -576,8 +605,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if kind == 'tuned':
             config = fine_tune_config(args, 0)
             config.epochs = max(1, int(np.median(cv_epochs[layout])) + 1)
-            shipped, _ = train_model(dev.project(layout_features(layout)), layout, config,
-                                     progress=False, initial=every_frame[layout])
+            shipped = fine_tune(dev.project(layout_features(layout)), layout,
+                                models[(layout, best_seed[layout])], config)
         else:
             shipped = every_frame[layout]
     else:
@@ -585,6 +614,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                                             for s in results[lay]]))
         chosen_name, shipped = f'{layout} sim', every_frame[layout]
     shipped.training.update(input_mode=args.input_mode, selection=chosen_name,
+                            estimator=NODE_ESTIMATOR, split=split,
                             dev_cv=({k: dev_scores[chosen_name][k] for k in (
                                 'macro_f1', 'brier', 'false_alarms', 'ttlc')
                                 if k in dev_scores[chosen_name]} if dev_scores else None))
