@@ -18,13 +18,13 @@ import math
 from diagnostic_msgs.msg import DiagnosticStatus
 from hypothesis import given, HealthCheck, settings, strategies as st
 from lc_predictor.bag.convert import write_traffic_bag
+from lc_predictor.nodes.common import MALFORMED_MESSAGE
 from lc_predictor.nodes.conversions import neighbourhoods_from_msg
 from lc_predictor.nodes.estimator import Estimator
 from lc_predictor.nodes.launcher import NodeProcess
 from lc_predictor.nodes.pipeline import FusedPipeline
 from lc_predictor.nodes.predictor import LaneChangePredictorNode
 from lc_predictor.nodes.tracker_adapter import TrackerAdapter
-from lc_predictor.stages.adapter import INVALID_MESSAGE
 from lc_predictor.stages.predictor import NO_CHARACTERISTICS
 from lc_predictor.stages.time_gate import LATE, SAME_FRAME, STRAY
 from lc_predictor.traffic.neighbourhood import LEFT_FOLLOWING, OLD_PRECEDING, TARGET
@@ -464,7 +464,7 @@ def test_a_malformed_neighbourhoods_message_is_dropped_and_counted(estimator, pr
         msg = _neighbourhoods(700.0, _follow_rows(0))
         msg.position = msg.position[:-1]  # columns of different lengths
         node.node.neighbourhoods_callback(msg)
-        assert node.node.diagnostics.dropped[INVALID_MESSAGE] >= 1
+        assert node.node.diagnostics.dropped[MALFORMED_MESSAGE] >= 1
     assert estimator.take() == []
 
 

@@ -1,1 +1,1 @@
-"""rclpy shells: tracker adapter, estimator, predictor and the single-process pipeline."""
+"""rclpy shells: the fused pipeline node, the three stage nodes, replay and recorder."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Callable
 import sys
+from typing import Any, TypeVar
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -40,6 +41,8 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
 WARN_THROTTLE_S = 5.0
+MALFORMED_MESSAGE = 'malformed message'
+T = TypeVar('T')
 
 
 def overridable() -> QoSOverridingOptions:
@@ -98,6 +101,28 @@ def stamp_to_ns(stamp: Time) -> int:
 def ns_to_stamp(ns: int) -> Time:
     """Return integer nanoseconds as a header stamp."""
     return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+
+
+def from_msg(node: Node, diagnostics: NodeDiagnostics, convert: Callable[[Any], T], msg: Any,
+             what: str) -> T | None:
+    """
+    Return ``convert(msg)``; a malformed message (ValueError) is logged, counted and gives None.
+
+    :param node: the node that logs (throttled).
+    :param diagnostics: counts the drop.
+    :param convert: a ``conversions`` function.
+    :param msg: the received message.
+    :param what: the message's name in the log line.
+    """
+    try:
+        return convert(msg)
+    except ValueError as err:
+        node.get_logger().warning(f'{what} message dropped: {err}',
+                                  throttle_duration_sec=WARN_THROTTLE_S)
+        events = Events()
+        events.drop(MALFORMED_MESSAGE)
+        diagnostics.count(events)
+        return None
 
 
 def warn_events(node: Node, what: str, events: Events) -> None:

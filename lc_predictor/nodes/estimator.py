@@ -12,13 +12,12 @@ from __future__ import annotations
 
 import time
 
-from lc_predictor.nodes.common import (INTERNAL_QOS, NodeDiagnostics, OUTPUT_QOS, overridable,
-                                       run_node, warn_events)
+from lc_predictor.nodes.common import (from_msg, INTERNAL_QOS, NodeDiagnostics, OUTPUT_QOS,
+                                       overridable, run_node, warn_events)
 from lc_predictor.nodes.conversions import (characteristics_to_msg, neighbourhoods_from_msg,
                                             stamp_seconds)
 from lc_predictor.nodes.settings import declare_estimator
-from lc_predictor.stages import EstimatorStage, Events
-from lc_predictor.stages.adapter import INVALID_MESSAGE
+from lc_predictor.stages import EstimatorStage
 from lc_predictor_msgs.msg import DrivingCharacteristicsArray, NeighbourhoodArray
 from rclpy.node import Node
 
@@ -41,14 +40,8 @@ class Estimator(Node):
     def neighbourhoods_callback(self, msg: NeighbourhoodArray) -> None:
         """Run one estimation cycle per admitted frame and publish its characteristics."""
         start = time.perf_counter()
-        try:
-            nbh = neighbourhoods_from_msg(msg)
-        except ValueError as err:  # a malformed message from another publisher
-            self.get_logger().warning(f'neighbourhoods message dropped: {err}',
-                                      throttle_duration_sec=5.0)
-            events = Events()
-            events.drop(INVALID_MESSAGE)
-            self.diagnostics.count(events)
+        nbh = from_msg(self, self.diagnostics, neighbourhoods_from_msg, msg, 'neighbourhoods')
+        if nbh is None:
             return
         result = self.stage.step(nbh, stamp_seconds(msg.header), msg.header)
         for out in result.outputs:

@@ -16,15 +16,14 @@ from __future__ import annotations
 import sys
 import time
 
-from lc_predictor.nodes.common import (NodeDiagnostics, OUTPUT_QOS, overridable, run_node,
-                                       SENSOR_QOS, warn_events)
+from lc_predictor.nodes.common import (from_msg, NodeDiagnostics, OUTPUT_QOS, overridable,
+                                       run_node, SENSOR_QOS, warn_events)
 from lc_predictor.nodes.conversions import (characteristics_to_msg, neighbourhoods_to_msg,
                                             objects_from_msg, stamp_seconds)
 from lc_predictor.nodes.predictor import PredictionPublisher
 from lc_predictor.nodes.settings import (declare_adapter, declare_estimator, declare_marker_rate,
                                          declare_predictor)
-from lc_predictor.stages import Events, PipelineStage
-from lc_predictor.stages.adapter import INVALID_MESSAGE
+from lc_predictor.stages import PipelineStage
 from lc_predictor_msgs.msg import (DrivingCharacteristicsArray, NeighbourhoodArray,
                                    TrackedObjectArray)
 from rclpy.node import Node
@@ -57,14 +56,8 @@ class FusedPipeline(Node):
     def objects_callback(self, msg: TrackedObjectArray) -> None:
         """Run the pipeline on one message and publish what it produced."""
         start = time.perf_counter()
-        try:
-            objects = objects_from_msg(msg)
-        except ValueError as err:
-            self.get_logger().warning(f'tracker message dropped: {err}',
-                                      throttle_duration_sec=5.0)
-            events = Events()
-            events.drop(INVALID_MESSAGE)
-            self.diagnostics.count(events)
+        objects = from_msg(self, self.diagnostics, objects_from_msg, msg, 'tracker')
+        if objects is None:
             return
         result = self.stage.step(objects, stamp_seconds(msg.header), msg.header)
         for out in result.outputs:

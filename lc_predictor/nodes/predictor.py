@@ -16,15 +16,14 @@ from __future__ import annotations
 
 import time
 
-from lc_predictor.nodes.common import (float_param, INTERNAL_QOS, NodeDiagnostics, OUTPUT_QOS,
-                                       overridable, run_node, warn_events)
+from lc_predictor.nodes.common import (float_param, from_msg, INTERNAL_QOS, NodeDiagnostics,
+                                       OUTPUT_QOS, overridable, run_node, warn_events)
 from lc_predictor.nodes.conversions import (characteristics_from_msg, neighbourhoods_from_msg,
                                             predictions_to_msg, stamp_seconds)
 from lc_predictor.nodes.markers import marker_array, MarkerRate
 from lc_predictor.nodes.settings import declare_marker_rate, declare_predictor
-from lc_predictor.stages import (Events, from_message_values, PredictorOutput, PredictorStage,
+from lc_predictor.stages import (from_message_values, PredictorOutput, PredictorStage,
                                  StageResult)
-from lc_predictor.stages.adapter import INVALID_MESSAGE
 from lc_predictor.stages.defaults import LANE_WIDTH_M
 from lc_predictor_msgs.msg import (DrivingCharacteristicsArray, LaneChangePredictionArray,
                                    NeighbourhoodArray)
@@ -80,14 +79,8 @@ class LaneChangePredictorNode(Node):
     def neighbourhoods_callback(self, msg: NeighbourhoodArray) -> None:
         """Store the frame; predict it if it is complete."""
         start = time.perf_counter()
-        try:
-            nbh = neighbourhoods_from_msg(msg)
-        except ValueError as err:  # a malformed message from another publisher
-            self.get_logger().warning(f'neighbourhoods message dropped: {err}',
-                                      throttle_duration_sec=5.0)
-            events = Events()
-            events.drop(INVALID_MESSAGE)
-            self.diagnostics.count(events)
+        nbh = from_msg(self, self.diagnostics, neighbourhoods_from_msg, msg, 'neighbourhoods')
+        if nbh is None:
             return
         self._publish(self.stage.receive_neighbourhoods(
             nbh, stamp_seconds(msg.header), msg.header), start)

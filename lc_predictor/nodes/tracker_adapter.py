@@ -11,12 +11,11 @@ from __future__ import annotations
 
 import time
 
-from lc_predictor.nodes.common import (NodeDiagnostics, OUTPUT_QOS, overridable, run_node,
-                                       SENSOR_QOS, warn_events)
+from lc_predictor.nodes.common import (from_msg, NodeDiagnostics, OUTPUT_QOS, overridable,
+                                       run_node, SENSOR_QOS, warn_events)
 from lc_predictor.nodes.conversions import neighbourhoods_to_msg, objects_from_msg, stamp_seconds
 from lc_predictor.nodes.settings import declare_adapter
-from lc_predictor.stages import AdapterStage, Events
-from lc_predictor.stages.adapter import INVALID_MESSAGE
+from lc_predictor.stages import AdapterStage
 from lc_predictor_msgs.msg import NeighbourhoodArray, TrackedObjectArray
 from rclpy.node import Node
 
@@ -43,14 +42,8 @@ class TrackerAdapter(Node):
     def objects_callback(self, msg: TrackedObjectArray) -> None:
         """Convert, run the stage and publish the neighbourhoods of what it admitted."""
         start = time.perf_counter()
-        try:
-            objects = objects_from_msg(msg)
-        except ValueError as err:
-            self.get_logger().warning(f'tracker message dropped: {err}',
-                                      throttle_duration_sec=5.0)
-            events = Events()
-            events.drop(INVALID_MESSAGE)
-            self.diagnostics.count(events)
+        objects = from_msg(self, self.diagnostics, objects_from_msg, msg, 'tracker')
+        if objects is None:
             return
         result = self.stage.step(objects, stamp_seconds(msg.header), msg.header)
         for out in result.outputs:
