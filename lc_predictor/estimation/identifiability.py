@@ -78,7 +78,7 @@ class IdentifiabilitySettings:
     min_speed_mps: float = 0.5
     max_time_gap_s: float = 4.0
     max_fitting_error_mps2: float = 0.5
-    max_time_headway_sd_s: float = 0.15
+    max_time_headway_sd_s: float = 0.12
     noise_floor_mps2: float = 0.05
 
 

@@ -39,6 +39,7 @@ class ReplayResult:
     fitting_error: np.ndarray  # (K, N) m/s^2
     valid: np.ndarray  # (K, N) bool
     validity: np.ndarray  # (K, N) int64 window reason code (NO_DATA where absent)
+    window_sd: np.ndarray  # (K, N, 2) sd of the window fit's [T, a]
     driver: np.ndarray  # (K, N, 2) per-driver [T, a]
     driver_std: np.ndarray  # (K, N, 2) its sd
     driver_valid: np.ndarray  # (K, N) bool
@@ -70,6 +71,7 @@ def replay(estimator: OnlineEstimator, v: np.ndarray, a: np.ndarray | None, gap:
     out = ReplayResult(parameters=np.zeros((steps, n, 3)), fitting_error=np.zeros((steps, n)),
                        valid=np.zeros((steps, n), dtype=bool),
                        validity=np.full((steps, n), VALIDITY_NO_DATA, dtype=np.int64),
+                       window_sd=np.zeros((steps, n, 2)),
                        driver=np.zeros((steps, n, 2)), driver_std=np.zeros((steps, n, 2)),
                        driver_valid=np.zeros((steps, n), dtype=bool),
                        window_length=np.zeros((steps, n), dtype=np.int64),
@@ -89,6 +91,7 @@ def replay(estimator: OnlineEstimator, v: np.ndarray, a: np.ndarray | None, gap:
         out.fitting_error[k, ids] = estimate.fitting_error
         out.valid[k, ids] = estimate.valid
         out.validity[k, ids] = estimate.validity
+        out.window_sd[k, ids] = estimate.window_sd
         out.driver[k, ids] = estimate.driver
         out.driver_std[k, ids] = estimate.driver_std
         out.driver_valid[k, ids] = estimate.driver_valid
