@@ -9,9 +9,11 @@ run) as TrackedObjectArray at a real 10 Hz from this separate client process, an
 the ``lane_change_predictions`` message of each stamp arrives. Figures, after the first
 ``--warmup`` seconds (histories filling): end-to-end latency (publish -> predictions received)
 median and p99, dropped frames (measured stamps never answered), CPU of the node processes
-(percent of one core, summed) and their resident memory, total and per tracked vehicle (above the
-same processes at start-up, before any input). Every latency is also given as a ratio to the
-relay's at the same count, measured in the same run, because the machine is shared and noisy.
+(percent of one core, summed; and CPU time per measured frame, total and per vehicle: the cost
+itself, which a busy machine inflates much less than the latency) and their resident memory,
+total and per tracked vehicle (above the same processes at start-up, before any input). Every
+latency is also given as a ratio to the relay's at the same count, measured in the same run,
+because the machine is shared and noisy.
 
 Writes ``reports/bench/curve.json``, ``curve.txt`` (the table) and ``curve.png``.
 
@@ -116,10 +118,14 @@ def run_case(config: str, vehicles: int, args: argparse.Namespace) -> dict:
     sent: dict[int, float] = {}
     wall_start = time.perf_counter()
     base_ns = 1_000_000_000_000
+    warm_frames = int(round(args.warmup * 10))
+    cpu_warm = cpu_start
     for k, msg in enumerate(messages):
         due = wall_start + 0.1 * k
         while (now := time.perf_counter()) < due:
             executor.spin_once(timeout_sec=min(0.005, due - now))
+        if k == warm_frames:
+            cpu_warm = sum(cpu_seconds(pid) for pid in pids)
         stamp = base_ns + k * 100_000_000
         msg.header.stamp = ns_to_stamp(stamp)
         sent[stamp] = time.perf_counter()
@@ -129,7 +135,11 @@ def run_case(config: str, vehicles: int, args: argparse.Namespace) -> dict:
         executor.spin_once(timeout_sec=0.05)
     wall = time.perf_counter() - wall_start
     alive = all(p.process.poll() is None for p in processes)
-    cpu = (sum(cpu_seconds(pid) for pid in pids) - cpu_start) / wall * 100 if alive else np.nan
+    cpu_end = sum(cpu_seconds(pid) for pid in pids) if alive else np.nan
+    cpu = (cpu_end - cpu_start) / wall * 100
+    # CPU time per measured frame: the cost itself, which a shared machine inflates far less
+    # than the latency (a starved node queues frames, its CPU per frame stays what it is)
+    cpu_ms = (cpu_end - cpu_warm) / max(1, frames - warm_frames) * 1e3
     rss_end = sum(rss_mb(pid) for pid in pids) if alive else np.nan
     executor.shutdown()
     node.destroy_node()
@@ -138,13 +148,14 @@ def run_case(config: str, vehicles: int, args: argparse.Namespace) -> dict:
     for p, code in zip(processes, exit_codes):
         if code != 0 and hasattr(p, 'output'):
             print(f'{p.name} exited with {code}:', p.output()[1][-2000:], file=sys.stderr)
-    measured = sorted(sent)[int(round(args.warmup * 10)):]
+    measured = sorted(sent)[warm_frames:]
     latency = np.array([(arrived[s] - sent[s]) * 1e3 for s in measured if s in arrived])
     return {'config': config, 'vehicles': vehicles, 'frames': len(measured),
             'dropped': sum(1 for s in measured if s not in arrived),
             'median_ms': float(np.median(latency)) if latency.size else np.nan,
             'p99_ms': float(np.percentile(latency, 99)) if latency.size else np.nan,
-            'cpu_percent': float(cpu), 'rss_mb': float(rss_end),
+            'cpu_percent': float(cpu), 'cpu_ms_per_frame': float(cpu_ms),
+            'rss_mb': float(rss_end),
             'rss_per_vehicle_kb': float((rss_end - rss_start) * 1024 / vehicles),
             'exit_codes': exit_codes}
 
@@ -153,14 +164,16 @@ def table(results: list[dict], labels: dict[str, str]) -> str:
     """Return the results as a text table with ratios to the relay at the same count."""
     relay = {r['vehicles']: r for r in results if r['config'] == 'relay'}
     lines = [f"{'config':16s}{'veh':>5s}{'median':>8s}{'p99':>8s}{'p99/relay':>10s}"
-             f"{'us/veh':>8s}{'drop':>6s}{'CPU %':>7s}{'RSS MB':>8s}{'kB/veh':>8s}"]
+             f"{'drop':>6s}{'CPU %':>7s}{'CPU ms/frame':>13s}{'us CPU/veh':>11s}{'RSS MB':>8s}"
+             f"{'kB/veh':>8s}"]
     for r in results:
         floor = relay.get(r['vehicles'], {}).get('p99_ms', np.nan)
         lines.append(
             f"{labels.get(r['config'], r['config']):16s}{r['vehicles']:5d}{r['median_ms']:8.1f}"
             f"{r['p99_ms']:8.1f}{r['p99_ms'] / floor:10.1f}"
-            f"{r['median_ms'] / r['vehicles'] * 1e3:8.0f}{r['dropped']:6d}"
-            f"{r['cpu_percent']:7.0f}{r['rss_mb']:8.0f}{r['rss_per_vehicle_kb']:8.1f}")
+            f"{r['dropped']:6d}{r['cpu_percent']:7.0f}{r['cpu_ms_per_frame']:13.1f}"
+            f"{r['cpu_ms_per_frame'] / r['vehicles'] * 1e3:11.0f}{r['rss_mb']:8.0f}"
+            f"{r['rss_per_vehicle_kb']:8.1f}")
     return '\n'.join(lines)
 
 
@@ -180,11 +193,13 @@ def plot(results: list[dict], labels: dict[str, str], path: Path) -> None:
         axes[0].plot(n, [r['median_ms'] for r in rows], 's--', color=line.get_color(),
                      label=f'{label} median')
         axes[1].plot(n, [r['cpu_percent'] for r in rows], 'o-', label=label)
-        axes[2].plot(n, [r['median_ms'] / r['vehicles'] * 1e3 for r in rows], 'o-', label=label)
+        axes[2].plot(n, [r['cpu_ms_per_frame'] / r['vehicles'] * 1e3 for r in rows], 'o-',
+                     label=label)
     axes[0].axhline(25, color='grey', lw=0.8, ls=':')
     axes[0].axhline(50, color='grey', lw=0.8, ls=':')
     titles = ('latency, objects publish -> predictions received (ms)',
-              'CPU of the node processes (% of one core)', 'median latency per vehicle (us)')
+              'CPU of the node processes (% of one core)',
+              'CPU time per frame and vehicle (us)')
     for ax, title in zip(axes, titles):
         ax.set_xscale('log')
         ax.set_xlabel('vehicles (10 Hz)')
