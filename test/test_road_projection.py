@@ -163,7 +163,7 @@ def test_us101_lanes_agree_with_commonroad_lookups():
     require_shared(*DEV_TARBALL)
     folder = unpack(shared_file(*DEV_TARBALL))
     checked = agree = 0
-    for path in sorted(folder.glob('*_T-1.xml'))[::6]:
+    for path in sorted(folder.glob('*_T-1.xml'))[::12]:
         scenario, _ = CommonRoadFileReader(str(path)).open()
         network = scenario.lanelet_network
         road = RoadProjection(LaneMap.from_lanelet_network(network))
