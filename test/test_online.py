@@ -1,6 +1,6 @@
 """FeatureHistory: continuity, restarts on gaps and stamps going backwards, bounded memory."""
 
-from lc_predictor.model.online import FeatureHistory
+from lc_predictor.model.online import continues_history, FeatureHistory
 import numpy as np
 import pytest
 
@@ -41,3 +41,12 @@ def test_duplicate_push_in_one_frame_keeps_first_and_stale_vehicles_drop():
 def test_invalid_arguments():
     with pytest.raises(ValueError):
         FeatureHistory(n_features=1, steps=0)
+
+
+def test_default_rule_is_consecutive_frames_as_in_training():
+    history = FeatureHistory(n_features=1, steps=4)
+    for frame in (0, 1, 3, 4):  # one frame missing between 1 and 3
+        history.push(frame, np.array([1]), np.array([[frame]]))
+    assert history.history_length(np.array([1])).tolist() == [2]  # restarted at frame 3
+    assert continues_history(np.array([4, 4, 4]), np.array([5, 6, 4])).tolist() == \
+        [True, False, False]

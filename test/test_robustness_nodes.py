@@ -548,3 +548,30 @@ def test_diagnostics_levels_say_what_went_wrong(adapter, estimator, model_path):
             status.message
     finally:
         strict.close()
+
+
+def test_markers_only_for_subscribers_at_their_rate_and_on_the_lane(model_path):
+    node = InProcess(LaneChangePredictorNode, 73, {'model_path': model_path,
+                                                   'min_history_steps': 1,
+                                                   'marker_rate_hz': 2.0, 'lane_width_m': 3.5})
+    try:
+        markers = node.node.output.markers
+        markers.get_subscription_count = lambda: 0
+        for k in range(5):
+            node.node.characteristics_callback(_chars(1.0 + 0.1 * k, [1, 2, 3]))
+            node.node.neighbourhoods_callback(_neighbourhoods(1.0 + 0.1 * k, _follow_rows(k)))
+        assert node.take('_markers') == [] and len(node.take()) == 5  # nobody listens
+        markers.get_subscription_count = lambda: 1
+        for k in range(5, 25):
+            node.node.characteristics_callback(_chars(1.0 + 0.1 * k, [1, 2, 3]))
+            node.node.neighbourhoods_callback(_neighbourhoods(1.0 + 0.1 * k, _follow_rows(k)))
+        sent = node.take('_markers')
+        assert len(sent) == 4  # 2 s of input at 2 Hz
+        arrows = {m.id: m for m in sent[-1].markers if m.action == m.ADD}
+        assert sorted(arrows) == [1, 2, 3]
+        # target lane 2 of 3.5 m lanes, offset 0: 1.5 lanes from the left edge, ROS y left
+        assert all(abs(m.pose.position.y + 1.5 * 3.5) < 1e-9 for m in arrows.values())
+        assert _stamps([m.markers[0] for m in sent]) == [1.5, 2.0, 2.5, 3.0]
+        assert arrows[1].pose.position.x == 100.0 + 2.0 * 20  # target 1's s at 3.0 s
+    finally:
+        node.close()
