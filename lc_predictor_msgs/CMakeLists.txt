@@ -3,6 +3,7 @@ project(lc_predictor_msgs)
 
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
+find_package(builtin_interfaces REQUIRED)
 find_package(std_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
@@ -17,7 +18,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/LaneChangePredictionArray.msg"
   "msg/LaneChangeLabel.msg"
   "msg/LaneChangeLabelArray.msg"
-  DEPENDENCIES std_msgs
+  DEPENDENCIES builtin_interfaces std_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)
