@@ -94,7 +94,8 @@ def test_estimator_resets_only_on_confirmed_jumps_and_drops_duplicate_targets():
     stage = EstimatorStage(FAST)
 
     def nbh(k, t):
-        return adapter.process(Admitted(t, _scene(k)), Events()).neighbourhoods
+        (out,) = adapter.process(Admitted(t, _scene(k)), Events())
+        return out.neighbourhoods
 
     for k in range(5):
         stage.step(nbh(k, 10.0 + 0.1 * k), 10.0 + 0.1 * k)
@@ -203,3 +204,27 @@ def test_training_characteristics_come_from_the_estimator_stage_as_served():
         np.testing.assert_array_equal(column[np.argsort(shuffled)],
                                       np.concatenate([g[name] for g in got]), err_msg=name)
     assert trained.window_length.max() > 20
+
+
+def test_adapter_plug_ins_filter_then_resample_and_the_pipeline_follows(model):
+    seen = []
+
+    def slow_down(objects, time_s):
+        seen.append(time_s)
+        objects.v = objects.v * 0.5
+        return objects
+
+    def two_frames(objects, time_s):  # a stand-in resampler: this frame and the next
+        return [(objects, time_s), (objects, time_s + 0.1)]
+
+    adapter = AdapterSettings(GEOMETRY)
+    pipeline = PipelineStage(model, adapter, FAST, PredictorSettings(min_history_steps=1))
+    pipeline.adapter.filters = (slow_down,)
+    pipeline.adapter.resampler = two_frames
+    outputs = []
+    for k in range(3):
+        outputs += pipeline.step(_scene(k), 1.0 + 0.2 * k).outputs
+    assert seen == [1.0, 1.2, 1.4]
+    assert [round(out.time_s, 1) for out in outputs] == [1.0, 1.1, 1.2, 1.3, 1.4, 1.5]
+    assert outputs[-1].predictor.history_length.tolist() == [6] * 4  # consecutive grid frames
+    assert np.all(outputs[0].adapter.neighbourhoods.v[:, 0] == 10.0)

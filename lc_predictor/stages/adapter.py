@@ -12,11 +12,12 @@ computes it (``causal_rates``; off: 0, as before).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 from lc_predictor.stages.defaults import TARGET_RANGE_M
-from lc_predictor.stages.time_gate import Admitted, Events, StageResult, TimeGate
+from lc_predictor.stages.time_gate import Admitted, Events, frame_of, StageResult, TimeGate
 from lc_predictor.traffic.causal_kinematics import CausalKinematics
 from lc_predictor.traffic.neighbourhood import build_neighbourhoods, Neighbourhoods
 from lc_predictor.traffic.tracked_objects import (fill_causal_rates, LaneGeometry, ObjectFrame,
@@ -27,6 +28,9 @@ import numpy as np
 TARGET_SELECTIONS = ('all', 'host_range')
 NO_HOST = 'targets: host_range but no host object'
 INVALID_MESSAGE = 'invalid tracker message'
+
+ObjectFilter = Callable[[ObjectFrame, float], ObjectFrame]
+Resampler = Callable[[ObjectFrame, float], list[tuple[ObjectFrame, float]]]
 
 
 @dataclass(frozen=True)
@@ -80,45 +84,66 @@ def select_targets(objects: ObjectFrame, settings: AdapterSettings, events: Even
 
 
 class AdapterStage:
-    """Tracker objects -> neighbourhoods, one :meth:`step` per message."""
+    """
+    Tracker objects -> neighbourhoods, one :meth:`step` per message.
+
+    Applied in :meth:`process` to every admitted message, in this order: sanitising, the causal
+    rates of ``kinematics`` (``settings.causal_rates``), the plug-ins ``filters`` (each
+    ``(objects, time_s) -> objects``, owning any per-track state), then ``resampler``
+    (``(objects, time_s) -> [(objects, grid_time_s), ...]``: brings any input rate to the
+    FRAME_PERIOD_S grid, 0, 1 or more frames per message). Without them a message is one frame
+    at its own stamp.
+    """
 
     def __init__(self, settings: AdapterSettings = AdapterSettings(),
-                 gate: TimeGate | None = None) -> None:
+                 gate: TimeGate | None = None, *, filters: Sequence[ObjectFilter] = (),
+                 resampler: Resampler | None = None) -> None:
         """
         Create the stage.
 
         :param settings: lane layout and target selection.
         :param gate: time rules in front of the stage (a new :class:`TimeGate` by default).
+        :param filters: per-message object filters (after sanitising).
+        :param resampler: maps a message to frames on the 0.1 s grid.
         """
         self.settings = settings
         self.gate = TimeGate() if gate is None else gate
         self.kinematics = CausalKinematics()
+        self.filters = tuple(filters)
+        self.resampler = resampler
 
     def step(self, objects: ObjectFrame, time_s: float, tag: Any = None) -> StageResult:
         """Gate one message by its stamp and process what the gate admits."""
         admitted, events = self.gate.admit(time_s, objects, tag)
         result = StageResult(events=events)
         for message in admitted:
-            output = self.process(message, events)
-            if output is not None:
-                result.outputs.append(output)
+            result.outputs += self.process(message, events)
         return result
 
-    def process(self, message: Admitted[ObjectFrame], events: Events) -> AdapterOutput | None:
-        """Sanitise, select targets and build neighbourhoods of one admitted message."""
+    def process(self, message: Admitted[ObjectFrame], events: Events) -> list[AdapterOutput]:
+        """Sanitise, fill causal rates, filter, resample, select targets, build neighbourhoods."""
         geometry = self.settings.geometry
         try:
             objects, report = sanitize_objects(message.payload, geometry)
         except ValueError:
             events.drop(INVALID_MESSAGE)
-            return None
+            return []
         for reason, count in report.dropped.items():
             events.drop(f'objects: {reason}', count)
         if message.restart:
             self.kinematics.reset()
         if self.settings.causal_rates:
             objects = fill_causal_rates(objects, message.time_s, self.kinematics)
-        targets = select_targets(objects, self.settings, events)
-        nbh = build_neighbourhoods(to_trajectories(objects, message.time_s), geometry.lane_count,
-                                   lane_width_m=geometry.lane_width_m, target_ids=targets)
-        return AdapterOutput(message.time_s, message.frame, message.tag, objects, nbh, report)
+        for object_filter in self.filters:
+            objects = object_filter(objects, message.time_s)
+        frames = [(objects, message.time_s)] if self.resampler is None else \
+            self.resampler(objects, message.time_s)
+        out = []
+        for frame_objects, time_s in frames:
+            targets = select_targets(frame_objects, self.settings, events)
+            nbh = build_neighbourhoods(to_trajectories(frame_objects, time_s),
+                                       geometry.lane_count, lane_width_m=geometry.lane_width_m,
+                                       target_ids=targets)
+            out.append(AdapterOutput(time_s, frame_of(time_s), message.tag, frame_objects, nbh,
+                                     report))
+        return out

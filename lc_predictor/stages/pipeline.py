@@ -14,7 +14,7 @@ from typing import Any, TYPE_CHECKING
 from lc_predictor.stages.adapter import AdapterOutput, AdapterSettings, AdapterStage
 from lc_predictor.stages.estimator import EstimatorOutput, EstimatorSettings, EstimatorStage
 from lc_predictor.stages.predictor import PredictorOutput, PredictorSettings, PredictorStage
-from lc_predictor.stages.time_gate import StageResult, TimeGate
+from lc_predictor.stages.time_gate import Admitted, Events, StageResult, TimeGate
 from lc_predictor.traffic.tracked_objects import ObjectFrame
 
 if TYPE_CHECKING:
@@ -69,17 +69,24 @@ class PipelineStage:
         admitted, events = self.gate.admit(time_s, objects, tag)
         result = StageResult(events=events)
         for message in admitted:
-            adapted = self.adapter.process(message, events)
-            if adapted is None:
-                continue
-            message.payload = adapted.neighbourhoods
-            estimated = None
-            if self.predictor.needs_characteristics or self.always_estimate:
-                estimated = self.estimator.process(message, events)
-                message.payload = estimated.neighbourhoods
-            chars = estimated.characteristics if estimated is not None and \
-                self.predictor.needs_characteristics else None
-            message.payload = (message.payload, chars)
-            predicted = self.predictor.process(message, events)
-            result.outputs.append(PipelineOutput(adapted, estimated, predicted))
+            previous = None
+            for adapted in self.adapter.process(message, events):
+                first = previous is None
+                frame = Admitted(adapted.time_s, adapted.neighbourhoods, message.tag,
+                                 restart=message.restart and first,
+                                 gap_s=message.gap_s if first else adapted.time_s - previous)
+                previous = adapted.time_s
+                result.outputs.append(self._estimate_and_predict(adapted, frame, events))
         return result
+
+    def _estimate_and_predict(self, adapted: AdapterOutput, frame: Admitted,
+                              events: Events) -> PipelineOutput:
+        """Run estimator (if needed or wanted) and predictor on one adapted frame."""
+        estimated = None
+        if self.predictor.needs_characteristics or self.always_estimate:
+            estimated = self.estimator.process(frame, events)
+            frame.payload = estimated.neighbourhoods
+        chars = estimated.characteristics if estimated is not None and \
+            self.predictor.needs_characteristics else None
+        frame.payload = (frame.payload, chars)
+        return PipelineOutput(adapted, estimated, self.predictor.process(frame, events))
