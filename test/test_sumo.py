@@ -11,8 +11,8 @@ from lc_predictor.traffic.sumo_scenario import (build_scenario, draw_drivers,
                                                 draw_lateral_drivers, lane_flow_vph,
                                                 LATERAL_GROUND_TRUTH_COLUMNS, ScenarioConfig,
                                                 write_ground_truth_csv, write_network)
-from lc_predictor.traffic.sumo_sim import (export, lane_change_counts, lateral_statistics,
-                                           simulate)
+from lc_predictor.traffic.sumo_sim import (add_lane_wander, export, lane_change_counts,
+                                           lateral_statistics, simulate)
 from lc_predictor.traffic.trajectories import LANE_WIDTH_M, Trajectories
 import numpy as np
 import pytest
@@ -256,3 +256,26 @@ def test_sublane_traffic_wanders_and_changes_lanes_at_varied_speeds():
     assert np.median(stats.offset_sd_m) > 0.03  # lc2013 keeps lane centres exactly: 0
     assert np.quantile(stats.durations_s, 0.9) - np.quantile(stats.durations_s, 0.1) > 1.0
     assert 0.3 < np.median(stats.peak_lateral_speed_mps) < 2.5
+
+
+def test_lane_wander_is_smooth_seeded_and_keeps_lanes_consistent():
+    """Add each driver's wander at its sd, smoothly, reproducibly; lanes follow the new d."""
+    n = 3000
+    vid = np.repeat([1, 2], n)
+    lane = np.full(2 * n, 3)
+    d = (lane - 0.5) * LANE_WIDTH_M
+    d[n:] += 1.5  # vehicle 2 drives 1.5 m right of its lane centre: wander crosses the marking
+    drivers = {'vehicle_id': np.array([2, 1]), 'wander_sd_m': np.array([0.3, 0.2]),
+               'wander_tau_s': np.array([2.0, 2.0])}
+    new_d, new_lane = add_lane_wander(vid, d, lane, drivers, np.random.default_rng(1))
+    again, _ = add_lane_wander(vid, d, lane, drivers, np.random.default_rng(1))
+    np.testing.assert_array_equal(new_d, again)
+    wander = new_d - d
+    assert np.std(wander[:n]) == pytest.approx(0.2, rel=0.25)
+    assert np.std(wander[n:]) == pytest.approx(0.3, rel=0.25)
+    assert np.max(np.abs(wander)) <= 0.5 + 1e-12
+    # smooth: lateral speed sd about sqrt(2) sd / tau = 0.14 m/s; a first-order process with
+    # the same sd and time constant steps 0.06 m per frame (0.6 m/s)
+    assert np.max(np.abs(np.diff(wander[:n]))) < 0.06
+    np.testing.assert_array_equal(new_lane, np.floor(new_d / LANE_WIDTH_M).astype(int) + 1)
+    assert np.any(new_lane[n:] == 4) and np.all(new_lane[:n] == 3)

@@ -94,7 +94,9 @@ class ScenarioConfig:
     # correlation of a driver's lane-change eagerness with its car-following style (short T
     # and high a); see draw_lateral_drivers
     eagerness_correlation: float = 0.6
-    speed_gain_eagerness: float = 1.0  # lcSpeedGain of a driver: base x exp(this x eagerness)
+    # lcSpeedGain of a driver: base x exp(this x eagerness); 3 min, seed 2: 1 -> 2 raised the
+    # changes per vehicle-hour 20.1 -> 25.8 and their rank correlation with eagerness 0.13 -> 0.16
+    speed_gain_eagerness: float = 2.0
     # SL2015 parameters of a driver of eagerness 0; speed gain, assertiveness and cooperation
     # are scaled per driver. Keep-right and speed gain set the left:right mix and the rate
     # (2 min, seed 1, left share: lcKeepRight 3 / lcSpeedGain 1.5 / lcSpeedGainRight 1: 0.44;
@@ -115,8 +117,8 @@ class ScenarioConfig:
     # gives in-lane wander but blocks the merge (mean speed 20.4 -> 12.1 m/s, merges 23 -> 13)
     lc_sigma_median: float = 0.0
     lc_sigma_log_sd: float = 0.5
-    # in-lane wander added to the recorded d instead (sumo_sim.add_lane_wander): per driver an
-    # Ornstein-Uhlenbeck offset of stationary sd ~ lognormal(median, log sd), time constant tau
+    # in-lane wander added to the recorded d instead (sumo_sim.add_lane_wander): per driver a
+    # smooth random offset of sd ~ lognormal(median, log sd) and time scale tau
     wander_sd_median_m: float = 0.2
     wander_sd_log_sd: float = 0.5
     wander_tau_median_s: float = 2.0
@@ -258,10 +260,11 @@ def draw_lateral_drivers(rng: np.random.Generator, drivers: dict[str, np.ndarray
         config.wander_tau_log_sd * rng.standard_normal(n))
     return {
         'eagerness': eagerness,
-        'lc_speed_gain': base['lcSpeedGain'] * np.exp(config.speed_gain_eagerness * eagerness),
+        'lc_speed_gain': np.clip(base['lcSpeedGain'] * np.exp(
+            config.speed_gain_eagerness * eagerness), 0.01, 100.0),
         'lc_assertive': base['lcAssertive'] * np.exp(0.25 * eagerness),
         'lc_cooperative': np.minimum(base['lcCooperative'] * np.exp(-0.3 * eagerness), 1.0),
-        'max_speed_lat_mps': np.clip(max_speed_lat, 0.5, 3.0),
+        'max_speed_lat_mps': np.clip(max_speed_lat, 0.5, 2.0),
         'accel_lat_mps2': np.clip(accel_lat, 0.2, 1.5),
         'lc_sigma': np.clip(lc_sigma, 0.0, 2.0),
         'wander_sd_m': np.clip(wander_sd, 0.0, 0.5),

@@ -45,7 +45,6 @@ _SUBSCRIBED = (tc.VAR_LANE_ID, tc.VAR_LANEPOSITION, tc.VAR_LANEPOSITION_LAT, tc.
                tc.VAR_ACCELERATION)
 WANDER_STREAM = 12  # the wander's generator is default_rng([seed, WANDER_STREAM])
 WANDER_MAX_M = 0.5
-WANDER_FADE_M = (0.3, 0.8)  # SUMO offsets from the lane centre where the wander fades out
 LATERAL_BAND_M = 0.5  # "at a lane centre": within this of it (lane-change start and end)
 LATERAL_SPEED_SPAN_S = 1.0  # lateral speed for the statistics: d difference over this span
 KEEP_MARGIN_S = 3.0  # in-lane rows are this far from every lane change of their vehicle
@@ -126,9 +125,9 @@ def simulate(config: ScenarioConfig, work_dir: Path | None = None,
         c[order] for c in (vid, frame, s, d, v, a, lane, length, width))
     t = frame * FRAME_PERIOD_S
     if 'wander_sd_m' in files.ground_truth:
-        d = add_lane_wander(vid, d, lane, files.ground_truth,
-                            np.random.default_rng([config.seed, WANDER_STREAM]),
-                            config.lane_width_m)
+        d, lane = add_lane_wander(vid, d, lane, files.ground_truth,
+                                  np.random.default_rng([config.seed, WANDER_STREAM]),
+                                  config.lane_width_m)
     traj = Trajectories(vehicle_id=vid, frame=frame, time_s=t, s=s, d=d, v=v, a=a, length=length,
                         width=width, lane=lane, vd=_lateral_speed(vid, t, d))
     return SimulationResult(trajectories=traj, ground_truth=files.ground_truth, config=config,
@@ -137,16 +136,19 @@ def simulate(config: ScenarioConfig, work_dir: Path | None = None,
 
 def add_lane_wander(vehicle_id: np.ndarray, d: np.ndarray, lane: np.ndarray,
                     drivers: dict[str, np.ndarray], rng: np.random.Generator,
-                    lane_width_m: float = LANE_WIDTH_M) -> np.ndarray:
+                    lane_width_m: float = LANE_WIDTH_M) -> tuple[np.ndarray, np.ndarray]:
     """
     Add each driver's in-lane wander to recorded lateral positions.
 
-    The wander is an Ornstein-Uhlenbeck process per vehicle (stationary sd ``wander_sd_m``,
-    time constant ``wander_tau_s`` of the driver), clipped to +-``WANDER_MAX_M``, and fades out
-    while SUMO moves the car more than ``WANDER_FADE_M[0]`` off its lane centre (gone beyond
-    ``WANDER_FADE_M[1]``), so that a lane change keeps SUMO's motion and the lane stays the
-    one that contains d. SUMO itself never sees it (its lcSigma does the same inside SUMO but
-    blocks the merge, see ``ScenarioConfig.lc_sigma_median``).
+    The wander is white noise smoothed by a Gaussian kernel of sd ``wander_tau_s / 2`` and
+    scaled to the stationary sd ``wander_sd_m`` of the driver: a smooth weave (its lateral speed
+    has an sd of about ``sqrt(2) wander_sd_m / wander_tau_s``), unlike a first-order process
+    whose 0.1 s steps are rough (a fade-out during changes was tried too: it doubled the lateral
+    speed there). It is clipped to +-``WANDER_MAX_M`` and goes on through lane changes, which
+    therefore cross the marking a little earlier or later than in SUMO: the lane becomes the
+    one that contains the new d (SUMO's lane or, near the marking, its neighbour). SUMO never
+    sees the wander (its lcSigma does the same inside SUMO but blocks the merge, see
+    ``ScenarioConfig.lc_sigma_median``).
 
     :param vehicle_id: rows sorted by (vehicle_id, frame), consecutive frames
     :param d: lateral positions, m
@@ -154,23 +156,22 @@ def add_lane_wander(vehicle_id: np.ndarray, d: np.ndarray, lane: np.ndarray,
     :param drivers: ground truth with ``vehicle_id``, ``wander_sd_m`` and ``wander_tau_s``
     :param rng: the seeded generator of the wander
     :param lane_width_m: lane width, m
-    :return: the new d
+    :return: the new d and lane
     """
-    from scipy.signal import lfilter
-
-    offset = d - (lane - 0.5) * lane_width_m
-    lo, hi = WANDER_FADE_M
-    weight = np.clip((hi - np.abs(offset)) / (hi - lo), 0.0, 1.0)
     row = {int(v): i for i, v in enumerate(drivers['vehicle_id'].tolist())}
     wander = np.zeros_like(d)
     for start, stop in _runs(vehicle_id):
         i = row[int(vehicle_id[start])]
-        sd, tau = float(drivers['wander_sd_m'][i]), float(drivers['wander_tau_s'][i])
-        keep = math.exp(-FRAME_PERIOD_S / tau)
-        noise = rng.standard_normal(stop - start) * sd * math.sqrt(1.0 - keep * keep)
-        noise[0] = rng.standard_normal() * sd  # start in the stationary distribution
-        wander[start:stop] = lfilter([1.0], [1.0, -keep], noise)
-    return d + weight * np.clip(wander, -WANDER_MAX_M, WANDER_MAX_M)
+        sigma = 0.5 * float(drivers['wander_tau_s'][i]) / FRAME_PERIOD_S  # in frames
+        half = int(math.ceil(3.0 * sigma))
+        kernel = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma) ** 2)
+        kernel /= math.sqrt(float(np.sum(kernel * kernel)))  # unit stationary sd
+        noise = rng.standard_normal(stop - start + 2 * half)
+        wander[start:stop] = float(drivers['wander_sd_m'][i]) * np.convolve(
+            noise, kernel, mode='valid')
+    d = d + np.clip(wander, -WANDER_MAX_M, WANDER_MAX_M)
+    new_lane = np.clip(np.floor(d / lane_width_m).astype(np.int64) + 1, lane - 1, lane + 1)
+    return d, new_lane
 
 
 def _record(config: ScenarioConfig, progress: Callable[[float, int], None] | None
