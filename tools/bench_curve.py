@@ -27,22 +27,17 @@ import importlib.util
 import json
 import os
 from pathlib import Path
-import signal
 import subprocess
 import sys
+import tempfile
 import time
 
-from bench_nodes import cpu_seconds, Traffic
+from bench_nodes import BenchClient, cpu_seconds, Traffic
 from lc_predictor.nodes.common import ns_to_stamp, stamp_to_ns
 from lc_predictor.nodes.launcher import NodeProcess, ros_env
 from lc_predictor.shared_data import PROJECT_ROOT
 from lc_predictor_msgs.msg import LaneChangePredictionArray, TrackedObjectArray
 import numpy as np
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 RELAY = Path(__file__).resolve().parent / 'relay.py'
 OUT_DIR = PROJECT_ROOT / 'reports' / 'bench'
@@ -50,25 +45,17 @@ CONFIGS = {'relay': ['relay'], '3 processes': ['tracker_adapter', 'estimator', '
            'pipeline': ['pipeline']}
 
 
-class RelayProcess:
-    """tools/relay.py in its own process, stopped like a NodeProcess (SIGINT)."""
+class RelayProcess(NodeProcess):
+    """tools/relay.py in its own process; stopped and read like any NodeProcess."""
 
     def __init__(self, domain_id: int) -> None:
-        """Start the relay."""
+        """Start the relay (NodeProcess starts installed executables only)."""
         self.name = 'relay'
-        self.process = subprocess.Popen([sys.executable, str(RELAY)], env=ros_env(domain_id),
-                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-
-    def stop(self, timeout_s: float = 10.0) -> int:
-        """Send SIGINT, kill if it hangs; return the exit code."""
-        if self.process.poll() is None:
-            self.process.send_signal(signal.SIGINT)
-            try:
-                self.process.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
-        return self.process.returncode
+        self._out = tempfile.TemporaryFile(mode='w+')
+        self._err = tempfile.TemporaryFile(mode='w+')
+        self.process = subprocess.Popen([sys.executable, str(RELAY)], stdout=self._out,
+                                        stderr=self._err, env=ros_env(domain_id))
+        self.returncode = None
 
 
 def rss_mb(pid: int) -> float:
@@ -93,12 +80,8 @@ def run_case(config: str, vehicles: int, args: argparse.Namespace) -> dict:
     messages = [traffic.step() for _ in range(frames)]
     processes = [RelayProcess(args.domain) if name == 'relay'
                  else NodeProcess(name, domain_id=args.domain) for name in CONFIGS[config]]
-    context = Context()
-    rclpy.init(context=context, domain_id=args.domain)
-    node = Node('bench_curve_client', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    client = BenchClient('bench_curve_client', args.domain)
+    node, executor, qos = client.node, client.executor, BenchClient.QOS
     arrived: dict[int, float] = {}
     node.create_subscription(
         LaneChangePredictionArray, 'lane_change_predictions',
@@ -141,12 +124,10 @@ def run_case(config: str, vehicles: int, args: argparse.Namespace) -> dict:
     # than the latency (a starved node queues frames, its CPU per frame stays what it is)
     cpu_ms = (cpu_end - cpu_warm) / max(1, frames - warm_frames) * 1e3
     rss_end = sum(rss_mb(pid) for pid in pids) if alive else np.nan
-    executor.shutdown()
-    node.destroy_node()
-    rclpy.try_shutdown(context=context)
+    client.close()
     exit_codes = [p.stop() for p in processes]
     for p, code in zip(processes, exit_codes):
-        if code != 0 and hasattr(p, 'output'):
+        if code != 0:
             print(f'{p.name} exited with {code}:', p.output()[1][-2000:], file=sys.stderr)
     measured = sorted(sent)[warm_frames:]
     latency = np.array([(arrived[s] - sent[s]) * 1e3 for s in measured if s in arrived])

@@ -70,6 +70,26 @@ class Traffic:
         return msg
 
 
+class BenchClient:
+    """The benchmark's own node, in a private rclpy context of this (separate) process."""
+
+    QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+    def __init__(self, name: str, domain_id: int) -> None:
+        """Init the context on the domain and create the node and its executor."""
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = Node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def close(self) -> None:
+        """Destroy the node and shut the context down."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
 def cpu_seconds(pid: int) -> float:
     """Return the user + system CPU seconds of a process so far."""
     with open(f'/proc/{pid}/stat') as handle:
@@ -82,12 +102,8 @@ def run_case(name: str, executables: list[tuple[str, list[str]]], args: argparse
     """Run one configuration and return its figures."""
     os.environ['ROS_DOMAIN_ID'] = str(domain_id)
     processes = [NodeProcess(e, extra, domain_id=domain_id) for e, extra in executables]
-    context = Context()
-    rclpy.init(context=context, domain_id=domain_id)
-    node = Node('bench_driver', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    client = BenchClient('bench_driver', domain_id)
+    node, executor, qos = client.node, client.executor, BenchClient.QOS
     sent: dict[int, float] = {}
     arrived = {'neighbourhoods': {}, 'characteristics': {}, 'predictions': {}}
 
@@ -134,9 +150,7 @@ def run_case(name: str, executables: list[tuple[str, list[str]]], args: argparse
     wall = time.perf_counter() - wall_start
     cpu = {p.name: (cpu_seconds(p.process.pid) - cpu_start[p.name]) / wall * 100
            for p in processes}
-    executor.shutdown()
-    node.destroy_node()
-    rclpy.try_shutdown(context=context)
+    client.close()
     exit_codes = {p.name: p.stop() for p in processes}
     warm = sorted(sent)[50:]  # leave out the first 5 s (histories filling, JIT warm-up)
     out = {'case': name, 'frames': frames, 'exit_codes': exit_codes, 'cpu_percent': cpu,

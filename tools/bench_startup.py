@@ -21,16 +21,11 @@ import subprocess
 import sys
 import time
 
-from bench_nodes import Traffic
+from bench_nodes import BenchClient, Traffic
 from lc_predictor.nodes.common import ns_to_stamp
 from lc_predictor.nodes.launcher import NodeProcess
 from lc_predictor_msgs.msg import LaneChangePredictionArray, TrackedObjectArray
 import numpy as np
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 # node under test: (upstream nodes started first, its input topic, subscribers of it before)
 GRAPHS = {'predictor': (['tracker_adapter', 'estimator'], 'neighbourhoods', 1),
@@ -55,12 +50,8 @@ def one_start(node_name: str, args: argparse.Namespace) -> dict[str, float]:
     """Stream traffic, start the node, return the start-up times in seconds."""
     upstream, input_topic, baseline = GRAPHS[node_name]
     running = [NodeProcess(name, domain_id=args.domain) for name in upstream]
-    context = Context()
-    rclpy.init(context=context, domain_id=args.domain)
-    node = Node('bench_startup_client', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    client = BenchClient('bench_startup_client', args.domain)
+    node, executor, qos = client.node, client.executor, BenchClient.QOS
     first: dict[str, float] = {}
 
     def on_predictions(msg: LaneChangePredictionArray) -> None:
@@ -105,9 +96,7 @@ def one_start(node_name: str, args: argparse.Namespace) -> dict[str, float]:
     stream(subscribed)
     for process in [tested] + running:
         process.stop()
-    executor.shutdown()
-    node.destroy_node()
-    rclpy.try_shutdown(context=context)
+    client.close()
     return {'start_to_subscribed': first.get('subscribed', np.nan) - start,
             'start_to_first_prediction': first.get('prediction', np.nan) - start,
             'first_input_to_first_prediction': first.get('prediction', np.nan)
