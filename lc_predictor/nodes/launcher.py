@@ -112,6 +112,18 @@ def _params(assignments: list[str]) -> list[str]:
     return [arg for assignment in assignments for arg in ('-p', assignment)]
 
 
+def _deeper(*topics: str) -> list[str]:
+    """
+    Return QoS overrides that give output topics a history of 100 messages.
+
+    The outputs keep one message by default (a planner wants the newest frame); a recorder that
+    must get every frame of a replay played as fast as the nodes answer can be a frame behind
+    on a busy machine, so the harness deepens the writers' history (reliable delivery then
+    waits for it instead of overwriting).
+    """
+    return [f'qos_overrides.{topic}.publisher.depth:=100' for topic in topics]
+
+
 def replay_through_nodes(bag: Path, record_to: Path, *, domain_id: int,
                          single_process: bool = False, model_path: Path | None = None,
                          lane_count: int | None = None, with_predictor: bool = True,
@@ -134,16 +146,21 @@ def replay_through_nodes(bag: Path, record_to: Path, *, domain_id: int,
     if single_process:
         # the fused node: its parameters are the three nodes' under a prefix
         params = [f'adapter.{p}' for p in lanes] + [f'predictor.{p}' for p in model]
-        nodes = [NodeProcess('pipeline', domain_id=domain_id, ros_args=_params(params))]
+        nodes = [NodeProcess('pipeline', domain_id=domain_id, ros_args=_params(
+            params + _deeper('/lane_change_predictions', '/driving_characteristics',
+                             '/lane_change_markers')))]
         # subscribers before playing: the recorder and the replay itself
         require = ['/lane_change_predictions:2', '/driving_characteristics:1']
         settle_s = 1.0
     else:
-        nodes = [NodeProcess('tracker_adapter', domain_id=domain_id, ros_args=_params(lanes)),
-                 NodeProcess('estimator', domain_id=domain_id)]
+        nodes = [NodeProcess('tracker_adapter', domain_id=domain_id,
+                             ros_args=_params(lanes + _deeper('/neighbourhoods'))),
+                 NodeProcess('estimator', domain_id=domain_id,
+                             ros_args=_params(_deeper('/driving_characteristics')))]
         if with_predictor:
             nodes.append(NodeProcess('predictor', domain_id=domain_id,
-                                     ros_args=_params(model)))
+                                     ros_args=_params(model + _deeper(
+                                         '/lane_change_predictions', '/lane_change_markers'))))
         # subscribers before playing: the next stage(s), the recorder and the replay itself
         require = (['/neighbourhoods:2', '/driving_characteristics:2',
                     '/lane_change_predictions:2']
