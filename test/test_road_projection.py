@@ -6,10 +6,10 @@ import math
 
 from conftest import require_shared
 from lc_predictor.road import (from_road_frame, LaneMap, LaneMapError, load_lane_map,
-                               RoadProjection, to_object_frame)
+                               MapObjects, RoadProjection, to_object_frame)
 from lc_predictor.road.projection import Polyline
 from lc_predictor.traffic.tracked_objects import ObjectFrame
-from lc_predictor.traffic.trajectories import LANE_WIDTH_M
+from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M
 import numpy as np
 import pytest
 import yaml
@@ -182,3 +182,37 @@ def test_us101_lanes_agree_with_commonroad_lookups():
                     agree += rank_of[ids[0]] == got
     assert checked > 500
     assert agree / checked >= 0.995
+
+
+def test_map_input_projects_and_resamples_a_jittered_20hz_stream(road):
+    """A car driving lane 2 of the curve at 25 m/s, sent at 20 Hz: s on the grid as analytic."""
+    from lc_predictor.road import MapInput
+    radius = RADIUS_M + 1.5 * WIDTH_M
+    speed = 25.0
+    rng = np.random.default_rng(4)
+    stamps = 1.0 + np.arange(0.0, 4.0, 0.05) + rng.uniform(-0.02, 0.02, 80)
+    adapter = MapInput(road)
+    grid = []
+    for t in stamps:
+        phi = np.array([speed * t / radius + np.radians(5.0)])
+        xy = _polar(np.array([radius]), np.degrees(phi))
+        yaw = phi + math.pi / 2
+        objects = MapObjects(ids=[7, 8], is_host=[False, False], x=[xy[0, 0], 1e4],
+                             y=[xy[0, 1], 1e4], yaw=[yaw[0], 0.0],
+                             vx=[-speed * np.sin(phi[0]), 0.0], vy=[speed * np.cos(phi[0]), 0.0],
+                             has_acceleration=[False, False], ax=[0.0, 0.0], ay=[0.0, 0.0],
+                             length=[4.0, 4.0], width=[1.8, 1.8])
+        grid += adapter.push(float(t), objects)
+    times = np.array([t for t, _ in grid])
+    np.testing.assert_allclose(np.diff(times), FRAME_PERIOD_S)
+    assert times[-1] <= stamps[-1] and len(grid) == round((times[-1] - times[0]) / 0.1) + 1
+    s = np.array([frame.s[0] for _, frame in grid])
+    reference_radius = RADIUS_M + 0.5 * WIDTH_M
+    expected = (speed * times / radius + np.radians(5.0)) * reference_radius
+    # s of the front bumper: 2 m ahead along the lane, scaled onto the reference radius
+    expected += 2.0 * reference_radius / radius
+    np.testing.assert_allclose(s[1:], expected[1:], atol=5e-3)
+    assert all(frame.lane.tolist() == [2] for _, frame in grid)
+    np.testing.assert_allclose([frame.v[0] for _, frame in grid], speed, atol=1e-3)
+    assert adapter.conversion.dropped == {'off the road': len(stamps)}
+    assert adapter.resampler.report.rate_ok
