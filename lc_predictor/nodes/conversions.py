@@ -20,6 +20,8 @@ import math
 from operator import attrgetter
 import time
 
+from builtin_interfaces.msg import Duration
+from lc_predictor.maneuvers import LANE_NONE
 from lc_predictor.traffic.neighbourhood import Neighbourhoods, NUM_SLOTS
 from lc_predictor.traffic.tracked_objects import ObjectFrame
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
@@ -223,24 +225,55 @@ def characteristics_from_msg(msg: DrivingCharacteristicsArray
 
 _PREDICTION_FIELDS = ('vehicle_id', 'probability_lane_change_left',
                       'probability_lane_change_right', 'probability_lane_keep', 'maneuver',
-                      'history_length', 'characteristics_valid')
+                      'history_length', 'characteristics_valid', 'current_lane', 'target_lane',
+                      'has_time_to_lane_change', 'time_to_lane_change', 'time_to_lane_change_std')
+
+
+def _duration(seconds: float) -> Duration:
+    """Return a non-negative finite number of seconds as a Duration (anything else: 0)."""
+    ns = int(round(seconds * 1e9)) if math.isfinite(seconds) and seconds > 0.0 else 0
+    return Duration(sec=min(ns // 1_000_000_000, 2**31 - 1), nanosec=ns % 1_000_000_000)
+
+
+def _column(values: np.ndarray | None, n: int, keep: np.ndarray, fill: float = 0) -> np.ndarray:
+    """Return an optional per-vehicle column for the kept rows (``fill`` when absent)."""
+    if values is None:
+        return np.full(int(np.count_nonzero(keep)), fill)
+    values = np.asarray(values).reshape(-1)
+    if values.shape[0] != n:
+        raise ValueError(f'{n} vehicle ids but {values.shape[0]} entries in a column')
+    return values[keep]
 
 
 def predictions_to_msg(vehicle_ids: Sequence[int], probabilities: np.ndarray,
                        history_length: np.ndarray, characteristics_valid: np.ndarray,
-                       header: Header, *, on_rejected: Callable[[int], None] | None = None
+                       header: Header, *, horizon_s: float = 0.0,
+                       current_lane: np.ndarray | None = None,
+                       target_lane: np.ndarray | None = None,
+                       ttlc_s: np.ndarray | None = None, ttlc_spread_s: np.ndarray | None = None,
+                       on_rejected: Callable[[int], None] | None = None
                        ) -> LaneChangePredictionArray:
     """
     Return (N, 3) probabilities [LCL, LCR, LK] as a predictions message (argmax = maneuver).
 
-    A row that is not a distribution (non-finite, negative or all zero) becomes uniform; the
-    others are normalised to sum 1. Vehicles whose id does not fit uint32 are left out (see
-    :func:`reject_out_of_range`).
+    A row that is not a distribution (non-finite, negative or all zero) becomes uniform, with
+    target lane LANE_NONE; the others are normalised to sum 1. Vehicles whose id does not fit
+    uint32 are left out (see :func:`reject_out_of_range`). The optional columns
+    (:class:`~lc_predictor.stages.PredictorOutput`'s) default to 0 (lanes unknown) and to no
+    time to lane change; a time is only flagged ``has_time_to_lane_change`` where it and its
+    spread are finite. All predictions share one ``horizon`` Duration object.
+
+    :param horizon_s: the model's label horizon (s).
+    :param current_lane: (N,) lane index of each vehicle (1 = leftmost).
+    :param target_lane: (N,) lane of each vehicle's likeliest manoeuvre (LANE_NONE: none).
+    :param ttlc_s: (N,) expected time to the lane change (s), or None without a TTLC head.
+    :param ttlc_spread_s: (N,) its standard deviation (s).
     """
     ids = np.asarray(vehicle_ids).reshape(-1)
     p = np.asarray(probabilities, dtype=np.float64).reshape(-1, 3)
     if p.shape[0] != ids.shape[0]:
         raise ValueError(f'{ids.shape[0]} vehicle ids but {p.shape[0]} probability rows')
+    n = ids.shape[0]
     keep = ~id_out_of_range(ids)
     if not keep.all():
         reject_out_of_range(int(np.count_nonzero(~keep)), 'prediction', on_rejected)
@@ -248,12 +281,24 @@ def predictions_to_msg(vehicle_ids: Sequence[int], probabilities: np.ndarray,
     ok = np.all(np.isfinite(p), axis=1) & np.all(p >= 0.0, axis=1)
     p = np.where(ok[:, None], p, 0.0)
     total = p.sum(axis=1, keepdims=True)
+    ok &= total[:, 0] > 0
     uniform = np.full_like(p, 1.0 / 3.0)
     p = np.where(total > 0, p / np.where(total > 0, total, 1.0), uniform)
     rows = p.astype(np.float32).T.tolist()
     hist = np.clip(np.asarray(history_length, dtype=np.int64).reshape(-1)[keep], 0, 65535)
     valid = np.asarray(characteristics_valid, dtype=bool).reshape(-1)[keep]
+    lanes = [np.clip(np.nan_to_num(_column(lane, n, keep).astype(np.float64)), 0, 255)
+             .astype(np.int64) for lane in (current_lane, target_lane)]
+    lanes[1] = np.where(ok, lanes[1], LANE_NONE)
+    ttlc, spread = (_column(column, n, keep, math.nan).astype(np.float64)
+                    for column in (ttlc_s, ttlc_spread_s))
+    has_ttlc = np.isfinite(ttlc) & np.isfinite(spread)
+    ttlc, spread = (np.clip(np.where(has_ttlc, column, 0.0), 0.0, _FLOAT32_MAX)
+                    for column in (ttlc, spread))
     columns = (ids[keep].astype(np.int64).tolist(), *rows, p.argmax(axis=1).tolist(),
-               hist.tolist(), valid.tolist())
+               hist.tolist(), valid.tolist(), lanes[0].tolist(), lanes[1].tolist(),
+               has_ttlc.tolist(), ttlc.tolist(), spread.tolist())
+    horizon = _duration(float(horizon_s))
     return LaneChangePredictionArray(header=header, predictions=[
-        LaneChangePrediction(**dict(zip(_PREDICTION_FIELDS, row))) for row in zip(*columns)])
+        LaneChangePrediction(horizon=horizon, **dict(zip(_PREDICTION_FIELDS, row)))
+        for row in zip(*columns)])

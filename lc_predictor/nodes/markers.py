@@ -4,10 +4,16 @@ Markers for RViz and Foxglove: one arrow per predicted target, and when to publi
 Colour = manoeuvre (blue left, red right, green keep), length = its probability, position = the
 target's s and its lateral position from the lane (lane centre plus offset, with the adapter's
 lane width). Published only when subscribed, at most ``marker_rate_hz`` by the input stamps.
+
+Marker ids are the vehicle ids, collision-free: RViz tells markers apart by (namespace, id) and
+the id is an int32, so track ids 0 .. 2**31 - 1 go to namespace ``lane_change`` and 2**31 ..
+2**32 - 1 (the rest of the message's uint32) to ``lane_change_high`` with 2**31 subtracted. Ids
+outside uint32 get no marker, as they get no prediction.
 """
 
 from __future__ import annotations
 
+from lc_predictor.nodes.conversions import id_out_of_range
 from lc_predictor.stages import PredictorOutput
 import numpy as np
 from std_msgs.msg import Header
@@ -16,6 +22,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 _COLOURS = ((0.1, 0.4, 1.0), (1.0, 0.2, 0.1), (0.2, 0.8, 0.2))  # LCL blue, LCR red, LK green
 _YAW = (np.pi / 2, -np.pi / 2, 0.0)  # LCL points left (ROS +y), LCR right, LK ahead
 LIFETIME_NS = 300_000_000
+NAMESPACES = ('lane_change', 'lane_change_high')  # track ids below 2**31, and the others
+_INT32_SPAN = 2**31
 
 
 class MarkerRate:
@@ -48,9 +56,14 @@ def marker_array(prediction: PredictorOutput, header: Header, lane_width_m: floa
     lateral = np.nan_to_num((nbh.lane[ready, 0] - 0.5) * lane_width_m
                             + nbh.lateral_offset[ready, 0], nan=0.0, posinf=0.0,
                             neginf=0.0).tolist()
-    for k, (vid, p) in enumerate(zip(prediction.vehicle_ids.tolist(), probabilities)):
+    ids = np.asarray(prediction.vehicle_ids).reshape(-1)
+    drawn = ~id_out_of_range(ids)
+    for k, (vid, p) in enumerate(zip(ids.tolist(), probabilities)):
+        if not drawn[k]:
+            continue
         maneuver = int(np.argmax(p))
-        marker = Marker(header=header, ns='lane_change', id=int(vid) % 2**31,
+        high = int(vid) >= _INT32_SPAN
+        marker = Marker(header=header, ns=NAMESPACES[high], id=int(vid) - high * _INT32_SPAN,
                         type=Marker.ARROW, action=Marker.ADD)
         marker.pose.position.x = float(s[k])
         marker.pose.position.y = -float(lateral[k])  # ROS y points left, d points right

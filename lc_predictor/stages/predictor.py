@@ -4,7 +4,9 @@ PredictorStage: neighbourhoods + characteristics of one frame -> P(LCL), P(LCR),
 Appends one feature row per target to its history (:class:`~lc_predictor.model.online.
 FeatureHistory`, consecutive frames only, as the training windows), forgets vehicles unseen for
 ``forget_after_s`` and runs the LSTM on the last 30 rows of every target with at least
-``min_history_steps`` rows, in one batch.
+``min_history_steps`` rows, in one batch. Each output also says how far ahead the model looks
+(its label horizon), the current and target lane of every target and, when the model has a
+time-to-lane-change head, the expected time to the change and its spread.
 
 Fused (:meth:`PredictorStage.step`): both inputs of a frame arrive together. Separate nodes
 (:meth:`receive_neighbourhoods`, :meth:`receive_characteristics`): the two halves of a frame are
@@ -21,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any, TYPE_CHECKING
 
 from lc_predictor.estimation.characteristics import Characteristics
+from lc_predictor.maneuvers import target_lanes
 from lc_predictor.model.features import CHARACTERISTICS, row_features
 from lc_predictor.model.online import FeatureHistory
 from lc_predictor.stages.characteristics import align_characteristics, as_arrays
@@ -69,6 +72,21 @@ class PredictorOutput:
     probabilities: np.ndarray  # (M, 3) [LCL, LCR, LK]
     history_length: np.ndarray  # (M,)
     characteristics_valid: np.ndarray  # (M,) bool
+    horizon_s: float = 0.0  # the model's label horizon: how far ahead the probabilities look
+    ttlc_s: np.ndarray | None = None  # (M,) expected time to lane change (s); None: no TTLC head
+    ttlc_spread_s: np.ndarray | None = None  # (M,) its standard deviation (s)
+
+    @property
+    def current_lane(self) -> np.ndarray:
+        """Return the lane (1 = leftmost) of each predicted target at this frame."""
+        return np.asarray(self.neighbourhoods.lane, dtype=np.int64)[self.ready, 0]
+
+    @property
+    def target_lane(self) -> np.ndarray:
+        """Return the lane of each target's likeliest manoeuvre (``maneuvers.target_lanes``)."""
+        return target_lanes(self.current_lane, np.argmax(self.probabilities, axis=1),
+                            self.neighbourhoods.left_lane_exists[self.ready],
+                            self.neighbourhoods.right_lane_exists[self.ready])
 
 
 @dataclass
@@ -204,8 +222,14 @@ class PredictorStage:
         self.history.drop_stale(frame, self._forget_frames)
         windows, length = self.history.windows(ids)
         ready = length >= self.settings.min_history_steps
-        probabilities = self.predictor.predict(windows[ready], length[ready])
+        ttlc = spread = None
+        if self.predictor.has_ttlc:
+            probabilities, ttlc, spread = self.predictor.predict_with_ttlc(windows[ready],
+                                                                           length[ready])
+        else:
+            probabilities = self.predictor.predict(windows[ready], length[ready])
         valid = np.zeros(len(ids), dtype=bool) if chars is None else \
             np.asarray(chars['found'], dtype=bool)
         return PredictorOutput(message.time_s, frame, message.tag, nbh, ready, ids[ready],
-                               probabilities, length[ready], valid[ready])
+                               probabilities, length[ready], valid[ready],
+                               self.predictor.loaded.horizon_s, ttlc, spread)
