@@ -20,27 +20,27 @@ RAMP_DEG = (30.0, 60.0)  # the fourth lane (on the right) begins and ends here
 STEP_DEG = 0.05
 
 
-def _arc(radius: float, start_deg: float, end_deg: float) -> list[list[float]]:
+def _arc(radius: float, start_deg: float, end_deg: float, step: float) -> list[list[float]]:
     """Return an arc of the circle around the origin as [x, y] points."""
-    phi = np.radians(np.arange(start_deg, end_deg + 1e-9, STEP_DEG))
+    phi = np.radians(np.arange(start_deg, end_deg + 1e-9, step))
     return np.column_stack((radius * np.cos(phi), radius * np.sin(phi))).tolist()
 
 
-def _lane(lane_id: int, column: int, start: float, end: float, **links) -> dict:
+def _lane(lane_id: int, column: int, start: float, end: float, step: float, **links) -> dict:
     """Return one YAML lane entry of column ``column`` (0 = innermost = leftmost)."""
     inner = RADIUS_M + column * WIDTH_M
-    return {'id': lane_id, 'left': _arc(inner, start, end),
-            'right': _arc(inner + WIDTH_M, start, end), **links}
+    return {'id': lane_id, 'left': _arc(inner, start, end, step),
+            'right': _arc(inner + WIDTH_M, start, end, step), **links}
 
 
-def _curved_map() -> dict:
+def _curved_map(step: float = STEP_DEG) -> dict:
     """Three lanes over 90 degrees (lane 1 in two lanelets) and a ramp lane on the right."""
     return {'format': 'lc_predictor.lane_map', 'version': 1, 'frame_id': 'map', 'lanes': [
-        _lane(11, 0, 0.0, 45.0, successors=[12], right_neighbour=2),
-        _lane(12, 0, 45.0, 90.0, right_neighbour=2),
-        _lane(2, 1, 0.0, 90.0, left_neighbour=11, right_neighbour=3),
-        _lane(3, 2, 0.0, 90.0, left_neighbour=2, right_neighbour=4),
-        _lane(4, 3, *RAMP_DEG, left_neighbour=3)]}
+        _lane(11, 0, 0.0, 45.0, step, successors=[12], right_neighbour=2),
+        _lane(12, 0, 45.0, 90.0, step, right_neighbour=2),
+        _lane(2, 1, 0.0, 90.0, step, left_neighbour=11, right_neighbour=3),
+        _lane(3, 2, 0.0, 90.0, step, left_neighbour=2, right_neighbour=4),
+        _lane(4, 3, *RAMP_DEG, step, left_neighbour=3)]}
 
 
 @pytest.fixture(scope='module')
@@ -136,15 +136,15 @@ def test_map_objects_round_trip_and_drops(road):
 def test_yaml_file_and_errors(tmp_path):
     """The documented YAML format loads; malformed files raise LaneMapError with a reason."""
     path = tmp_path / 'road.yaml'
-    path.write_text(yaml.safe_dump(_curved_map()))
+    path.write_text(yaml.safe_dump(_curved_map(step=1.0)))
     lane_map = load_lane_map(path)
     assert [p.lane_ids for p in lane_map.pieces()] == [(11, 12), (2,), (3,), (4,)]
     assert [p.column for p in lane_map.pieces()] == [0, 1, 2, 3]
-    bad = _curved_map()
+    bad = _curved_map(step=1.0)
     bad['lanes'][1]['successors'] = [99]
     with pytest.raises(LaneMapError, match='unknown lane 99'):
         LaneMap.from_dict(bad)
-    bad = _curved_map()
+    bad = _curved_map(step=1.0)
     bad['lanes'][3]['left_neighbour'] = 11  # lane 3 cannot be right of lane 1 and of lane 2
     with pytest.raises(LaneMapError, match='disagree'):
         LaneMap.from_dict(bad).pieces()
