@@ -7,7 +7,6 @@ from lc_predictor.traffic.causal_kinematics import apply_input_mode
 from lc_predictor.traffic.tracked_objects import LaneGeometry, ObjectFrame
 from lc_predictor.traffic.trajectories import Trajectories
 import numpy as np
-import pytest
 
 
 def tracker_objects(traj: Trajectories, rows: np.ndarray) -> ObjectFrame:
@@ -59,9 +58,8 @@ def test_real_recording_frame_by_frame_equals_training_rows(shared_path):
     assert check_equal(recording.trajectories, recording.lane_count) > 100
 
 
-@pytest.mark.parametrize('seed', [0])
-def test_synthetic_traffic_with_lane_changes(seed):
-    """Drifting cars that change lanes: online rows equal training rows without ../shared."""
+def synthetic_traffic(seed: int = 0) -> Trajectories:
+    """Nine cars on three lanes for 6 s, two thirds of them drifting into the next lane."""
     rng = np.random.default_rng(seed)
     frames = np.arange(60)
     parts = []
@@ -76,7 +74,39 @@ def test_synthetic_traffic_with_lane_changes(seed):
             vehicle_id=np.full(n, 10 + k), frame=frames, time_s=frames * 0.1,
             s=25.0 * (k // 3) + np.cumsum(v) * 0.1, d=d, v=v, a=rng.normal(0, 0.2, n),
             length=np.full(n, 4.5), width=np.full(n, 1.8), lane=lane))
-    assert check_equal(Trajectories.concatenate(parts), 3) > 100
+    return Trajectories.concatenate(parts)
+
+
+def test_synthetic_traffic_with_lane_changes():
+    """Drifting cars that change lanes: online rows equal training rows without ../shared."""
+    assert check_equal(synthetic_traffic(), 3) > 100
+
+
+def rows_by_frame(traj: Trajectories, input_mode: str):
+    """Return the P_C rows (sensing, characteristics, lateral) of every target and frame."""
+    from lc_predictor.estimation.characteristics import estimate_characteristics
+    from lc_predictor.traffic.neighbourhood import build_neighbourhoods
+    nbh = build_neighbourhoods(apply_input_mode(traj, input_mode), 3)
+    rows = row_features(nbh, estimate_characteristics(nbh), layout_features('P_C'))
+    order = np.lexsort((nbh.target_id, nbh.frame))
+    return nbh.frame[order], rows[order]
+
+
+def test_tracker_mode_features_never_see_the_future():
+    """Changing every sample after frame 30 leaves all tracker-mode rows up to frame 30 equal."""
+    traj = synthetic_traffic(1)
+    later = traj.frame > 30
+    changed = Trajectories(**{n: getattr(traj, n).copy() for n in Trajectories.column_names()})
+    changed.d[later] += 0.8
+    changed.s[later] += 3.0
+    changed.v_raw[later] += 2.0
+    for mode, equal in (('tracker', True), ('as-recorded', False)):
+        frame, before = rows_by_frame(traj, mode)
+        _, after = rows_by_frame(changed, mode)
+        past = frame <= 30
+        same = np.array_equal(before[past], after[past], equal_nan=True)
+        assert same == equal, mode
+        assert not np.array_equal(before[~past], after[~past], equal_nan=True)
 
 
 def test_adapter_restarts_its_filters_when_time_goes_back():
