@@ -8,7 +8,8 @@ ratio, changes per vehicle and where along the section they happen. The real fil
 vehicle count; the highest vehicle ID stands in for it (an upper bound, so the real rates
 per vehicle printed are lower bounds).
 
-Usage: ``python tools/sumo_lane_change_stats.py --minutes 10 --seeds 1 2 3``
+Usage: ``python tools/sumo_lane_change_stats.py --minutes 10 --seeds 1 2 3 [--lateral-model
+sublane]``
 """
 
 from __future__ import annotations
@@ -87,6 +88,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--minutes', type=float, default=10.0)
     parser.add_argument('--seeds', type=int, nargs='+', default=[1, 2, 3])
+    parser.add_argument('--lateral-model', choices=('lc2013', 'sublane'), default='lc2013',
+                        help='ScenarioConfig.lateral_model (see tools/lateral_stats.py)')
     args = parser.parse_args(argv)
 
     columns: dict[str, dict[str, float]] = {}
@@ -95,7 +98,8 @@ def main(argv: list[str] | None = None) -> int:
         columns['real I-80'] = real
     for seed in args.seeds:
         started = time.perf_counter()
-        result = simulate(ScenarioConfig(minutes=args.minutes, seed=seed))
+        result = simulate(ScenarioConfig(minutes=args.minutes, seed=seed,
+                                         lateral_model=args.lateral_model))
         elapsed = time.perf_counter() - started
         summary = summarize(result)
         print(f'seed {seed}: {args.minutes:g} min in {elapsed:.1f} s wall '
