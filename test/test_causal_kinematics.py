@@ -155,3 +155,20 @@ def test_loader_input_mode(tmp_path):
     assert np.abs(tracker.vd).max() > 0.05
     recorded = ngsim.read_txt(path, input_mode='as-recorded')
     np.testing.assert_array_equal(recorded.vd, ngsim.read_txt(path).vd)
+
+
+def test_fill_causal_rates_replaces_only_what_the_tracker_did_not_send():
+    """Object 1 sends its lateral speed, object 2 does not; neither sends acceleration."""
+    from lc_predictor.traffic.tracked_objects import fill_causal_rates, ObjectFrame
+    bank = CausalKinematics()
+    for k in range(30):
+        t = 0.1 * k
+        frame = ObjectFrame(ids=[1, 2], is_host=[False, False], s=[0.0, 0.0],
+                            d=[2.0 + 0.4 * t, 2.0 + 0.4 * t], v=[20.0 + 0.5 * t] * 2,
+                            vd=[-3.0, 9.0], has_vd=[True, False], a=[0.0, 0.0],
+                            has_a=[False, False], length=[4.5, 4.5], width=[1.8, 1.8],
+                            lane=[1, 1])
+        out = fill_causal_rates(frame, t, bank)
+    assert out.vd[0] == -3.0 and out.vd[1] == pytest.approx(0.4, abs=0.02)
+    np.testing.assert_allclose(out.a, 0.5, atol=0.02)
+    assert out.has_vd.tolist() == [True, False]  # the flags still say what the tracker sent
