@@ -199,3 +199,19 @@ def test_config_is_checked():
         ResamplerConfig(max_extrapolation_s=1.0)
     with pytest.raises(ValueError, match='max_jump_s'):
         ResamplerConfig(max_jump_s=0.2)
+
+
+def test_plugs_into_the_adapter_stage():
+    """As AdapterStage's resampler, a jittered 20 Hz stream gives one frame per 0.1 s."""
+    from lc_predictor.stages import AdapterSettings, AdapterStage
+    from lc_predictor.traffic.tracked_objects import LaneGeometry
+    stage = AdapterStage(AdapterSettings(LaneGeometry(lane_count=3, ramp_lanes=0)),
+                         resampler=GridResampler())
+    times = []
+    for t in _stream(20.0, 3.0, seed=5, drop=0.0):
+        for out in stage.step(_message(float(t)), float(t)).outputs:
+            times.append(out.time_s)
+            assert out.frame == round(out.time_s / FRAME_PERIOD_S)
+            assert sorted(out.neighbourhoods.target_id.tolist()) == list(VEHICLES)
+    np.testing.assert_allclose(np.diff(times), FRAME_PERIOD_S)
+    assert len(times) >= 29

@@ -153,6 +153,16 @@ class GridResampler:
             return out
         return out + self._accept(stamp_s, frame)
 
+    def __call__(self, objects: ObjectFrame, time_s: float) -> list[tuple[ObjectFrame, float]]:
+        """
+        Resample one message as an ``AdapterStage`` resampler plug-in.
+
+        :param objects: the message's (sanitised) objects
+        :param time_s: its stamp (s)
+        :return: the grid frames it completes as (objects, grid time in s)
+        """
+        return [(frame, k * self.config.period_s) for k, frame in self.push(time_s, objects)]
+
     def _restart(self) -> None:
         """Forget all samples and the grid position (the stamps jumped for real)."""
         self._buffer.clear()
