@@ -40,6 +40,12 @@ window with fewer than ``min_valid_steps`` usable steps (free road, standstill, 
 the vehicle's last estimate (defaults if it has none) and reports ``valid = False``. No input
 makes an output NaN; only wrong shapes or repeated ids raise ValueError.
 
+Identifiability and memory (issue 11). Every window also gets a reason code and the standard
+deviations of its T and a (:mod:`lc_predictor.estimation.identifiability`); the windows with
+reason OK feed a per-driver Kalman memory (:mod:`lc_predictor.estimation.driver_memory`), which
+is what :meth:`EstimatorBase.parameters` and the published characteristics use. The GA itself
+runs on every usable window as before (Table I is unchanged).
+
 The GA's random numbers come from one generator seeded with ``seed``; the results of a run are
 reproducible for the same sequence of calls (they depend on which vehicles share a call).
 """
