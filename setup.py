@@ -35,6 +35,7 @@ setup(
             'replay = lc_predictor.nodes.replay:main',
             'recorder = lc_predictor.nodes.recorder:main',
             'evaluate = lc_predictor.evaluation_cli:main',
+            'cut_in_monitor = examples.cut_in_monitor:main',
         ],
     },
 )

@@ -1,0 +1,1 @@
+"""Examples of nodes that use lc_predictor's outputs (installed with the package)."""

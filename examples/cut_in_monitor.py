@@ -1,0 +1,218 @@
+"""
+cut_in_monitor: an example planner-side node that watches for cut-ins into the host's lane.
+
+Subscribes ``lane_change_predictions`` (reliable, volatile, as the predictor publishes them) and
+the tracker's ``tracked_objects`` (to know where the host is: the object flagged ``is_host``, or
+the one with id ``host_id``). A *cut-in* is a vehicle in a lane next to the host's, whose front is
+ahead of the host's front and whose rear is at most ``max_gap_m`` ahead of it, with
+P(lane change towards the host's lane) above ``min_probability``: LCR for the lane to the
+left, LCL for the lane to the right. Each predictions message is matched with the tracker
+message of the same stamp (the predictions' header is the input's). Publishes
+
+- ``cut_in_warning`` (``std_msgs/Bool``): whether any vehicle is cutting in, every frame;
+- ``cut_ins`` (``lc_predictor_msgs/LaneChangePredictionArray``): the predictions of those
+  vehicles, same header, for a planner that wants the expected time and the target lane;
+
+and logs a throttled warning naming the vehicle, its gap, probability and expected time.
+
+Run: ``ros2 run lc_predictor cut_in_monitor --ros-args -p host_id:=42`` (see the README) or
+``python examples/cut_in_monitor.py``.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+from operator import attrgetter
+import sys
+
+from lc_predictor.nodes.conversions import objects_from_msg
+from lc_predictor.traffic.tracked_objects import LaneGeometry
+from lc_predictor.traffic.trajectories import LANE_WIDTH_M
+from lc_predictor_msgs.msg import LaneChangePredictionArray, TrackedObjectArray
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Bool
+
+# what the predictor publishes: reliable, volatile, newest frame (a planner wants no stale one)
+PREDICTIONS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+# tracker input, as sensor data: best effort matches any publisher; a few frames kept so that
+# the frame a prediction is for is still at hand when it arrives
+TRACKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.VOLATILE)
+KEPT_FRAMES = 50  # tracker frames kept for matching by stamp (5 s at 10 Hz)
+
+
+@dataclass(frozen=True)
+class HostView:
+    """One tracker frame as the monitor needs it: the host and every object's extent."""
+
+    host_s: float  # host front bumper along the road (m)
+    host_lane: int  # host lane index (1 = leftmost)
+    ids: np.ndarray  # (N,) object ids, sorted
+    s: np.ndarray  # (N,) front bumpers (m)
+    length: np.ndarray  # (N,) lengths (m)
+
+
+@dataclass(frozen=True)
+class CutIns:
+    """The vehicles cutting in at one frame (index into the predictions and their figures)."""
+
+    index: np.ndarray  # (K,) rows of the predictions message
+    vehicle_id: np.ndarray  # (K,)
+    gap_m: np.ndarray  # (K,) rear bumper of the vehicle minus host front bumper (m)
+    probability: np.ndarray  # (K,) P(change towards the host lane)
+    from_left: np.ndarray  # (K,) bool: the vehicle is in the lane left of the host
+
+
+def host_view(ids: np.ndarray, is_host: np.ndarray, s: np.ndarray, d: np.ndarray,
+              lane: np.ndarray, length: np.ndarray, host_id: int,
+              geometry: LaneGeometry) -> HostView | None:
+    """
+    Return a tracker frame's host and object extents, or None without a usable host.
+
+    :param host_id: the host's id, or -1 for the object flagged ``is_host``.
+    :param geometry: lane width to derive a lane from ``d`` where the tracker gives none (0).
+    """
+    ids = np.asarray(ids, dtype=np.int64)
+    host = np.flatnonzero(ids == host_id) if host_id >= 0 else \
+        np.flatnonzero(np.asarray(is_host, dtype=bool))
+    if host.size == 0:
+        return None
+    h = int(host[0])
+    host_lane = int(lane[h]) if int(lane[h]) > 0 else int(geometry.lane_of(np.array([d[h]]))[0])
+    if host_lane < 1 or not np.isfinite(s[h]):
+        return None
+    order = np.argsort(ids, kind='stable')
+    return HostView(float(s[h]), host_lane, ids[order], np.asarray(s, dtype=np.float64)[order],
+                    np.asarray(length, dtype=np.float64)[order])
+
+
+def find_cut_ins(view: HostView, vehicle_id: np.ndarray, current_lane: np.ndarray,
+                 p_left: np.ndarray, p_right: np.ndarray, max_gap_m: float,
+                 min_probability: float) -> CutIns:
+    """
+    Return the predicted vehicles that cut into the host's lane ahead of it.
+
+    :param view: the host and object extents of the predictions' frame.
+    :param vehicle_id: (M,) predicted vehicles.
+    :param current_lane: (M,) their lanes (1 = leftmost).
+    :param p_left: (M,) their P(LCL).
+    :param p_right: (M,) their P(LCR).
+    :param max_gap_m: furthest rear bumper ahead of the host's front (m).
+    :param min_probability: P(change towards the host lane) above which a vehicle cuts in.
+    """
+    vehicle_id = np.asarray(vehicle_id, dtype=np.int64)
+    lane = np.asarray(current_lane, dtype=np.int64)
+    pos = np.minimum(np.searchsorted(view.ids, vehicle_id), len(view.ids) - 1)  # host included
+    seen = view.ids[pos] == vehicle_id
+    front = view.s[pos]
+    gap = front - view.length[pos] - view.host_s
+    from_left = lane == view.host_lane - 1
+    towards = np.where(from_left, np.asarray(p_right, dtype=np.float64),
+                       np.where(lane == view.host_lane + 1,
+                                np.asarray(p_left, dtype=np.float64), 0.0))
+    hit = np.flatnonzero(seen & (front > view.host_s) & (gap <= max_gap_m)
+                         & (towards > min_probability))
+    return CutIns(hit, vehicle_id[hit], gap[hit], towards[hit], from_left[hit])
+
+
+_PREDICTION_COLUMNS = attrgetter('vehicle_id', 'current_lane', 'probability_lane_change_left',
+                                 'probability_lane_change_right')
+
+
+class CutInMonitor(Node):
+    """Warn about vehicles predicted to cut into the host's lane."""
+
+    def __init__(self) -> None:
+        """Declare the parameters and create the subscriptions and publishers."""
+        super().__init__('cut_in_monitor')
+        self.host_id = int(self.declare_parameter('host_id', -1).value)
+        self.max_gap_m = float(self.declare_parameter('max_gap_m', 40.0).value)
+        self.min_probability = float(self.declare_parameter('min_probability', 0.5).value)
+        lane_width_m = float(self.declare_parameter('lane_width_m', LANE_WIDTH_M).value)
+        if self.max_gap_m <= 0.0 or not 0.0 <= self.min_probability < 1.0:
+            raise ValueError('need max_gap_m > 0 and 0 <= min_probability < 1')
+        self.geometry = LaneGeometry(lane_width_m=lane_width_m)
+        self._views: OrderedDict[tuple[int, int], HostView | None] = OrderedDict()
+        self.create_subscription(TrackedObjectArray, 'tracked_objects', self.on_objects,
+                                 TRACKER_QOS)
+        self.create_subscription(LaneChangePredictionArray, 'lane_change_predictions',
+                                 self.on_predictions, PREDICTIONS_QOS)
+        self.warning = self.create_publisher(Bool, 'cut_in_warning', PREDICTIONS_QOS)
+        self.cut_ins = self.create_publisher(LaneChangePredictionArray, 'cut_ins',
+                                             PREDICTIONS_QOS)
+
+    def on_objects(self, msg: TrackedObjectArray) -> None:
+        """Keep the host and object extents of a tracker frame, by stamp."""
+        try:
+            o = objects_from_msg(msg)
+            view = host_view(o.ids, o.is_host, o.s, o.d, o.lane, o.length, self.host_id,
+                             self.geometry)
+        except ValueError as err:
+            self.get_logger().warning(f'tracker message ignored: {err}',
+                                      throttle_duration_sec=5.0)
+            return
+        self._views[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = view
+        while len(self._views) > KEPT_FRAMES:
+            self._views.popitem(last=False)
+
+    def on_predictions(self, msg: LaneChangePredictionArray) -> None:
+        """Find the cut-ins of one frame, publish them and warn."""
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if key not in self._views:
+            self.get_logger().warning('predictions for a stamp with no tracker frame here; '
+                                      'skipped', throttle_duration_sec=5.0)
+            return
+        view = self._views[key]
+        if view is None:
+            self.get_logger().warning('no host in the tracker frame (is_host or host_id); '
+                                      'skipped', throttle_duration_sec=5.0)
+            return
+        columns = list(zip(*map(_PREDICTION_COLUMNS, msg.predictions))) or [()] * 4
+        found = find_cut_ins(view, *(np.asarray(c) for c in columns), self.max_gap_m,
+                             self.min_probability)
+        self.cut_ins.publish(LaneChangePredictionArray(
+            header=msg.header, predictions=[msg.predictions[i] for i in found.index.tolist()]))
+        self.warning.publish(Bool(data=bool(found.index.size)))
+        if found.index.size:
+            k = int(np.argmin(found.gap_m))  # the nearest one
+            p = msg.predictions[int(found.index[k])]
+            when = (f'in {p.time_to_lane_change:.1f} s (sd {p.time_to_lane_change_std:.1f} s)'
+                    if p.has_time_to_lane_change else 'time unknown (model without TTLC head)')
+            side = 'left' if found.from_left[k] else 'right'
+            self.get_logger().warning(
+                f'cut-in: vehicle {p.vehicle_id} from the {side} lane into lane '
+                f'{view.host_lane}, {found.gap_m[k]:.1f} m ahead, '
+                f'P={found.probability[k]:.2f}, {when}'
+                + (f' (+{found.index.size - 1} more)' if found.index.size > 1 else ''),
+                throttle_duration_sec=1.0)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the monitor until Ctrl-C (the Jazzy main pattern)."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = CutInMonitor()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as err:  # a parameter out of range
+        print(f'cut_in_monitor: error: {err}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
