@@ -127,8 +127,9 @@ def test_monitor_reports_the_real_cut_in_early_and_stays_quiet_for_lane_keepers(
                                    predictions.append, qos)
     processes = [NodeProcess('pipeline', domain_id=DOMAIN,
                              ros_args=['-p', 'adapter.lane_count:=6']),
-                 NodeProcess('cut_in_monitor', domain_id=DOMAIN, ros_args=[
-                     '-p', f'max_gap_m:={MAX_GAP_M}', '-p', f'min_probability:={MIN_PROBABILITY}'])]
+                 NodeProcess('cut_in_monitor', domain_id=DOMAIN,
+                             ros_args=['-p', f'max_gap_m:={MAX_GAP_M}',
+                                       '-p', f'min_probability:={MIN_PROBABILITY}'])]
     frames = LAST - FIRST + 1
     try:
         assert graph.spin_until(lambda: graph.node.count_publishers('/cut_ins') > 0, 60.0)
