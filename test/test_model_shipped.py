@@ -105,5 +105,6 @@ def test_report_and_plots_ship_with_the_model():
     for png in MODELS.glob('*.png'):
         assert png.stat().st_size < 150_000, png
         assert f'({png.name})' in report
-    # figures of real data stay out of the repository
-    assert 'commonroad' not in report.lower() and 'US-101' not in report
+    # real data: the report states figures (numbers) only; plots of it stay in reports/
+    assert not [png.name for png in MODELS.glob('*.png')
+                if 'acceptance' in png.name or 'dev' in png.name]

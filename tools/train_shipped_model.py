@@ -362,6 +362,25 @@ def write_report(out: Path, args: argparse.Namespace, data: WindowDataset, split
                       + '/'.join(_f(a) for a in pa['auc']) + ' vs '
                       + '/'.join(_f(a) for a in pb['auc']) + '.', '']
     lines += [
+        '## What limits it', '',
+        '- Few real lane changes: the dev recordings hold about 50 events (windows '
+        f'{dev_counts or "n/a"}), so fine-tuning moves the model a little and every real-data '
+        'figure has a wide interval; cross-validation folds hold 4-5 recordings each.',
+        '- Short recordings (mostly 8 s) that start all vehicles at t = 0: most windows have '
+        'fewer than 30 steps of history and the neighbourhoods miss vehicles that enter later.',
+        '- Tracker input: the lateral speed is a causal filter of raw positions, so the lateral '
+        'cue of a change arrives later and noisier than with the centred smoothing of earlier '
+        'reports; the 0-1 s recall carries most of the signal, 1-3 s before the crossing the '
+        'signal is weak for every model and the rule.',
+        '- Decisions are the argmax of probabilities calibrated for every frame (changes are '
+        'about 5 % of the frames), which keeps false alarms and ECE low at the price of recall; '
+        'a lower P(change) threshold buys recall with false alarms (see the column "recall at '
+        'the rule FA").',
+        '- The NGSIM urban arterial sets (Lankershim, Peachtree) are not used: their lanelet '
+        'networks branch, the importer refuses them, and a per-lanelet import was not built in '
+        'the time available.',
+        '']
+    lines += [
         '## Simulation (pre-training)', '',
         f'- Data: {source}, input mode {args.input_mode}; label horizon {data.horizon_s} s; LK '
         f'windows every {data.lk_stride} frames, every lane-change window kept.',
@@ -416,30 +435,33 @@ def real_table(scores: dict, counts: str) -> list[str]:
 
 
 def goal_lines(s: dict, rule: dict, name: str) -> list[str]:
-    """Return the goal of issue 12 against one scored candidate."""
+    """Return the goal of issue 12 against one scored candidate, with the gap to each goal."""
     bins = s['by_time_to_lane_change']
     ttlc = s.get('ttlc', {})
     at = s.get('at_rule_fa', {})
-    rows = [
-        ('macro-F1', '>= 0.80', s['macro_f1'], s['macro_f1'] >= GOAL['macro_f1']),
-        ('recall of changes 0-1 s', '>= 0.8', bins[0]['recall'],
-         bins[0]['recall'] >= GOAL['recall_0_1']),
-        ('recall of changes 1-2 s', '>= 0.6', bins[1]['recall'],
-         bins[1]['recall'] >= GOAL['recall_1_2']),
-        ('false-alarm onsets per vehicle-hour', '<= 5', s['false_alarms']['per_hour'],
-         s['false_alarms']['per_hour'] <= GOAL['fa_per_hour']),
-        ('ECE of P(change)', '<= 0.05', s['reliability_lane_change']['ece'],
-         s['reliability_lane_change']['ece'] <= GOAL['ece']),
-        ('TTLC RMSE on true changes (s)', '<= 0.7', ttlc.get('rmse', float('nan')),
-         ttlc.get('rmse', float('inf')) <= GOAL['ttlc_rmse']),
-        ("change recall at the rule's FA rate "
-         f'({_f(rule["false_alarms"]["per_hour"], 1)}/h)',
-         f'> rule {_f(rule["change_recall"])}', at.get('recall', float('nan')),
-         at.get('recall', -1.0) > rule['change_recall']),
+    ci = s.get('ci95', {}).get('macro_f1')
+    rows = [  # label, goal, measured, True if higher is better
+        ('macro-F1' + (f' (95 % CI {_ci(ci)})' if ci else ''), GOAL['macro_f1'],
+         s['macro_f1'], True),
+        ('recall of changes 0-1 s before the crossing', GOAL['recall_0_1'], bins[0]['recall'],
+         True),
+        ('recall of changes 1-2 s before the crossing', GOAL['recall_1_2'], bins[1]['recall'],
+         True),
+        ('false-alarm onsets per vehicle-hour', GOAL['fa_per_hour'],
+         s['false_alarms']['per_hour'], False),
+        ('ECE of P(change)', GOAL['ece'], s['reliability_lane_change']['ece'], False),
+        ('TTLC RMSE on true changes (s)', GOAL['ttlc_rmse'], ttlc.get('rmse', float('nan')),
+         False),
+        ('change recall at the rule FA rate '
+         f'({_f(rule["false_alarms"]["per_hour"], 1)}/h; rule itself)', rule['change_recall'],
+         at.get('recall', float('nan')), True),
     ]
-    lines = [f'| {name} | goal | measured | met |', '|---|---|---|---|']
-    for label, goal, value, met in rows:
-        lines.append(f'| {label} | {goal} | {_f(value)} | {"yes" if met else "no"} |')
+    lines = [f'| {name} | goal | measured | met | short by |', '|---|---|---|---|---|']
+    for label, goal, value, higher in rows:
+        met = bool(np.isfinite(value)) and (value >= goal if higher else value <= goal)
+        gap = abs(value - goal) if np.isfinite(value) and not met else float('nan')
+        lines.append(f'| {label} | {"≥" if higher else "≤"} {_f(goal)} | {_f(value)} '
+                     f'| {"yes" if met else "no"} | {_f(gap) if not met else ""} |')
     return lines
 
 
@@ -651,6 +673,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                          'REPORT.md') + SIM_PNGS:
                 if (out / name).exists():
                     shutil.copy2(out / name, MODELS_DIR / name)
+            for png in MODELS_DIR.glob('*.png'):  # plots of an earlier report
+                if f'({png.name})' not in report:
+                    png.unlink()
             _log(f'shipped {chosen_name} to {MODELS_DIR}')
     _log(f'done in {(time.monotonic() - started) / 60:.1f} min; outputs in {out}')
     return 0
