@@ -13,12 +13,15 @@
 pipeline:
   ros__parameters:
     marker_rate_hz: 2.0           # lane_change_markers per second at most, when subscribed
+    lane_map_file: ''             # CommonRoad .xml or lane map .yaml: also take map_objects
+    resample_input: true          # any input rate (5-30 Hz) onto the 0.1 s grid by the stamps
     adapter:
       lane_count: 6               # mainline lanes, 1 = leftmost
       lane_width_m: 3.66          # used to derive lanes from d when objects carry none
       ramp_lanes: 1               # extra lanes right of the mainline (on-ramp)
       target_selection: all       # all | host_range
       target_range_m: 150.0       # with host_range: targets within this distance of the host
+      estimate_missing_rates: true  # causal lateral speed / acceleration where a tracker has none
     estimator:
       window_steps: 30            # 3 s of history at 0.1 s
       population: 24              # GA population per vehicle
@@ -45,6 +48,9 @@ tracker_adapter:
     ramp_lanes: 1
     target_selection: all
     target_range_m: 150.0
+    estimate_missing_rates: true
+    lane_map_file: ''
+    resample_input: true
 
 estimator:
   ros__parameters:

@@ -11,7 +11,11 @@ from launch_ros.actions import Node
 
 
 def generate_launch_description():
-    """Return the graph; ``graph:=three_nodes`` selects three nodes, ``objects_topic`` remaps."""
+    """
+    Return the graph; ``graph:=three_nodes`` selects three nodes, ``*_topic`` remap the inputs.
+
+    ``lane_map_file:=FILE`` sets the adapter's lane map (it wins over the params file's value).
+    """
     default_params = os.path.join(get_package_share_directory('lc_predictor'), 'config',
                                   'lc_predictor.yaml')
     params_file = LaunchConfiguration('params_file')
@@ -19,21 +23,28 @@ def generate_launch_description():
     use_sim_time = LaunchConfiguration('use_sim_time')
     fused = PythonExpression(["'", LaunchConfiguration('graph'), "' == 'fused'"])
     common = [params_file, {'use_sim_time': use_sim_time}]
-    remap = [('tracked_objects', objects_topic)]
+    adapter = [*common, {'lane_map_file': LaunchConfiguration('lane_map_file')}]
+    remap = [('tracked_objects', objects_topic),
+             ('map_objects', LaunchConfiguration('map_objects_topic'))]
     return LaunchDescription([
         DeclareLaunchArgument('params_file', default_value=default_params,
                               description='YAML with the parameters of the nodes'),
         DeclareLaunchArgument('objects_topic', default_value='tracked_objects',
                               description='TrackedObjectArray topic of the perception stack'),
+        DeclareLaunchArgument('lane_map_file', default_value='',
+                              description='lane map (CommonRoad .xml or lane map .yaml): '
+                                          'also take map-frame objects; empty: road frame only'),
+        DeclareLaunchArgument('map_objects_topic', default_value='map_objects',
+                              description='MapObjectArray topic (used with lane_map_file)'),
         DeclareLaunchArgument('use_sim_time', default_value='false',
                               description='use /clock (bag replay)'),
         DeclareLaunchArgument('graph', default_value='fused', choices=['fused', 'three_nodes'],
                               description='fused: one node, one callback; three_nodes: '
                                           'tracker_adapter, estimator, predictor'),
         Node(package='lc_predictor', executable='pipeline', name='pipeline', output='screen',
-             parameters=common, remappings=remap, condition=IfCondition(fused)),
+             parameters=adapter, remappings=remap, condition=IfCondition(fused)),
         Node(package='lc_predictor', executable='tracker_adapter', name='tracker_adapter',
-             output='screen', parameters=common, remappings=remap,
+             output='screen', parameters=adapter, remappings=remap,
              condition=UnlessCondition(fused)),
         Node(package='lc_predictor', executable='estimator', name='estimator',
              output='screen', parameters=common, condition=UnlessCondition(fused)),

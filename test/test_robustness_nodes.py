@@ -110,7 +110,10 @@ def model_path(tiny_model_path) -> str:
 
 @pytest.fixture(scope='module')
 def adapter():
-    node = InProcess(TrackerAdapter, 60, {'lane_count': 3, 'ramp_lanes': 0})
+    # one frame per message: the fuzzing sends messages with unrelated stamps (resampling of a
+    # stream: test_fused_node_answers_20_hz_input..., test_map_input_nodes, test_resampling)
+    node = InProcess(TrackerAdapter, 60, {'lane_count': 3, 'ramp_lanes': 0,
+                                          'resample_input': False})
     yield node
     node.close()
 
@@ -504,7 +507,9 @@ def test_fused_node_loses_no_frame_to_a_stray_stamp(fused):
 def test_fused_node_answers_20_hz_input_and_counts_shared_frames(fused):
     for k in range(30):
         fused.node.objects_callback(_objects(50.0 + 0.05 * k + 0.001, _scene_at(k // 2)))
-    assert len(fused.take()) == 30  # every message answered
+    sent = fused.take()  # resampled: one answer per 0.1 s grid frame, stamped with its time
+    assert _stamps(sent) == [round(50.0 + 0.1 * k, 3) for k in range(15)]
+    assert all(len(m.predictions) == 3 for m in sent)
     assert fused.node.diagnostics.noted[SAME_FRAME] >= 10  # counted (and logged, throttled)
     assert not fused.node.diagnostics.dropped
 

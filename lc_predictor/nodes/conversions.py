@@ -22,12 +22,13 @@ import time
 
 from builtin_interfaces.msg import Duration
 from lc_predictor.maneuvers import LANE_NONE
+from lc_predictor.road.map_objects import MapObjects
 from lc_predictor.traffic.neighbourhood import Neighbourhoods, NUM_SLOTS
 from lc_predictor.traffic.tracked_objects import ObjectFrame
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
 from lc_predictor_msgs.msg import (DrivingCharacteristics, DrivingCharacteristicsArray,
                                    LaneChangePrediction, LaneChangePredictionArray,
-                                   NeighbourhoodArray, TrackedObjectArray)
+                                   MapObjectArray, NeighbourhoodArray, TrackedObjectArray)
 import numpy as np
 from std_msgs.msg import Header
 
@@ -101,6 +102,18 @@ def objects_from_msg(msg: TrackedObjectArray) -> ObjectFrame:
     """Return a tracker message's objects as arrays (not yet validated)."""
     columns = list(zip(*map(_OBJECT_ATTRS, msg.objects))) or [()] * len(_OBJECT_FIELDS)
     return ObjectFrame(**dict(zip(_OBJECT_FIELDS, columns)))
+
+
+_MAP_OBJECT_FIELDS = ('ids', 'is_host', 'x', 'y', 'yaw', 'vx', 'vy', 'has_acceleration', 'ax',
+                      'ay', 'length', 'width')
+_MAP_OBJECT_ATTRS = attrgetter('id', 'is_host', 'x', 'y', 'yaw', 'vx', 'vy', 'has_acceleration',
+                               'ax', 'ay', 'length', 'width')
+
+
+def map_objects_from_msg(msg: MapObjectArray) -> MapObjects:
+    """Return a map-frame tracker message's objects as columns (not yet projected)."""
+    columns = list(zip(*map(_MAP_OBJECT_ATTRS, msg.objects))) or [()] * len(_MAP_OBJECT_FIELDS)
+    return MapObjects(**dict(zip(_MAP_OBJECT_FIELDS, columns)))
 
 
 def neighbourhoods_to_msg(nbh: Neighbourhoods, header: Header, *,

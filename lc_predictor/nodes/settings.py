@@ -8,6 +8,7 @@ settings object. Defaults come from :mod:`lc_predictor.stages.defaults` and ``Es
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 from lc_predictor.estimation.estimator import EstimatorConfig
@@ -15,6 +16,7 @@ from lc_predictor.model.checkpoint import ModelError
 from lc_predictor.model.inference import Predictor
 from lc_predictor.nodes.common import (bool_param, choice_param, float_param, int_param,
                                        string_param)
+from lc_predictor.road import load_lane_map, RoadProjection
 from lc_predictor.stages import AdapterSettings, EstimatorSettings, PredictorSettings
 from lc_predictor.stages import defaults
 from lc_predictor.stages.adapter import TARGET_SELECTIONS
@@ -39,7 +41,45 @@ def declare_adapter(node: Node, prefix: str = '') -> AdapterSettings:
         choice_param(node, f'{prefix}target_selection', 'all', TARGET_SELECTIONS,
                      'which vehicles get a neighbourhood'),
         float_param(node, f'{prefix}target_range_m', defaults.TARGET_RANGE_M, 1.0, 2000.0,
-                    'with host_range: targets within this distance of the host (m)'))
+                    'with host_range: targets within this distance of the host (m)'),
+        causal_rates=bool_param(node, f'{prefix}estimate_missing_rates', True,
+                                'objects without lateral speed / acceleration get the causal '
+                                'estimate of their track (else 0)'))
+
+
+@dataclass(frozen=True)
+class InputSettings:
+    """How a node takes tracker input: the lane map of map-frame input, the resampling."""
+
+    lane_map_file: str = ''  # '' = road-frame input only
+    road: RoadProjection | None = None  # the lane map's projection, when a file is named
+    resample: bool = True  # bring any input rate to the 0.1 s grid by the stamps
+
+
+def declare_input(node: Node, lane_width_m: float, prefix: str = '') -> InputSettings:
+    """
+    Declare the input parameters, load the lane map if one is named, and return the settings.
+
+    :param node: declares the parameters and logs the map loaded.
+    :param lane_width_m: the adapter's lane width (d of projected objects is in these units).
+    :param prefix: of the parameter names.
+    :raises ValueError: for a lane map file that is missing or invalid (naming the file).
+    """
+    path = string_param(node, f'{prefix}lane_map_file', '',
+                        'lane map (CommonRoad .xml or lane map .yaml) of map-frame input on '
+                        'map_objects; empty: road-frame input only')
+    resample = bool_param(node, f'{prefix}resample_input', True,
+                          'bring tracker input of any rate (5-30 Hz) to the 0.1 s grid by the '
+                          'stamps (false: one frame per message, 10 Hz expected)')
+    if not path:
+        return InputSettings(resample=resample)
+    try:
+        road = RoadProjection(load_lane_map(path), lane_width_m)
+    except (ValueError, OSError, SyntaxError) as err:  # LaneMapError, unreadable, bad XML
+        raise ValueError(f'cannot load lane_map_file {path}: {err}') from err
+    node.get_logger().info(f'lane map {Path(path).name}: {len(road.columns)} lane columns, '
+                           f'frame {road.frame_id!r}')
+    return InputSettings(path, road, resample)
 
 
 def declare_estimator(node: Node, prefix: str = '') -> EstimatorSettings:
