@@ -32,9 +32,13 @@ simulation PNGs into ``lc_predictor/models/``. PNGs of real data stay in ``--out
 
 Usage::
 
-    python tools/train_shipped_model.py                     # ~25 min on 2 cores
-    python tools/train_shipped_model.py --acceptance --ship
-    python tools/train_shipped_model.py --reuse --acceptance   # reuse the pre-trained models
+    python tools/train_shipped_model.py --acceptance --ship    # what shipped the model
+    python tools/train_shipped_model.py --reuse                # reuse the pre-trained models
+    python tools/train_shipped_model.py --no-real              # simulation only
+
+Run time of the shipped run on this 2-core machine while about 7 other jobs ran (load 10-15):
+data (4 x 10 min of SUMO, two workers) 19 min, pre-training 3 layouts x 2 seeds 21 min, dev
+cross-validation, final fine-tuning and the acceptance scoring 10 min.
 """
 
 from __future__ import annotations
@@ -607,7 +611,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     dev_scores, dev_counts, cv_epochs, chosen_name = {}, '', {}, None
     if not args.no_real:
-        dev, rec_names = build_dev_data(args.input_mode)
+        try:
+            dev, rec_names = build_dev_data(args.input_mode)
+        except FileNotFoundError as error:
+            raise SystemExit(f'{error}; --no-real trains on simulation only') from None
         dev_counts = str(dev.class_counts().tolist())
         _log(f'dev: {len(rec_names)} recordings, {len(dev)} windows {dev_counts}')
         as_trained = {lay: models[(lay, best_seed[lay])] for lay in args.layouts}
