@@ -213,3 +213,48 @@ def test_clustering_follows_a_regime_change_beyond_the_bounds():
         final_t[probe] = np.median(result.parameters[-40:, :, 0])
     assert final_t[True] == pytest.approx(2.6, abs=0.15)
     assert abs(final_t[False] - 2.6) > abs(final_t[True] - 2.6) + 0.2
+
+
+@pytest.mark.parametrize('frame_given, settle_steps', [(True, 1), (False, 3)])
+def test_a_vehicles_estimates_do_not_depend_on_other_vehicles(frame_given, settle_steps):
+    """
+    Another vehicle appearing, leaving or moving by 1 um leaves a vehicle's estimates unchanged.
+
+    Bit for bit, with the frame given or counted per vehicle, also with settled vehicles (which
+    evolve a subset); the same seed repeats the run, another seed does not.
+    """
+    steps = 50
+    truth = np.tile([1.4, 1.2, 4.0], (steps, 4, 1))
+    truth[:, 1] = [0.9, 1.8, 4.0]
+    run = simulate(truth, seed=3)
+    ones = np.ones(4, dtype=bool)
+
+    def estimates(seed, changed):
+        est = OnlineIdmEstimator(EstimatorConfig(seed=seed, settle_steps=settle_steps,
+                                                 settle_std_s=10.0))
+        history = VehicleHistory(30)
+        kept = {0: [], 1: []}
+        for k in range(steps):
+            ids = np.arange(4)
+            gap, v = run.gap[k].copy(), run.v[k].copy()
+            if changed:
+                ids = np.array([3, 1, 2, 0]) if 20 <= k < 35 else np.array([2, 1, 0])
+                gap[2] += 1e-6
+                v[2] -= 1e-6
+            history.push(k, ids, v[ids], None, gap[ids], run.v_lead[k, ids], ones[ids])
+            out = est.update(ids, *history.windows(ids, k), history.observed(ids, k),
+                             frame=k if frame_given else None)
+            for vid in kept:
+                row = int(np.flatnonzero(ids == vid)[0])
+                kept[vid].append([out.parameters()[row], out.fitting_error[row],
+                                  out.driver[row], out.driver_std[row], out.validity[row]])
+        return {vid: [np.hstack(step) for step in rows] for vid, rows in kept.items()}
+
+    reference = estimates(1, False)
+    for vid in (0, 1):
+        assert np.isfinite(np.array(reference[vid])).all()
+    np.testing.assert_array_equal(np.array(estimates(1, False)[0]), np.array(reference[0]))
+    other = estimates(1, True)
+    for vid in (0, 1):
+        np.testing.assert_array_equal(np.array(other[vid]), np.array(reference[vid]))
+    assert not np.array_equal(np.array(estimates(2, False)[0]), np.array(reference[0]))

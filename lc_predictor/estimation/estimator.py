@@ -46,8 +46,14 @@ reason OK feed a per-driver Kalman memory (:mod:`lc_predictor.estimation.driver_
 is what :meth:`EstimatorBase.parameters` and the published characteristics use. The GA itself
 runs on every usable window as before (Table I is unchanged).
 
-The GA's random numbers come from one generator seeded with ``seed``; the results of a run are
-reproducible for the same sequence of calls (they depend on which vehicles share a call).
+Random numbers (issues 11 and 13). The GA's draws are counter-based
+(:mod:`lc_predictor.estimation.counter_rng`): each vehicle's numbers in a cycle are a hash of
+``seed``, its id and the frame (the ``frame`` of :meth:`OnlineIdmEstimator.update`, else the
+number of cycles the vehicle has been in), so a vehicle's estimate depends only on its own
+windows, its own past estimates, the seed and the frame: another vehicle that appears, leaves or
+moves by a micrometre leaves it bit for bit the same. (With one shared generator, as before, any
+such change re-dealt every vehicle's numbers, and 1 um on one position moved predictions by up
+to 0.04.) A seeded run is reproducible.
 """
 
 from __future__ import annotations
@@ -55,6 +61,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from lc_predictor.estimation.cost import IdmWindows
+from lc_predictor.estimation.counter_rng import CounterRandom, problem_keys
 from lc_predictor.estimation.driver_memory import DriverMemory, MemorySettings
 from lc_predictor.estimation.ets_clustering import EtsClusters
 from lc_predictor.estimation.ga import evolve, GaSettings, random_population, ranked
@@ -81,7 +88,7 @@ class EstimatorConfig:
     :param mutation_rate: per-gene mutation probability.
     :param mutation_scale: mutation standard deviation as a fraction of the bound width.
     :param seed_fraction: share of each population re-seeded around ``c*`` every cycle.
-    :param seed: seed of the random generator.
+    :param seed: seed of the GA's counter-based random numbers.
     :param use_clustering: eTS-guided bounds (else the hard bounds every cycle).
     :param ets_q: the paper's ``q``, read as the number of eTS centres per vehicle
         (see :mod:`lc_predictor.estimation.ets_clustering`).
@@ -401,7 +408,6 @@ class OnlineIdmEstimator(EstimatorBase):
         """
         super().__init__(config)
         self._ga = config.ga_settings()
-        self._rng = np.random.default_rng(config.seed)
         self._ets = EtsClusters(self._slots.capacity, int(config.ets_q), config.ets_epsilon,
                                 int(config.ets_memory))
         self._allocate_ga(self._slots.capacity)
@@ -414,6 +420,7 @@ class OnlineIdmEstimator(EstimatorBase):
         self._upper = np.tile(UPPER_BOUNDS, (capacity, 1))
         self._cluster = np.full(capacity, -1, dtype=np.int64)
         self._skipped = np.zeros(capacity, dtype=np.int64)
+        self._cycles = np.zeros(capacity, dtype=np.int64)
 
     def _resize(self, capacity: int) -> None:
         old = self._population.shape[0] if hasattr(self, '_population') else None
@@ -426,6 +433,7 @@ class OnlineIdmEstimator(EstimatorBase):
         self._upper = np.concatenate([self._upper, np.tile(UPPER_BOUNDS, (capacity - old, 1))])
         self._cluster = grow_rows(self._cluster, capacity, -1)
         self._skipped = grow_rows(self._skipped, capacity)
+        self._cycles = grow_rows(self._cycles, capacity)
         self._ets.resize(capacity)
 
     def _reset(self, slots: np.ndarray) -> None:
@@ -437,12 +445,13 @@ class OnlineIdmEstimator(EstimatorBase):
         self._upper[slots] = UPPER_BOUNDS
         self._cluster[slots] = -1
         self._skipped[slots] = 0
+        self._cycles[slots] = 0
         self._ets.reset(slots)
 
-    def _initial_population(self, slots: np.ndarray) -> np.ndarray:
+    def _initial_population(self, slots: np.ndarray, rng: CounterRandom) -> np.ndarray:
         cfg = self.config
         lower, upper = self._lower[slots], self._upper[slots]
-        fresh = random_population(lower, upper, cfg.population, self._rng)
+        fresh = random_population(lower, upper, cfg.population, rng)
         fresh[:, 0] = np.clip(DEFAULT_PARAMETERS, lower, upper)
         carried = self._has_population[slots]
         pop = np.where(carried[:, None, None], self._population[slots], fresh)
@@ -451,14 +460,14 @@ class OnlineIdmEstimator(EstimatorBase):
             clustered = carried & (self._cluster[slots] >= 0)
             centre = self._ets.centre(slots, self._cluster[slots])
             spread = cfg.mutation_scale * (upper - lower)
-            seeds = centre[:, None, :] + self._rng.normal(size=(len(slots), n_seed, 3)) * (
+            seeds = centre[:, None, :] + rng.normal(size=(len(slots), n_seed, 3)) * (
                 spread[:, None, :])
             seeds[:, 0] = centre
             pop[:, -n_seed:] = np.where(clustered[:, None, None], seeds, pop[:, -n_seed:])
             if cfg.ets_probe:
                 probe = random_population(np.tile(LOWER_BOUNDS, (len(slots), 1)),
                                           np.tile(UPPER_BOUNDS, (len(slots), 1)), n_seed,
-                                          self._rng)
+                                          rng)
                 part = slice(-2 * n_seed, -n_seed)
                 pop[:, part] = np.where(clustered[:, None, None], probe, pop[:, part])
         elif n_seed:
@@ -479,7 +488,8 @@ class OnlineIdmEstimator(EstimatorBase):
 
     def update(self, vehicle_ids: np.ndarray, v: np.ndarray, a: np.ndarray, gap: np.ndarray,
                v_lead: np.ndarray, valid: np.ndarray,
-               observed: np.ndarray | None = None) -> IdmEstimate:
+               observed: np.ndarray | None = None,
+               frame: int | np.ndarray | None = None) -> IdmEstimate:
         """
         Run one estimation cycle for the given vehicles.
 
@@ -491,6 +501,9 @@ class OnlineIdmEstimator(EstimatorBase):
         :param valid: (N, W) bool, False where there was no leader or bad data.
         :param observed: (N, W) bool, samples that exist (tells a short track from a missing
             leader); None: unknown.
+        :param frame: the frame index of this cycle (scalar or (N,)); it keys the vehicles'
+            random numbers with seed and id. None: each vehicle's own count of cycles since it
+            appeared (a vehicle that joins a frame late in one run then differs from another).
         :return: the estimates of this cycle, aligned with ``vehicle_ids``.
         :raises ValueError: on shapes that do not match (N, window_steps) or repeated ids.
         """
@@ -498,12 +511,16 @@ class OnlineIdmEstimator(EstimatorBase):
         ids, slots, (v, a, gap, v_lead), mask, count, usable, reason = self._prepare(
             vehicle_ids, v, a, gap, v_lead, valid, observed)
         cluster_used = self._cluster[slots].copy()
+        cycle = self._cycles[slots] if frame is None else np.broadcast_to(
+            np.asarray(frame, dtype=np.int64), ids.shape)
+        self._cycles[slots] += 1
         run = slots[usable]
         windows = None
         if run.size:
             windows = IdmWindows(v[usable], a[usable], gap[usable], v_lead[usable],
                                  mask[usable], cfg.fixed)
-            population = self._initial_population(run)
+            rng = CounterRandom(problem_keys(cfg.seed, ids[usable], cycle[usable]))
+            population = self._initial_population(run, rng)
             lower, upper = self._lower[run], self._upper[run]
             probe = cfg.use_clustering and cfg.ets_probe
             costs = windows.errors(population) if probe or cfg.settle_steps > 1 else None
@@ -514,12 +531,13 @@ class OnlineIdmEstimator(EstimatorBase):
                 upper = np.where(outside[:, None], UPPER_BOUNDS, upper)
             settled = self._settled(run, costs)
             if not settled.any():
-                result = evolve(windows.errors, population, lower, upper, self._ga, self._rng)
+                result = evolve(windows.errors, population, lower, upper, self._ga, rng)
             else:
                 result = ranked(population, costs)
                 if not settled.all():
                     active = evolve(windows.subset(~settled).errors, population[~settled],
-                                    lower[~settled], upper[~settled], self._ga, self._rng)
+                                    lower[~settled], upper[~settled], self._ga,
+                                    rng.subset(~settled))
                     for name in ('best', 'best_cost', 'population', 'costs'):
                         getattr(result, name)[~settled] = getattr(active, name)
             self._skipped[run] = np.where(settled, self._skipped[run] + 1, 0)

@@ -6,15 +6,34 @@ bounds (N, D). One generation is: elitism (the ``elite`` best survive unchanged)
 selection of parents, BLX-alpha blend crossover (Eshelman & Schaffer 1993) and Gaussian
 mutation scaled by the bound width, then clipping to the bounds. Every step is an array
 operation over all problems at once; there is no loop over vehicles. Randomness comes only
-from the ``numpy.random.Generator`` passed in, so a seeded run is reproducible.
+from the source passed in: a :class:`~lc_predictor.estimation.counter_rng.CounterRandom` (one
+key per problem, so each problem's numbers do not depend on the other problems, as the online
+estimator needs) or a ``numpy.random.Generator``; either way a seeded run is reproducible.
+The number and shapes of the draws per call depend only on the settings and on N.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Protocol, Sequence
 
 import numpy as np
+
+
+class RandomSource(Protocol):
+    """The calls of ``numpy.random.Generator`` the GA uses; ``size[0]`` is the problem count."""
+
+    def random(self, size: Sequence[int]) -> np.ndarray:
+        """Return uniform values in [0, 1)."""
+
+    def uniform(self, low: float, high: float, size: Sequence[int]) -> np.ndarray:
+        """Return uniform values in [low, high)."""
+
+    def integers(self, low: int, high: int, size: Sequence[int]) -> np.ndarray:
+        """Return integers uniform in [low, high)."""
+
+    def normal(self, loc: float, scale: float, size: Sequence[int]) -> np.ndarray:
+        """Return normal values."""
 
 
 @dataclass(frozen=True)
@@ -58,7 +77,7 @@ def _sorted(population: np.ndarray, costs: np.ndarray) -> tuple[np.ndarray, np.n
 
 def evolve(cost: Callable[[np.ndarray], np.ndarray], population: np.ndarray,
            lower: np.ndarray, upper: np.ndarray, settings: GaSettings,
-           rng: np.random.Generator) -> GaResult:
+           rng: RandomSource) -> GaResult:
     """
     Run ``settings.generations`` generations on N problems at once.
 
@@ -67,7 +86,7 @@ def evolve(cost: Callable[[np.ndarray], np.ndarray], population: np.ndarray,
     :param lower: (N, D) lower bounds.
     :param upper: (N, D) upper bounds (>= lower).
     :param settings: GA sizes and operators.
-    :param rng: the random generator (seeded by the caller).
+    :param rng: the random source (seeded by the caller), with rows for the N problems.
     :return: best individual and cost per problem, and the final sorted population.
     """
     lower = lower[:, None, :]
@@ -88,7 +107,8 @@ def evolve(cost: Callable[[np.ndarray], np.ndarray], population: np.ndarray,
                         size=(n, n_children, d))
         children = first + u * (second - first)
         mutate = rng.random((n, n_children, d)) < settings.mutation_rate
-        children += mutate * rng.normal(0.0, settings.mutation_scale, (n, n_children, d)) * width
+        children += mutate * rng.normal(0.0, settings.mutation_scale,
+                                        size=(n, n_children, d)) * width
         children = np.clip(children, lower, upper)
         child_costs = cost(children)
         pop = np.concatenate([pop[:, :settings.elite], children], axis=1)
@@ -106,7 +126,7 @@ def ranked(population: np.ndarray, costs: np.ndarray) -> GaResult:
 
 
 def random_population(lower: np.ndarray, upper: np.ndarray, size: int,
-                      rng: np.random.Generator) -> np.ndarray:
+                      rng: RandomSource) -> np.ndarray:
     """Return an (N, size, D) population drawn uniformly inside (N, D) bounds."""
     u = rng.random((lower.shape[0], size, lower.shape[1]))
     return lower[:, None, :] + u * (upper - lower)[:, None, :]
