@@ -7,7 +7,8 @@ the one with id ``host_id``). A *cut-in* is a vehicle in a lane next to the host
 ahead of the host's front and whose rear is at most ``max_gap_m`` ahead of it, with
 P(lane change towards the host's lane) above ``min_probability``: LCR for the lane to the
 left, LCL for the lane to the right. Each predictions message is matched with the tracker
-message of the same stamp (the predictions' header is the input's). Publishes
+message nearest its stamp, within ``STAMP_TOLERANCE_S`` (the predictions' stamp is the input's,
+or its 0.1 s grid time when the node resamples its input). Publishes
 
 - ``cut_in_warning`` (``std_msgs/Bool``): whether any vehicle is cutting in, every frame;
 - ``cut_ins`` (``lc_predictor_msgs/LaneChangePredictionArray``): the predictions of those
@@ -21,12 +22,12 @@ Run: ``ros2 run lc_predictor cut_in_monitor --ros-args -p host_id:=42`` (see the
 
 from __future__ import annotations
 
-from collections import OrderedDict
+from collections import deque
 from dataclasses import dataclass
 from operator import attrgetter
 import sys
 
-from lc_predictor.nodes.conversions import objects_from_msg
+from lc_predictor.nodes.conversions import objects_from_msg, stamp_seconds
 from lc_predictor.traffic.tracked_objects import LaneGeometry
 from lc_predictor.traffic.trajectories import LANE_WIDTH_M
 from lc_predictor_msgs.msg import LaneChangePredictionArray, TrackedObjectArray
@@ -47,6 +48,7 @@ TRACKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
 KEPT_FRAMES = 50  # tracker frames kept for matching by stamp (5 s at 10 Hz)
+STAMP_TOLERANCE_S = 0.1  # furthest a tracker frame's stamp may be from the predictions' one
 
 
 @dataclass(frozen=True)
@@ -127,6 +129,31 @@ _PREDICTION_COLUMNS = attrgetter('vehicle_id', 'current_lane', 'probability_lane
                                  'probability_lane_change_right')
 
 
+class RecentFrames:
+    """The last tracker frames (host views), found again by the stamp nearest a prediction's."""
+
+    def __init__(self, size: int = KEPT_FRAMES) -> None:
+        """Keep at most ``size`` frames, the oldest forgotten first."""
+        self._stamps: deque[float] = deque(maxlen=size)
+        self._views: deque[HostView | None] = deque(maxlen=size)
+
+    def add(self, stamp_s: float, view: HostView | None) -> None:
+        """Store a frame's view (None: the frame had no host)."""
+        self._stamps.append(stamp_s)
+        self._views.append(view)
+
+    def nearest(self, stamp_s: float, tolerance_s: float = STAMP_TOLERANCE_S
+                ) -> tuple[bool, HostView | None]:
+        """Return whether a frame lies within ``tolerance_s`` of the stamp, and its view."""
+        if not self._stamps:
+            return False, None
+        offset = np.abs(np.asarray(self._stamps) - stamp_s)
+        k = int(np.argmin(offset))
+        if offset[k] > tolerance_s:
+            return False, None
+        return True, self._views[k]
+
+
 class CutInMonitor(Node):
     """Warn about vehicles predicted to cut into the host's lane."""
 
@@ -140,7 +167,7 @@ class CutInMonitor(Node):
         if self.max_gap_m <= 0.0 or not 0.0 <= self.min_probability < 1.0:
             raise ValueError('need max_gap_m > 0 and 0 <= min_probability < 1')
         self.geometry = LaneGeometry(lane_width_m=lane_width_m)
-        self._views: OrderedDict[tuple[int, int], HostView | None] = OrderedDict()
+        self.frames = RecentFrames()
         self.create_subscription(TrackedObjectArray, 'tracked_objects', self.on_objects,
                                  TRACKER_QOS)
         self.create_subscription(LaneChangePredictionArray, 'lane_change_predictions',
@@ -159,18 +186,15 @@ class CutInMonitor(Node):
             self.get_logger().warning(f'tracker message ignored: {err}',
                                       throttle_duration_sec=5.0)
             return
-        self._views[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = view
-        while len(self._views) > KEPT_FRAMES:
-            self._views.popitem(last=False)
+        self.frames.add(stamp_seconds(msg.header), view)
 
     def on_predictions(self, msg: LaneChangePredictionArray) -> None:
         """Find the cut-ins of one frame, publish them and warn."""
-        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        if key not in self._views:
+        found, view = self.frames.nearest(stamp_seconds(msg.header))
+        if not found:
             self.get_logger().warning('predictions for a stamp with no tracker frame here; '
                                       'skipped', throttle_duration_sec=5.0)
             return
-        view = self._views[key]
         if view is None:
             self.get_logger().warning('no host in the tracker frame (is_host or host_id); '
                                       'skipped', throttle_duration_sec=5.0)

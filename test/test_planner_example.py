@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 
-from examples.cut_in_monitor import find_cut_ins, host_view
+from examples.cut_in_monitor import find_cut_ins, host_view, RecentFrames
 from lc_predictor.bag.convert import read_traffic_bag, RowLabelArrays, write_traffic_bag
 from lc_predictor.demo import DEFAULT_BAG
 from lc_predictor.maneuvers import LANE_CHANGE_LEFT, LANE_CHANGE_RIGHT, LANE_KEEP
@@ -61,6 +61,18 @@ def test_rule_takes_adjacent_vehicles_ahead_changing_towards_the_host_lane():
     assert host_view(ids, no_host, s, np.zeros(7), lane, length, -1, LaneGeometry()) is None
     assert host_view(ids, no_host, s, np.zeros(7), lane, length, 3,
                      LaneGeometry()).host_lane == 1  # host by id
+
+
+def test_predictions_find_the_tracker_frame_nearest_their_stamp():
+    frames = RecentFrames(size=3)
+    assert frames.nearest(1.0) == (False, None)
+    for k, stamp in enumerate([1.02, 1.08, 1.13, 1.18]):  # 20 Hz with jitter; size 3 keeps 3
+        frames.add(stamp, f'view {k}')
+    assert frames.nearest(1.1) == (True, 'view 1')  # a 0.1 s grid time: 1.08 is nearest
+    assert frames.nearest(1.2) == (True, 'view 3')
+    assert frames.nearest(1.05, tolerance_s=0.01) == (False, None)
+    assert frames.nearest(1.0) == (True, 'view 1')  # 1.02 was forgotten: 1.08 within 0.1 s
+    assert frames.nearest(0.9) == (False, None)
 
 
 def _played_bag(tmp_path):
