@@ -198,3 +198,58 @@ def test_bad_lane_map_file_exits_2_naming_it(tmp_path):
     assert rc == 2
     assert f'error: cannot load lane_map_file {bad}' in stderr
     assert 'Traceback' not in stderr
+
+
+def test_adapter_node_warns_on_a_slow_input_rate_and_counts_it():
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+    from lc_predictor.nodes.tracker_adapter import INPUT_RATE, TrackerAdapter
+    from lc_predictor_msgs.msg import TrackedObject, TrackedObjectArray
+    context = Context()
+    rclpy.init(context=context, domain_id=BASE_DOMAIN + 33)
+    node = TrackerAdapter(context=context, parameter_overrides=[
+        Parameter('lane_count', value=3), Parameter('ramp_lanes', value=0)])
+    sent = []
+    node._publisher.publish = sent.append
+    try:
+        def feed(rate_hz: float, start_s: float, count: int) -> None:
+            for k in range(count):
+                stamp = start_s + k / rate_hz
+                msg = TrackedObjectArray()
+                msg.header.stamp.sec = int(stamp)
+                msg.header.stamp.nanosec = int(round((stamp % 1.0) * 1e9))
+                msg.objects = [TrackedObject(id=i, s=100.0 + 20.0 * i + 25.0 * stamp, d=1.8,
+                                             longitudinal_velocity=25.0, length=4.5, width=1.8,
+                                             lane_index=1) for i in range(3)]
+                node.objects_callback(msg)
+
+        feed(10.0, 10.0, 30)
+        assert not node.diagnostics.noted[INPUT_RATE]
+        assert len(sent) == 30 and node.diagnostics.values['input_rate_hz'] == '10.0'
+        feed(3.0, 13.0, 9)  # 3 Hz: below the supported 5 Hz
+        assert node.diagnostics.noted[INPUT_RATE] > 0
+        assert node.diagnostics.values['input_rate_hz'] == '3.0'
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def test_map_frame_bag_round_trip(tmp_path):
+    from lc_predictor.bag.convert import MAP_OBJECTS_TOPIC, read_bag, write_map_bag
+    from lc_predictor.nodes.conversions import map_objects_from_msg
+    from lc_predictor.road import load_lane_map, RoadProjection
+    from lc_predictor.road.map_stream import map_stream
+    _lane_map(tmp_path / 'lanes.yaml')
+    road = RoadProjection(load_lane_map(tmp_path / 'lanes.yaml'))
+    stream = list(map_stream(_scene(), road, 12.5, seed=2))
+    assert write_map_bag(tmp_path / 'bag', stream, 'map', start_time_ns=10**9) == len(stream)
+    read = list(read_bag(tmp_path / 'bag'))
+    assert len(read) == len(stream)
+    for (topic, ns, msg), (stamp, objects) in zip(read, stream):
+        assert topic == MAP_OBJECTS_TOPIC and msg.header.frame_id == 'map'
+        assert ns == 10**9 + round(stamp * 1e9)
+        back = map_objects_from_msg(msg)
+        for name in ('ids', 'x', 'y', 'yaw', 'vx', 'vy', 'ax', 'ay', 'has_acceleration'):
+            np.testing.assert_array_equal(getattr(back, name), getattr(objects, name))
+        np.testing.assert_allclose(back.length, objects.length, rtol=1e-6)

@@ -510,7 +510,7 @@ def test_fused_node_answers_20_hz_input_and_counts_shared_frames(fused):
     sent = fused.take()  # resampled: one answer per 0.1 s grid frame, stamped with its time
     assert _stamps(sent) == [round(50.0 + 0.1 * k, 3) for k in range(15)]
     assert all(len(m.predictions) == 3 for m in sent)
-    assert fused.node.diagnostics.noted[SAME_FRAME] >= 10  # counted (and logged, throttled)
+    assert not fused.node.diagnostics.noted[SAME_FRAME]  # resampled: the normal case, no note
     assert not fused.node.diagnostics.dropped
 
 

@@ -23,7 +23,7 @@ import time
 from lc_predictor.nodes.common import (from_msg, NodeDiagnostics, OUTPUT_QOS, overridable,
                                        run_node, SENSOR_QOS, warn_events)
 from lc_predictor.nodes.conversions import (characteristics_to_msg, neighbourhoods_to_msg,
-                                            objects_from_msg, stamp_seconds)
+                                            objects_from_msg)
 from lc_predictor.nodes.predictor import PredictionPublisher
 from lc_predictor.nodes.settings import (declare_adapter, declare_estimator, declare_input,
                                          declare_marker_rate, declare_predictor)
@@ -87,7 +87,7 @@ class FusedPipeline(Node):
 
     def _run(self, objects: ObjectFrame, header: Header, start: float, events: Events) -> None:
         """Step the pipeline and publish every frame it completed, stamped with its time."""
-        result = self.stage.step(objects, stamp_seconds(header), header)
+        result = self.stage.step(objects, self.input.stamp_s(header), header)
         for out in result.outputs:
             tag = frame_header(out.time_s, out.tag)
             self.output.publish(replace(out.predictor, tag=tag))
@@ -97,7 +97,7 @@ class FusedPipeline(Node):
             if out.estimator is not None and self._characteristics.get_subscription_count() > 0:
                 self._characteristics.publish(characteristics_to_msg(
                     out.estimator.vehicle_ids, out.estimator.message_values(), tag))
-        events.merge(result.events).merge(self.input.events())
+        self.input.account(events.merge(result.events))
         warn_events(self, 'pipeline', events)
         self.diagnostics.values.update(frames_predicted=self.output.published,
                                        vehicles_tracked=len(self.stage.predictor.history),
