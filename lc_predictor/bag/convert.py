@@ -5,22 +5,26 @@ One ``TrackedObjectArray`` per 0.1 s frame on the adapter's input topic, header 
 data's own time (seconds since the start of the recording unless an offset is given), plus a
 ``LaneChangeLabelArray`` ground-truth topic at the same stamps. The layout is standard rosbag2
 (``metadata.yaml`` + one ``.mcap`` file), so ``ros2 bag play`` reads the same bags.
+:func:`write_map_bag` writes a map-frame tracker stream instead (``MapObjectArray`` on
+``/map_objects`` at the stream's own stamps, for a node started with ``lane_map_file``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 from lc_predictor.bag.errors import BagError
 from lc_predictor.bag.msg_types import msgtype, typestore
+from lc_predictor.road.map_objects import MapObjects
 from lc_predictor.traffic.trajectories import Trajectories
 import numpy as np
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 OBJECTS_TOPIC = '/tracked_objects'
+MAP_OBJECTS_TOPIC = '/map_objects'
 LABELS_TOPIC = '/lane_change_labels'
 FRAME_ID = 'road'
 
@@ -39,9 +43,9 @@ def _stamp(ns: int) -> object:
     return time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
 
 
-def _header(ns: int) -> object:
+def _header(ns: int, frame_id: str = FRAME_ID) -> object:
     header = msgtype('std_msgs/msg/Header')
-    return header(stamp=_stamp(ns), frame_id=FRAME_ID)
+    return header(stamp=_stamp(ns), frame_id=frame_id)
 
 
 def frame_slices(traj: Trajectories) -> Iterator[tuple[int, np.ndarray]]:
@@ -196,3 +200,49 @@ def read_predictions(path: Path | str, topic: str = '/lane_change_predictions'
     return (np.asarray(ids, dtype=np.int64), np.asarray(frames, dtype=np.int64),
             np.asarray(probabilities, dtype=np.float64).reshape(-1, 3),
             np.asarray(history, dtype=np.int64), messages)
+
+
+def write_map_bag(path: Path | str, messages: Iterable[tuple[float, MapObjects]], frame_id: str,
+                  *, start_time_ns: int = 0, topic: str = MAP_OBJECTS_TOPIC) -> int:
+    """
+    Write a map-frame tracker stream as an MCAP rosbag2 bag; return the messages written.
+
+    :param path: bag folder to create (must not exist).
+    :param messages: (stamp in s, objects in the lane map's frame), in arrival order, e.g. from
+        :func:`lc_predictor.road.map_stream.map_stream`.
+    :param frame_id: the lane map's frame (``header.frame_id`` of every message).
+    :param start_time_ns: added to the stamps.
+    :param topic: the MapObjectArray topic.
+    :raises BagError: when the bag cannot be written.
+    """
+    path = Path(path)
+    if path.exists():
+        raise BagError(f'{path}: already exists; choose a new bag folder')
+    store = typestore()
+    map_object = msgtype('MapObject')
+    map_array = msgtype('MapObjectArray')
+    written = 0
+    try:
+        with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+            connection = writer.add_connection(topic, map_array.__msgtype__, typestore=store)
+            for stamp_s, objects in messages:
+                ns = start_time_ns + int(round(stamp_s * 1e9))
+                if ns < 0:
+                    raise BagError(f'{path}: stamp {stamp_s} s + start_time_ns is negative')
+                items = [map_object(
+                    id=int(objects.ids[i]), is_host=bool(objects.is_host[i]),
+                    x=float(objects.x[i]), y=float(objects.y[i]), yaw=float(objects.yaw[i]),
+                    vx=float(objects.vx[i]), vy=float(objects.vy[i]),
+                    has_acceleration=bool(objects.has_acceleration[i]), ax=float(objects.ax[i]),
+                    ay=float(objects.ay[i]), length=np.float32(objects.length[i]),
+                    width=np.float32(objects.width[i]), has_covariance=False,
+                    pose_covariance=np.zeros(9), velocity_covariance=np.zeros(4))
+                    for i in range(len(objects))]
+                message = map_array(header=_header(ns, frame_id), objects=items)
+                writer.write(connection, ns, store.serialize_cdr(message, map_array.__msgtype__))
+                written += 1
+    except BagError:
+        raise
+    except Exception as err:  # rosbags raises several unrelated types here
+        raise BagError(f'{path}: cannot write bag: {err}') from err
+    return written

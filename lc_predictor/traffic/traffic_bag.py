@@ -5,7 +5,11 @@ Sources: the project's SUMO I-80-like scenario (exported in the NGSIM format and
 the same loader as real NGSIM data, feet and smoothing included), an NGSIM highway ``.txt`` or
 data.transportation.gov CSV export a user downloads, or CommonRoad scenarios. Lane-change labels
 come from the same labelling code for all of them (see
-:func:`lc_predictor.bag.convert.write_traffic_bag` for the bag layout).
+:func:`lc_predictor.bag.convert.write_traffic_bag` for the bag layout). ``--map-frame`` with one
+CommonRoad file writes its recording as a map-frame tracker instead (``MapObjectArray`` on
+``/map_objects``, x/y rebuilt on its lanelet network, tracker input mode, at ``--map-rate-hz``
+with jitter and dropped messages; no labels), for a node started with that file as
+``lane_map_file``.
 """
 
 from __future__ import annotations
@@ -16,7 +20,8 @@ from pathlib import Path
 import sys
 import tempfile
 
-from lc_predictor.bag.convert import RowLabelArrays, write_traffic_bag
+from lc_predictor.bag.convert import RowLabelArrays, write_map_bag, write_traffic_bag
+from lc_predictor.bag.errors import BagError
 from lc_predictor.traffic import ngsim
 from lc_predictor.traffic.labels import label_rows, lane_change_events
 from lc_predictor.traffic.sumo_scenario import ScenarioConfig
@@ -25,6 +30,7 @@ from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, Trajectories
 import numpy as np
 
 HORIZON_S = 3.0
+MAP_START_NS = 1_000_000_000  # map-frame bags: stamps are the recording's time + 1 s
 
 
 def simulated_traffic(minutes: float, seed: int) -> Trajectories:
@@ -100,6 +106,33 @@ def load_source(args: argparse.Namespace) -> tuple[Trajectories, int]:
     return simulated_traffic(args.minutes, args.seed), ngsim.I80_LANE_COUNT
 
 
+def write_map_frame_bag(path: Path, scenario: Path, rate_hz: float, jitter_s: float,
+                        drop: float, seed: int) -> dict[str, float]:
+    """
+    Write one CommonRoad recording as map-frame tracker messages on its own lanelet network.
+
+    :param path: bag folder to create.
+    :param scenario: a CommonRoad scenario ``.xml`` (recording and lane map).
+    :param rate_hz: the tracker's rate.
+    :param jitter_s: uniform stamp jitter (s).
+    :param drop: share of lost messages.
+    :param seed: of jitter and drops.
+    """
+    from lc_predictor.road import LaneMap, RoadProjection
+    from lc_predictor.road.map_stream import map_stream
+    from lc_predictor.traffic.commonroad_import import import_recordings
+    if scenario.suffix.lower() != '.xml' or not scenario.is_file():
+        raise ValueError(f'--map-frame needs one CommonRoad .xml file, got {scenario}')
+    (recording,) = import_recordings(scenario, input_mode='tracker')
+    road = RoadProjection(LaneMap.from_commonroad_file(scenario))
+    messages = map_stream(recording.trajectories, road, rate_hz, jitter_s=jitter_s, drop=drop,
+                          seed=seed)
+    # the tracker reports half a period before the recording's first row (t = 0): start at 1 s
+    written = write_map_bag(path, messages, road.frame_id, start_time_ns=MAP_START_NS)
+    return {'messages': written, 'rows': len(recording.trajectories),
+            'lane_count': recording.lane_count, 'frame_id': road.frame_id}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Write a bag of simulated or real traffic (see --help)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
@@ -116,13 +149,27 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--seed', type=int, default=7, help='SUMO: seed')
     parser.add_argument('--start', type=float, default=None, help='first second kept')
     parser.add_argument('--duration', type=float, default=None, help='seconds kept')
+    parser.add_argument('--map-frame', action='store_true',
+                        help='with --commonroad FILE.xml: MapObjectArray at --map-rate-hz')
+    parser.add_argument('--map-rate-hz', type=float, default=20.0, help='map frame: rate')
+    parser.add_argument('--map-jitter-s', type=float, default=0.02,
+                        help='map frame: uniform stamp jitter (s)')
+    parser.add_argument('--map-drop', type=float, default=0.02,
+                        help='map frame: share of dropped messages')
     args = parser.parse_args(argv)
     if args.output.exists():
         print(f'error: {args.output} already exists', file=sys.stderr)
         return 1
     try:
+        if args.map_frame:
+            if not args.commonroad:
+                raise ValueError('--map-frame needs --commonroad FILE.xml')
+            summary = write_map_frame_bag(args.output, args.commonroad, args.map_rate_hz,
+                                          args.map_jitter_s, args.map_drop, args.seed)
+            print(' '.join(f'{k}={v}' for k, v in summary.items()))
+            return 0
         traj, lane_count = load_source(args)
-    except (OSError, ValueError) as err:  # NgsimFormatError is a ValueError naming file and line
+    except (OSError, ValueError, BagError) as err:  # NgsimFormatError: a ValueError naming line
         print(f'error: {err}', file=sys.stderr)
         return 1
     summary = write_bag(args.output, traj, lane_count, start_s=args.start,
