@@ -8,11 +8,12 @@ network is published as map-frame messages, projected, resampled and predicted
 
 Without jitter the two paths agree exactly, also with a stray stamp slipped in. With +-20 ms
 jitter and 2 % dropped messages they cannot agree to the issue's 0.02 on 99 %: the resampled
-values differ from the 10 Hz samples by millimetres (more in noisy raw vd), and the GA estimator
-amplifies any input change (one shared random stream for all vehicles; 1 mm of noise on s
-alone leaves 99.5 % within 0.02 and a max |dp| of 0.11 on this recording,
-``tools/verify_map_input.py --floor``). These tests hold what is reached (about 96 % here) with
-a margin, and none missing beyond what dropped messages at a track's ends cost.
+values differ from the 10 Hz samples by millimetres (more in noisy raw vd), and each vehicle's
+GA amplifies any change of its own input (its random numbers no longer depend on other vehicles,
+but a near-tie in its ranking still sends its search elsewhere; 1 mm of noise on s alone leaves
+99.1 % within 0.02 over the dev set, ``tools/verify_map_input.py --floor``). These tests hold
+what is reached (96.3-97.8 % here) with a margin, and none missing beyond what dropped
+messages at a track's ends cost.
 """
 
 from __future__ import annotations
@@ -78,7 +79,7 @@ def test_jittered_streams_with_drops_stay_close(case, rate_hz):
     stats, result = _compare(case, map_stream(table, road, rate_hz, seed=3))
     assert stats['extra'] == 0
     assert stats['missing'] <= 0.005 * stats['reference'], stats
-    assert stats['share_within'] >= 0.9, stats
-    assert stats['dp_p50'] <= 2e-3, stats
+    assert stats['share_within'] >= 0.94, stats
+    assert stats['dp_p50'] <= 1e-3, stats
     assert result.resampling.rate_ok and not result.resampling.dropped
     assert result.conversion.dropped == {}
