@@ -27,12 +27,14 @@ from dataclasses import dataclass
 from operator import attrgetter
 import sys
 
+from lc_predictor.nodes.common import float_param, int_param
 from lc_predictor.nodes.conversions import objects_from_msg, stamp_seconds
 from lc_predictor.traffic.tracked_objects import LaneGeometry
 from lc_predictor.traffic.trajectories import LANE_WIDTH_M
 from lc_predictor_msgs.msg import LaneChangePredictionArray, TrackedObjectArray
 import numpy as np
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -160,13 +162,17 @@ class CutInMonitor(Node):
     def __init__(self) -> None:
         """Declare the parameters and create the subscriptions and publishers."""
         super().__init__('cut_in_monitor')
-        self.host_id = int(self.declare_parameter('host_id', -1).value)
-        self.max_gap_m = float(self.declare_parameter('max_gap_m', 40.0).value)
-        self.min_probability = float(self.declare_parameter('min_probability', 0.5).value)
-        lane_width_m = float(self.declare_parameter('lane_width_m', LANE_WIDTH_M).value)
-        if self.max_gap_m <= 0.0 or not 0.0 <= self.min_probability < 1.0:
-            raise ValueError('need max_gap_m > 0 and 0 <= min_probability < 1')
-        self.geometry = LaneGeometry(lane_width_m=lane_width_m)
+        self.host_id = int_param(self, 'host_id', -1, -1, 2**32 - 1,
+                                 'id of the host object; -1: the object flagged is_host')
+        self.max_gap_m = float_param(self, 'max_gap_m', 40.0, 1.0, 500.0,
+                                     "furthest a cut-in's rear bumper is ahead of the host's "
+                                     'front (m)')
+        self.min_probability = float_param(self, 'min_probability', 0.5, 0.0, 0.99,
+                                           'P(change towards the host lane) above which a '
+                                           'vehicle cuts in')
+        self.geometry = LaneGeometry(lane_width_m=float_param(
+            self, 'lane_width_m', LANE_WIDTH_M, 1.5, 6.0,
+            'lane width, for a host lane the tracker does not give (m)'))
         self.frames = RecentFrames()
         self.create_subscription(TrackedObjectArray, 'tracked_objects', self.on_objects,
                                  TRACKER_QOS)
@@ -228,7 +234,7 @@ def main(args: list[str] | None = None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as err:  # a parameter out of range
+    except (ValueError, ParameterException) as err:  # a parameter out of range or type
         print(f'cut_in_monitor: error: {err}', file=sys.stderr)
         return 2
     finally:
