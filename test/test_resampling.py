@@ -215,3 +215,23 @@ def test_plugs_into_the_adapter_stage():
             assert sorted(out.neighbourhoods.target_id.tolist()) == list(VEHICLES)
     np.testing.assert_allclose(np.diff(times), FRAME_PERIOD_S)
     assert len(times) >= 29
+
+
+def test_a_stream_on_the_grid_passes_through_bit_for_bit():
+    """Samples stamped at grid times are the grid values, their lanes included."""
+    resampler = GridResampler()
+    for k in range(10, 40):
+        t = k * FRAME_PERIOD_S
+        message = _message(t)
+        # a lane that d / lane width would not give (real lanes are not all 3.66 m wide)
+        message.lane[:] = np.where(np.arange(len(VEHICLES)) == 0, 4, message.lane)
+        frames = resampler.push(t, message)
+        if k == 10:
+            continue  # the first grid frame is emitted once the stream has started
+        for index, frame in frames:
+            want = _message(index * FRAME_PERIOD_S)
+            want.lane[0] = 4
+            order = np.argsort(frame.ids)
+            for name in ('s', 'd', 'v', 'vd', 'a', 'lane'):
+                np.testing.assert_array_equal(np.asarray(getattr(frame, name))[order],
+                                              np.asarray(getattr(want, name)), err_msg=name)

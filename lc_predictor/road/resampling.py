@@ -281,6 +281,10 @@ class GridResampler:
         one = forward & ~two
         values[one] = _shift(v0[one], (tau - t0)[one])
         values[backward] = _shift(va[backward], (tau - ta)[backward])
+        # a sample stamped at the grid time is the grid value: passed through bit for bit (the
+        # interpolation v0 + 1.0 * (va - v0) is not), lane included, so on-grid input is unchanged
+        exact = oka & (np.abs(ta - tau) <= _EPS_S)
+        values[exact] = va[exact]
         emitted = interp | forward | backward
         self.report.interpolated += int(np.count_nonzero(interp))
         self.report.extrapolated += int(np.count_nonzero(forward | backward))
@@ -303,7 +307,7 @@ class GridResampler:
                 lane[pick] = frame.lane[row[pick]]
                 for name, column in columns.items():
                     column[pick] = getattr(frame, name)[row[pick]]
-        changed = interp & (lane != lane_before)
+        changed = interp & ~exact & (lane != lane_before)
         derived = np.floor(np.nan_to_num(values[:, 1]) / cfg.lane_width_m).astype(np.int64) + 1
         low, high = np.minimum(lane, lane_before), np.maximum(lane, lane_before)
         lane = np.where(changed, np.clip(np.where(changed, derived, 0), low, high), lane)
