@@ -20,10 +20,9 @@ from dataclasses import replace
 import sys
 import time
 
-from lc_predictor.nodes.common import (from_msg, NodeDiagnostics, OUTPUT_QOS, overridable,
-                                       run_node, SENSOR_QOS, warn_events)
-from lc_predictor.nodes.conversions import (characteristics_to_msg, neighbourhoods_to_msg,
-                                            objects_from_msg)
+from lc_predictor.nodes.common import (NodeDiagnostics, OUTPUT_QOS, overridable, run_node,
+                                       SENSOR_QOS, warn_events)
+from lc_predictor.nodes.conversions import characteristics_to_msg, neighbourhoods_to_msg
 from lc_predictor.nodes.predictor import PredictionPublisher
 from lc_predictor.nodes.settings import (declare_adapter, declare_estimator, declare_input,
                                          declare_marker_rate, declare_predictor)
@@ -69,21 +68,11 @@ class FusedPipeline(Node):
 
     def objects_callback(self, msg: TrackedObjectArray) -> None:
         """Run the pipeline on one road-frame message and publish what it produced."""
-        start = time.perf_counter()
-        objects = from_msg(self, self.diagnostics, objects_from_msg, msg, 'tracker')
-        if objects is not None:
-            self._run(objects, msg.header, start, Events())
+        self.input.on_objects(msg, self._run)
 
     def map_objects_callback(self, msg: MapObjectArray) -> None:
         """Project one map-frame message onto the road, run the pipeline and publish."""
-        start = time.perf_counter()
-        events = Events()
-        objects = self.input.project(msg, events)
-        if objects is None:
-            warn_events(self, 'pipeline', events)
-            self.diagnostics.count(events)
-            return
-        self._run(objects, msg.header, start, events)
+        self.input.on_map_objects(msg, self._run)
 
     def _run(self, objects: ObjectFrame, header: Header, start: float, events: Events) -> None:
         """Step the pipeline and publish every frame it completed, stamped with its time."""

@@ -13,6 +13,7 @@ reports what it dropped (throttled log, ``/diagnostics``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import copy
 import time
 
@@ -35,6 +36,8 @@ from std_msgs.msg import Header
 WRONG_FRAME = 'map objects: frame_id is not the lane map frame'
 INPUT_RATE = 'input rate outside the supported range'
 _FRAME_NS = int(round(FRAME_PERIOD_S * 1e9))
+# a node's step: (objects, input header, callback start (perf_counter s), events so far)
+Run = Callable[[ObjectFrame, Header, float, Events], None]
 _COUNTS = ('interpolated', 'extrapolated', 'not_reached', 'resets', 'objects_ignored')
 
 
@@ -115,6 +118,24 @@ class TrackerInput:
             events.drop(f'map objects: {reason}', count)
         return frame
 
+    def on_objects(self, msg: TrackedObjectArray, run: Run) -> None:
+        """Convert a road-frame message and hand it to the node's ``run``."""
+        start = time.perf_counter()
+        objects = from_msg(self._node, self._diagnostics, objects_from_msg, msg, 'tracker')
+        if objects is not None:
+            run(objects, msg.header, start, Events())
+
+    def on_map_objects(self, msg: MapObjectArray, run: Run) -> None:
+        """Project a map-frame message onto the road and hand it to the node's ``run``."""
+        start = time.perf_counter()
+        events = Events()
+        objects = self.project(msg, events)
+        if objects is None:
+            warn_events(self._node, self._node.get_name(), events)
+            self._diagnostics.count(events)
+            return
+        run(objects, msg.header, start, events)
+
     def account(self, events: Events) -> Events:
         """
         Add what the resampler dropped and noted since the last call; warn on the rate.
@@ -175,21 +196,11 @@ class TrackerAdapter(Node):
 
     def objects_callback(self, msg: TrackedObjectArray) -> None:
         """Convert a road-frame message and adapt it."""
-        start = time.perf_counter()
-        objects = from_msg(self, self.diagnostics, objects_from_msg, msg, 'tracker')
-        if objects is not None:
-            self._adapt(objects, msg.header, start, Events())
+        self.input.on_objects(msg, self._adapt)
 
     def map_objects_callback(self, msg: MapObjectArray) -> None:
         """Project a map-frame message onto the road and adapt it."""
-        start = time.perf_counter()
-        events = Events()
-        objects = self.input.project(msg, events)
-        if objects is None:
-            warn_events(self, 'tracker_adapter', events)
-            self.diagnostics.count(events)
-            return
-        self._adapt(objects, msg.header, start, events)
+        self.input.on_map_objects(msg, self._adapt)
 
     def _adapt(self, objects: ObjectFrame, header: Header, start: float, events: Events) -> None:
         """Run the stage and publish the neighbourhoods of every frame it completed."""
