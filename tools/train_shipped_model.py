@@ -70,6 +70,8 @@ from lc_predictor.model.selection import recording_folds  # noqa: E402
 from lc_predictor.model.train import train_model, TrainConfig  # noqa: E402
 from lc_predictor.model.ttlc import ttlc_errors  # noqa: E402
 from lc_predictor.shared_data import PROJECT_ROOT  # noqa: E402
+from lc_predictor.stages.defaults import B_SAFE_MPS2, ESTIMATOR_FORGET_S  # noqa: E402
+from lc_predictor.stages.defaults import POLITENESS  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
@@ -80,7 +82,8 @@ _ESTIMATOR = EstimatorConfig()
 NODE_ESTIMATOR = {'config': f'EstimatorConfig() defaults (population {_ESTIMATOR.population}, '
                             f'generations {_ESTIMATOR.generations}, use_clustering '
                             f'{_ESTIMATOR.use_clustering})',
-                  'politeness': 0.35, 'b_safe': 4.0, 'stale_after_s': 1.0}
+                  'politeness': POLITENESS, 'b_safe': B_SAFE_MPS2,
+                  'stale_after_s': ESTIMATOR_FORGET_S}
 TUNE_LK_STRIDE = 10  # LK windows kept for fine-tuning (then the every-frame prior correction)
 GOAL = {'macro_f1': 0.80, 'recall_0_1': 0.8, 'recall_1_2': 0.6, 'fa_per_hour': 5.0,
         'ece': 0.05, 'ttlc_rmse': 0.7}
@@ -391,8 +394,9 @@ def write_report(out: Path, args: argparse.Namespace, data: WindowDataset, split
         f'- Split by vehicle 75/25 (seed {args.split_seed}): {split["train_vehicles"]} training '
         f'vehicles {split["train_windows"]}, {split["test_vehicles"]} test vehicles '
         f'{split["test_windows"]} (LCL, LCR, LK); no vehicle on both sides (checked).',
-        f'- Estimator: {NODE_ESTIMATOR["config"]}, politeness 0.35, b_safe 4.0 m/s², stale '
-        f'after 1.0 s (the settings of the estimator node).',
+        f'- Estimator: {NODE_ESTIMATOR["config"]}, politeness {POLITENESS}, b_safe '
+        f'{B_SAFE_MPS2} m/s², stale after {ESTIMATOR_FORGET_S} s (the settings of the '
+        f'estimator node).',
         f'- Training: LSTM hidden 150 + TTLC head (loss weight {TrainConfig.ttlc_weight}), '
         f'dropout 0.3, AdamW lr 0.001, up to {args.epochs} epochs of {args.epoch_windows} '
         f'windows, early stopping on 20 % held-out training vehicles; P_C with lateral-noise '
