@@ -20,7 +20,7 @@ test-fast: setup  ## everything except node-process and slow tests
 lint: setup
 	$(ENV) && python -m pytest -q -m linter
 
-demo: setup  ## replay the bundled bag through the three nodes and summarise the predictions
+demo: setup  ## replay the bundled bag through the fused pipeline node and summarise the predictions
 	$(ENV) && python -m lc_predictor.demo
 
 bench: setup  ## traffic, estimator, conversion and LSTM benchmarks; latency/CPU/memory curve (reports/bench/)
@@ -28,7 +28,7 @@ bench: setup  ## traffic, estimator, conversion and LSTM benchmarks; latency/CPU
 		&& python tools/bench_conversions.py --targets 100 400 && python tools/bench_inference.py \
 		&& python tools/bench_curve.py
 
-train: setup  ## full training + evaluation report on simulated I-80-like traffic
+train: setup  ## simulate, pre-train, fine-tune on the real dev recordings, report (tracker input)
 	$(ENV) && python tools/train_shipped_model.py
 
 soak: setup  ## one hour of simulated traffic through the nodes, memory and cycle time sampled
