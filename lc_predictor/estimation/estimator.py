@@ -50,10 +50,12 @@ Random numbers (issues 11 and 13). The GA's draws are counter-based
 (:mod:`lc_predictor.estimation.counter_rng`): each vehicle's numbers in a cycle are a hash of
 ``seed``, its id and the frame (the ``frame`` of :meth:`OnlineIdmEstimator.update`, else the
 number of cycles the vehicle has been in), so a vehicle's estimate depends only on its own
-windows, its own past estimates, the seed and the frame: another vehicle that appears, leaves or
-moves by a micrometre leaves it bit for bit the same. (With one shared generator, as before, any
-such change re-dealt every vehicle's numbers, and 1 um on one position moved predictions by up
-to 0.04.) A seeded run is reproducible.
+windows, its own past estimates, the seed and the frame: another vehicle that appears, leaves,
+gains or loses a usable window, or moves, leaves it bit for bit the same. (One shared generator,
+as before, re-dealt every vehicle's numbers whenever the set of vehicles with a usable window
+changed.) A seeded run is reproducible. A vehicle's own GA still amplifies changes of its own
+input: a near-tie in its ranking sends its search elsewhere (1 um on s of every vehicle moves
+up to 0.1 % of the predictions of a US-101 recording by more than 0.02).
 """
 
 from __future__ import annotations
