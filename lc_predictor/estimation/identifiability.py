@@ -97,7 +97,7 @@ def data_reasons(observed: np.ndarray | None, leader: np.ndarray, v: np.ndarray,
     """
     need = settings.min_valid_steps
     reason = np.full(leader.shape[0], VALIDITY_OK, dtype=np.int64)
-    with np.errstate(invalid='ignore', divide='ignore'):
+    with np.errstate(invalid='ignore', divide='ignore', over='ignore'):  # huge gaps: inf
         moving = leader & (v >= settings.min_speed_mps)
         time_gap = np.where(usable, gap / np.maximum(v, settings.min_speed_mps), np.nan)
     count = usable.sum(axis=1)
