@@ -88,7 +88,7 @@ def test_real_commonroad_recording_through_nodes(tmp_path, shared_path):
 
 def test_real_i80_pairs_adapter_and_estimator_processes_equal_the_stages(tmp_path, shared_path):
     path = shared_path('ngsim', 'i80_0400_0415_car_following_pairs.csv')
-    traj = pairs_as_traffic(path, pairs=3)
+    traj = pairs_as_traffic(path, pairs=2)  # two, so that the pause between pairs is crossed
     bag = tmp_path / 'pairs_bag'
     write_traffic_bag(bag, traj)
     results = replay_through_nodes(bag, tmp_path / 'chars_bag', domain_id=BASE_DOMAIN + 14,
