@@ -12,15 +12,17 @@ states on the same lane map), used to rebuild map-frame input from road-frame re
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from lc_predictor.road.projection import RoadProjection
 from lc_predictor.road.resampling import GridResampler, ResamplerConfig
+from lc_predictor.traffic.columns import ColumnTable
 from lc_predictor.traffic.tracked_objects import ObjectFrame
 import numpy as np
 
 
 @dataclass
-class MapObjects:
+class MapObjects(ColumnTable):
     """The objects of one map-frame tracker message as aligned arrays (SI units, map frame)."""
 
     ids: np.ndarray
@@ -35,26 +37,8 @@ class MapObjects:
     ay: np.ndarray
     length: np.ndarray  # m
     width: np.ndarray  # m
-
-    def __post_init__(self) -> None:
-        """Coerce dtypes and check that every column has one entry per object."""
-        kinds = {'ids': np.int64, 'is_host': bool, 'has_acceleration': bool}
-        n = None
-        for name in self.__dataclass_fields__:
-            column = np.asarray(getattr(self, name), dtype=kinds.get(name, np.float64)).reshape(-1)
-            setattr(self, name, column)
-            n = column.shape[0] if n is None else n
-            if column.shape[0] != n:
-                raise ValueError(f'column {name!r} has {column.shape[0]} entries, expected {n}')
-
-    def __len__(self) -> int:
-        """Return the number of objects."""
-        return int(self.ids.shape[0])
-
-    def select(self, index: np.ndarray) -> MapObjects:
-        """Return the objects picked by a mask or index array."""
-        return MapObjects(**{name: getattr(self, name)[index]
-                             for name in self.__dataclass_fields__})
+    KINDS: ClassVar[dict[str, type]] = {'ids': np.int64, 'is_host': bool,
+                                        'has_acceleration': bool}
 
 
 @dataclass

@@ -10,8 +10,10 @@ so that the node can log one throttled warning that says what was dropped.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import ClassVar
 
 from lc_predictor.traffic.causal_kinematics import CausalKinematics
+from lc_predictor.traffic.columns import ColumnTable
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M, Trajectories
 import numpy as np
 
@@ -54,7 +56,7 @@ class LaneGeometry:
 
 
 @dataclass
-class ObjectFrame:
+class ObjectFrame(ColumnTable):
     """The objects of one tracker message as aligned arrays (one entry per object)."""
 
     ids: np.ndarray
@@ -69,27 +71,8 @@ class ObjectFrame:
     length: np.ndarray
     width: np.ndarray
     lane: np.ndarray
-
-    def __post_init__(self) -> None:
-        """Coerce dtypes and check that every column has one entry per object."""
-        kinds = {'ids': np.int64, 'lane': np.int64, 'is_host': bool, 'has_vd': bool,
-                 'has_a': bool}
-        n = None
-        for name in self.__dataclass_fields__:
-            column = np.asarray(getattr(self, name), dtype=kinds.get(name, np.float64)).reshape(-1)
-            setattr(self, name, column)
-            n = column.shape[0] if n is None else n
-            if column.shape[0] != n:
-                raise ValueError(f'column {name!r} has {column.shape[0]} entries, expected {n}')
-
-    def __len__(self) -> int:
-        """Return the number of objects."""
-        return int(self.ids.shape[0])
-
-    def select(self, index: np.ndarray) -> ObjectFrame:
-        """Return the objects picked by a mask or index array."""
-        return ObjectFrame(**{name: getattr(self, name)[index]
-                              for name in self.__dataclass_fields__})
+    KINDS: ClassVar[dict[str, type]] = {'ids': np.int64, 'lane': np.int64, 'is_host': bool,
+                                        'has_vd': bool, 'has_a': bool}
 
 
 @dataclass
