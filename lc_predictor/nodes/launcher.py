@@ -151,7 +151,9 @@ def replay_through_nodes(bag: Path, record_to: Path, *, domain_id: int,
                              '/lane_change_markers')))]
         # subscribers before playing: the recorder and the replay itself
         require = ['/lane_change_predictions:2', '/driving_characteristics:1']
-        settle_s = 1.0
+        # the graph shows a subscriber before the node's writer has matched it: seen once, the
+        # recorder missed the first 28 frames of a fast replay after a 1 s settle
+        settle_s = 3.0
     else:
         nodes = [NodeProcess('tracker_adapter', domain_id=domain_id,
                              ros_args=_params(lanes + _deeper('/neighbourhoods'))),
