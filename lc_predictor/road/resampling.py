@@ -14,6 +14,9 @@ has arrived, so it never uses a sample from the future of the newest message. Pe
   with its own speeds;
 - otherwise the track has no value at that grid time (counted as ``not_reached``).
 
+Discrete columns (host flag, sizes, the lanes side by side ``lane_count``) come from the latest
+sample used; the lane too, except that between two samples in different lanes it follows d.
+
 Stamps: a message stamped before the last emitted grid time cannot be used any more and is
 dropped (``late``). A stamp more than ``max_jump_s`` away from the newest one is held back: if
 the next message continues from it, the stream really jumped (the grid restarts, ``resets``);
@@ -294,7 +297,7 @@ class GridResampler:
         lane = np.zeros(n, np.int64)
         columns = {name: np.zeros(n, kind) for name, kind in (
             ('is_host', bool), ('has_vd', bool), ('has_a', bool), ('length', np.float64),
-            ('width', np.float64))}
+            ('width', np.float64), ('lane_count', np.int64))}
         lane_before = np.zeros(n, np.int64)
         for key in ('a0', 'b0'):
             msg, row = picks[key]

@@ -3,8 +3,10 @@ AdapterStage: the objects of one tracker message -> the neighbourhoods of its ta
 
 Validates the objects (:func:`~lc_predictor.traffic.tracked_objects.sanitize_objects`), selects
 the targets (every non-host object, or with ``host_range`` those within ``target_range_m`` of the
-host along the road) and builds their seven-vehicle neighbourhoods. The host counts as traffic
-for its neighbours but is never a target. Objects without lateral speed (acceleration) get the
+host along the road) and builds their seven-vehicle neighbourhoods (whether a lane exists to
+the left or right from the objects' own lane counts where the input has them, a projected
+map-frame message, else from ``geometry.lane_count``). The host counts as traffic for its
+neighbours but is never a target. Objects without lateral speed (acceleration) get the
 causal estimate of their track (:func:`~lc_predictor.traffic.tracked_objects.fill_causal_rates`,
 per-track state dropped with the track and when time goes back), as training's tracker mode
 computes it (``causal_rates``; off: 0, as before).
@@ -143,7 +145,7 @@ class AdapterStage:
             targets = select_targets(frame_objects, self.settings, events)
             nbh = build_neighbourhoods(to_trajectories(frame_objects, time_s),
                                        geometry.lane_count, lane_width_m=geometry.lane_width_m,
-                                       target_ids=targets)
+                                       target_ids=targets, lane_counts=frame_objects.lane_count)
             out.append(AdapterOutput(time_s, frame_of(time_s), message.tag, frame_objects, nbh,
                                      report))
         return out

@@ -11,6 +11,10 @@ Lane topology: lanes ``1..lane_count`` are mainline, 1 = leftmost. A lane number
 ``lane_count`` (I-80's on-ramp lane 7) has lane ``lane_count`` to its left and none to its
 right. ``left_lane_exists = lane > 1``, ``right_lane_exists = lane < lane_count``. Rows with an
 unknown lane (``UNKNOWN_LANE``) are targets without neighbours and without adjacent lanes.
+``lane_count`` is one number for the whole road unless a row brings its own (``lane_counts``:
+the lanes side by side at that vehicle's position, which a lane map knows where lanes begin and
+end, e.g. on-ramps and lane drops); rows without one (0) take the fixed number, so a table
+without per-row counts gives exactly the neighbourhoods of a fixed count.
 
 Preceding vehicle in a lane: the nearest vehicle with ``s`` greater than the target's ``s``.
 Following vehicle: the nearest vehicle with ``s`` smaller than or equal to the target's ``s``,
@@ -81,15 +85,17 @@ def gap_to_preceding(nbh: Neighbourhoods, slot: int) -> np.ndarray:
     return np.where(nbh.present[:, slot], gap, np.nan)
 
 
-def adjacent_lanes(lane: np.ndarray, lane_count: int) -> tuple[np.ndarray, np.ndarray]:
+def adjacent_lanes(lane: np.ndarray, lane_count: int | np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """
     Return the left and right lane numbers of each lane, 0 where that lane does not exist.
 
     :param lane: lane numbers (1 = leftmost, above ``lane_count`` = on-ramp, 0 = unknown).
-    :param lane_count: number of mainline lanes.
+    :param lane_count: number of mainline lanes, one for all or one per lane entry.
     :return: ``(left, right)`` int64 arrays.
     """
     lane = np.asarray(lane, dtype=np.int64)
+    lane_count = np.asarray(lane_count, dtype=np.int64)
     known = lane != UNKNOWN_LANE
     left = np.where(lane > lane_count, lane_count, lane - 1)
     left = np.where(known & (lane > 1), left, 0)
@@ -99,20 +105,31 @@ def adjacent_lanes(lane: np.ndarray, lane_count: int) -> tuple[np.ndarray, np.nd
 
 def build_neighbourhoods(traj: Trajectories, lane_count: int, *,
                          lane_width_m: float = LANE_WIDTH_M,
-                         target_ids: np.ndarray | None = None) -> Neighbourhoods:
+                         target_ids: np.ndarray | None = None,
+                         lane_counts: np.ndarray | None = None) -> Neighbourhoods:
     """
     Find the six neighbours of every target row, for all frames at once.
 
     :param traj: the vehicle states; every (vehicle, frame) must be unique.
-    :param lane_count: number of mainline lanes (I-80: 6).
+    :param lane_count: number of mainline lanes (I-80: 6), for rows without their own.
     :param lane_width_m: lane width used for the lateral offset from the lane centre.
     :param target_ids: vehicles to use as targets (default: every vehicle). Neighbours are
         always searched among all vehicles.
+    :param lane_counts: (rows of traj,) lanes side by side at each row's position, 0 where
+        unknown (then ``lane_count``); None: ``lane_count`` for every row.
     :return: neighbourhoods sorted by (frame, target_id).
+    :raises ValueError: for a lane count below 1, ``lane_counts`` of another length or with
+        negative entries, or negative lane numbers.
     """
     if lane_count < 1:
         raise ValueError(f'lane_count must be at least 1, got {lane_count}')
     n = len(traj)
+    if lane_counts is not None:
+        lane_counts = np.asarray(lane_counts, dtype=np.int64).reshape(-1)
+        if lane_counts.shape[0] != n:
+            raise ValueError(f'lane_counts has {lane_counts.shape[0]} entries for {n} rows')
+        if n and lane_counts.min() < 0:
+            raise ValueError('lane_counts must not be negative')
     frame = traj.frame
     lane = traj.lane
     if n:
@@ -142,7 +159,11 @@ def build_neighbourhoods(traj: Trajectories, lane_count: int, *,
 
     target_lane = lane[rows]
     known = target_lane != UNKNOWN_LANE
-    left, right = adjacent_lanes(target_lane, lane_count)
+    if lane_counts is None:
+        target_count = np.int64(lane_count)
+    else:
+        target_count = np.where(lane_counts[rows] > 0, lane_counts[rows], lane_count)
+    left, right = adjacent_lanes(target_lane, target_count)
     own_group_base = group[rows] - target_lane  # group of lane 0 in the target's frame
     rank = key[rows] - group[rows] * rank_count
 
@@ -184,7 +205,7 @@ def build_neighbourhoods(traj: Trajectories, lane_count: int, *,
         lateral_offset=offset,
         vd=gather(traj.vd, np.float64),
         left_lane_exists=known & (target_lane > 1),
-        right_lane_exists=known & (target_lane < lane_count),
+        right_lane_exists=known & (target_lane < target_count),
     )
 
 

@@ -20,6 +20,7 @@ import numpy as np
 MAX_SPEED_MPS = 90.0  # 324 km/h: anything faster is a tracker fault, not a car
 MAX_ACCELERATION_MPS2 = 15.0  # beyond any road vehicle's braking or traction limit
 MAX_ABS_POSITION_M = 1.0e7  # larger |s| or |d| are corrupt values
+MAX_LANE_COUNT = 20  # most lanes side by side of a road (LaneGeometry's limit)
 
 
 @dataclass(frozen=True)
@@ -37,8 +38,9 @@ class LaneGeometry:
 
     def __post_init__(self) -> None:
         """Refuse geometry that cannot describe a road."""
-        if not 1 <= self.lane_count <= 20:
-            raise ValueError(f'lane_count must be in [1, 20], got {self.lane_count}')
+        if not 1 <= self.lane_count <= MAX_LANE_COUNT:
+            raise ValueError(f'lane_count must be in [1, {MAX_LANE_COUNT}], '
+                             f'got {self.lane_count}')
         if not 1.5 <= self.lane_width_m <= 6.0:
             raise ValueError(f'lane_width_m must be in [1.5, 6.0] m, got {self.lane_width_m}')
         if not 0 <= self.ramp_lanes <= 2:
@@ -57,7 +59,14 @@ class LaneGeometry:
 
 @dataclass
 class ObjectFrame(ColumnTable):
-    """The objects of one tracker message as aligned arrays (one entry per object)."""
+    """
+    The objects of one tracker message as aligned arrays (one entry per object).
+
+    ``lane_count`` is the number of lanes side by side at each object's position where the
+    input knows it (a map-frame object projected on its lane map: lanes begin and end), 0 where
+    it does not (the road-frame message has no such field): there the adapter's fixed
+    ``LaneGeometry.lane_count`` applies. Left out, it is 0 for every object.
+    """
 
     ids: np.ndarray
     is_host: np.ndarray
@@ -71,8 +80,15 @@ class ObjectFrame(ColumnTable):
     length: np.ndarray
     width: np.ndarray
     lane: np.ndarray
+    lane_count: np.ndarray | None = None
     KINDS: ClassVar[dict[str, type]] = {'ids': np.int64, 'lane': np.int64, 'is_host': bool,
-                                        'has_vd': bool, 'has_a': bool}
+                                        'has_vd': bool, 'has_a': bool, 'lane_count': np.int64}
+
+    def __post_init__(self) -> None:
+        """Give every object an unknown lane count (0) when none was given, then coerce."""
+        if self.lane_count is None:
+            self.lane_count = np.zeros(np.asarray(self.ids).reshape(-1).shape[0], np.int64)
+        super().__post_init__()
 
 
 @dataclass
@@ -107,9 +123,10 @@ def sanitize_objects(frame: ObjectFrame,
 
     Dropped: non-finite s, d or speed; |s| or |d| beyond MAX_ABS_POSITION_M; speeds outside
     [-1, MAX_SPEED_MPS] m/s (small negative speeds are tracker noise and clipped to 0); a
-    repeated id (every copy but the first); objects whose lane is neither given in range nor
-    derivable from d. Non-finite or implausible optional values (lateral speed, acceleration,
-    size) are marked unknown rather than dropping the object.
+    repeated id (every copy but the first); objects whose lane is neither given in range (up
+    to ``geometry.max_lane``, or to the object's own ``lane_count`` where known) nor derivable
+    from d. Non-finite or implausible optional values (lateral speed, acceleration, size, a
+    lane count outside [1, MAX_LANE_COUNT]) are marked unknown rather than dropping the object.
 
     :param frame: the objects of one message.
     :param geometry: lane layout used to check and derive lane indices.
@@ -137,7 +154,10 @@ def sanitize_objects(frame: ObjectFrame,
     keep &= unique
 
     out = frame.select(keep)
-    given_ok = (out.lane >= 1) & (out.lane <= geometry.max_lane)
+    # a lane count outside LaneGeometry's range is not a road's: unknown, the fixed count applies
+    out.lane_count = np.where((out.lane_count >= 1) & (out.lane_count <= MAX_LANE_COUNT),
+                              out.lane_count, 0)
+    given_ok = (out.lane >= 1) & ((out.lane <= geometry.max_lane) | (out.lane <= out.lane_count))
     derived = geometry.lane_of(out.d)
     report.lane_derived = int(np.count_nonzero(~given_ok))
     lane = np.where(given_ok, out.lane, derived)
