@@ -39,27 +39,41 @@ class PredictionTable:
         return int(self.vehicle_id.shape[0])
 
 
-def objects_of(traj: Trajectories, rows: np.ndarray) -> ObjectFrame:
-    """Return rows of a table as a tracker message's objects (what the bag converter writes)."""
+def objects_of(traj: Trajectories, rows: np.ndarray,
+               lane_counts: np.ndarray | None = None) -> ObjectFrame:
+    """
+    Return rows of a table as a tracker message's objects (what the bag converter writes).
+
+    :param lane_counts: lanes side by side at each row of ``traj`` (0 or None: unknown).
+    """
     n = rows.size
+    counts = None if lane_counts is None else np.asarray(lane_counts)[rows]
     return ObjectFrame(ids=traj.vehicle_id[rows], is_host=np.zeros(n, bool), s=traj.s[rows],
                        d=traj.d[rows], v=traj.v[rows], vd=traj.vd[rows],
                        has_vd=np.ones(n, bool), a=traj.a[rows], has_a=np.ones(n, bool),
                        length=traj.length[rows].astype(np.float32),
-                       width=traj.width[rows].astype(np.float32), lane=traj.lane[rows])
+                       width=traj.width[rows].astype(np.float32), lane=traj.lane[rows],
+                       lane_count=counts)
 
 
 def predict_traffic(traj: Trajectories, model_path: Path = DEFAULT_MODEL,
                     geometry: LaneGeometry = LaneGeometry(), *,
                     estimator: EstimatorSettings = EstimatorSettings(),
-                    prediction: PredictorSettings = PredictorSettings()) -> PredictionTable:
-    """Run the whole method over a table of traffic, frame by frame, as the fused node does."""
+                    prediction: PredictorSettings = PredictorSettings(),
+                    lane_counts: np.ndarray | None = None) -> PredictionTable:
+    """
+    Run the whole method over a table of traffic, frame by frame, as the fused node does.
+
+    :param lane_counts: lanes side by side at each row (e.g. ``RoadProjection.lane_count_at``
+        of the lane map, as map-frame input has them); None: ``geometry.lane_count`` for all.
+    """
     torch.set_num_threads(1)  # as the predictor node does (see its torch_threads parameter)
     pipeline = PipelineStage(Predictor.from_checkpoint(model_path), AdapterSettings(geometry),
                              estimator, prediction)
     parts: list[tuple] = []
     for _, rows in frame_slices(traj):
-        for out in pipeline.step(objects_of(traj, rows), float(traj.time_s[rows[0]])).outputs:
+        objects = objects_of(traj, rows, lane_counts)
+        for out in pipeline.step(objects, float(traj.time_s[rows[0]])).outputs:
             p = out.predictor
             parts.append((p.vehicle_ids, np.full(p.vehicle_ids.shape[0], p.frame),
                           p.probabilities, p.history_length))

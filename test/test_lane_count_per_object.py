@@ -195,3 +195,13 @@ def test_a_table_with_per_row_counts_from_the_map(tmp_path):
     nbh = build_neighbourhoods(traj, 3, lane_counts=[2, 3, 0])
     np.testing.assert_array_equal(nbh.right_lane_exists, [False, True, True])
     np.testing.assert_array_equal(nbh.left_lane_exists, [True, True, True])
+
+
+def test_offline_rows_can_carry_the_maps_lane_counts():
+    """objects_of (predict_traffic's messages): per-row counts reach the objects, else 0."""
+    from lc_predictor.offline_pipeline import objects_of
+    traj, _ = read_traffic_bag(BAG)
+    rows = np.flatnonzero(traj.frame == traj.frame.min())
+    counts = np.arange(len(traj)) % 3 + 4
+    np.testing.assert_array_equal(objects_of(traj, rows, counts).lane_count, counts[rows])
+    assert (objects_of(traj, rows).lane_count == 0).all()

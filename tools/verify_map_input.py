@@ -10,7 +10,10 @@ map-frame tracker at each rate with stamp jitter and dropped messages, projected
 and predicted (:mod:`lc_predictor.road.map_stream`). Printed and written to
 ``reports/map_input/summary.json``: predictions matched, missing, extra, the share with
 max |dp| <= 0.02 and dp percentiles. ``--floor`` adds the pipeline's own sensitivity: the
-road-frame path again with 1 mm of noise on s.
+road-frame path again with 1 mm of noise on s. The road-frame rows carry the lane count of the
+lane map at their position (``RoadProjection.lane_count_at``), as the projected map-frame
+objects do, so that both paths see the same lanes where lanes begin and end (USA_US101-10);
+``--fixed-lane-count`` gives the road-frame path the map's largest count everywhere instead.
 
     python tools/verify_map_input.py --rates 20,12.5,10 --modes tracker,as-recorded --floor
 """
@@ -59,6 +62,9 @@ def main(argv: list[str] | None = None) -> int:
                         help='also with states interpolated linearly between rows')
     parser.add_argument('--floor', action='store_true',
                         help='also the road-frame path with 1 mm noise on s')
+    parser.add_argument('--fixed-lane-count', action='store_true',
+                        help='road-frame path: one lane count for the whole road, not the '
+                             "map's count at each row")
     args = parser.parse_args(argv)
     rates = [float(r) for r in args.rates.split(',')]
     recordings = load_dev_set(smooth=False)
@@ -75,7 +81,9 @@ def main(argv: list[str] | None = None) -> int:
         geometry = LaneGeometry(lane_count=rec.lane_count, ramp_lanes=0)
         for mode in args.modes.split(','):
             table = apply_input_mode(rec.trajectories, mode).sorted_by_vehicle()
-            reference = predict_traffic(table, geometry=geometry)
+            counts = (None if args.fixed_lane_count
+                      else road.lane_count_at(table.s - 0.5 * table.length))
+            reference = predict_traffic(table, geometry=geometry, lane_counts=counts)
             runs = []
             for rate in rates:
                 runs.append((f'{rate:g} Hz', {'cubic': True, 'rate': rate}))
@@ -94,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
             if args.floor:
                 noisy = table.select(np.arange(len(table)))
                 noisy.s = noisy.s + np.random.default_rng(index).normal(0.0, 1e-3, len(noisy))
-                stats = compare_predictions(reference, predict_traffic(noisy, geometry=geometry))
+                stats = compare_predictions(reference, predict_traffic(
+                    noisy, geometry=geometry, lane_counts=counts))
                 _add(totals.setdefault(f'{mode} floor: s + 1 mm noise', {}), stats,
                      stats['matched'])
                 print(_row(f'{rec.name} {mode} floor (s + 1 mm)', stats), flush=True)
