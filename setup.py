@@ -18,7 +18,7 @@ setup(
         (os.path.join('share', package_name, 'config'), glob('config/*.yaml')),
         (os.path.join('share', package_name, 'models'), glob('lc_predictor/models/*')),
     ],
-    package_data={package_name: ['models/*.pt', 'models/*.json', 'models/*.md']},
+    package_data={package_name: ['models/*.pt', 'models/*.npz', 'models/*.json', 'models/*.md']},
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='lc_predictor developers',

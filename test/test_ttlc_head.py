@@ -84,6 +84,7 @@ def test_checkpoint_without_head_loads_and_says_so(tmp_path):
     payload = torch.load(path, weights_only=True)
     payload['version'] = 1  # what the shipped checkpoints of version 1 hold
     torch.save(payload, path)
+    path.with_suffix('.npz').unlink()  # version 1 shipped no numpy export (it is now stale)
     old = Predictor.from_checkpoint(path)
     assert not old.has_ttlc and old.loaded.ttlc_edges is None
     x = np.random.default_rng(0).normal(size=(3, 30, n))

@@ -10,46 +10,34 @@ the one the caller feeds is refused with :class:`ModelError`.
 Version 2 adds the optional time-to-lane-change head: ``ttlc_edges`` (bin edges, s) and its
 weights in the state dict. Version 1 checkpoints (no such head) still load, with
 ``ttlc_edges = None``.
+
+:func:`save_checkpoint` also writes the ``.npz`` export that the nodes run without torch
+(:mod:`lc_predictor.model.numpy_lstm`), with the ``.pt``'s hash; :func:`export_npz` (or
+``python -m lc_predictor.model.checkpoint model.pt``) writes it for an existing checkpoint.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import argparse
 import json
 from pathlib import Path
+import sys
 
 from lc_predictor.maneuvers import CLASS_NAMES
 from lc_predictor.model.features import Normalisation
+from lc_predictor.model.loaded import (check_metadata, FORMAT, LoadedModel, ModelError,
+                                       READABLE_VERSIONS, VERSION)
 from lc_predictor.model.lstm import LaneChangeLSTM
+from lc_predictor.model.numpy_lstm import file_sha256, save_npz
 import torch
 
-FORMAT = 'lc_predictor.lane_change_lstm'
-VERSION = 2
-READABLE_VERSIONS = (1, 2)
-
-
-class ModelError(Exception):
-    """A checkpoint that cannot be used: wrong format, version or feature layout."""
-
-
-@dataclass
-class LoadedModel:
-    """A model ready for inference, with everything it needs to prepare its input."""
-
-    model: LaneChangeLSTM
-    normalisation: Normalisation
-    feature_names: tuple[str, ...]
-    layout: str
-    horizon_s: float
-    steps: int
-    training: dict
-    metrics: dict
-    ttlc_edges: tuple[float, ...] | None = None  # bin edges (s) of the TTLC head, if any
+__all__ = ['export_npz', 'FORMAT', 'load_checkpoint', 'LoadedModel', 'ModelError',
+           'READABLE_VERSIONS', 'save_checkpoint', 'VERSION']
 
 
 def save_checkpoint(path: Path, loaded: LoadedModel) -> Path:
     """
-    Write the checkpoint and a JSON description beside it.
+    Write the checkpoint, a JSON description and the torch-free ``.npz`` export beside it.
 
     :param path: the ``.pt`` file to write.
     :param loaded: model and metadata.
@@ -60,7 +48,8 @@ def save_checkpoint(path: Path, loaded: LoadedModel) -> Path:
     payload = {
         'format': FORMAT,
         'version': VERSION,
-        'state_dict': {k: v.detach().clone() for k, v in loaded.model.state_dict().items()},
+        'state_dict': {k: torch.as_tensor(v).detach().clone()  # torch or numpy weights
+                       for k, v in loaded.model.state_dict().items()},
         'n_features': loaded.model.n_features,
         'hidden_size': loaded.model.hidden_size,
         'feature_names': list(loaded.feature_names),
@@ -85,6 +74,7 @@ def save_checkpoint(path: Path, loaded: LoadedModel) -> Path:
     description.update(training=loaded.training, metrics=loaded.metrics)
     json_path = path.with_suffix('.json')
     json_path.write_text(json.dumps(description, indent=2, sort_keys=True, default=str) + '\n')
+    save_npz(path.with_suffix('.npz'), loaded, file_sha256(path))
     return json_path
 
 
@@ -111,16 +101,7 @@ def load_checkpoint(path: Path,
     if payload.get('version') not in READABLE_VERSIONS:
         raise ModelError(f'{path} has checkpoint version {payload.get("version")}, '
                          f'this code reads versions {READABLE_VERSIONS}')
-    stored = tuple(payload['feature_names'])
-    if feature_names is not None and tuple(feature_names) != stored:
-        missing = [n for n in stored if n not in feature_names]
-        extra = [n for n in feature_names if n not in stored]
-        raise ModelError(
-            f'{path} was trained on layout {payload["layout"]!r} ({len(stored)} features); '
-            f'the input has {len(feature_names)} features (missing {missing}, extra {extra}'
-            f'{", different order" if not missing and not extra else ""})')
-    if list(payload['class_names']) != list(CLASS_NAMES):
-        raise ModelError(f'{path} predicts classes {payload["class_names"]}, not {CLASS_NAMES}')
+    check_metadata(path, payload, feature_names)
     edges = payload.get('ttlc_edges')
     model = LaneChangeLSTM(payload['n_features'], payload['hidden_size'],
                            ttlc_bins=len(edges) - 1 if edges else 0)
@@ -133,7 +114,7 @@ def load_checkpoint(path: Path,
     return LoadedModel(
         model=model,
         normalisation=Normalisation(payload['norm_mean'].numpy(), payload['norm_std'].numpy()),
-        feature_names=stored,
+        feature_names=tuple(payload['feature_names']),
         layout=str(payload['layout']),
         horizon_s=float(payload['horizon_s']),
         steps=int(payload['steps']),
@@ -141,3 +122,34 @@ def load_checkpoint(path: Path,
         metrics=json.loads(payload['metrics_json']),
         ttlc_edges=tuple(float(e) for e in edges) if edges else None,
     )
+
+
+def export_npz(path: Path) -> Path:
+    """
+    Write (again) the ``.npz`` export of an existing checkpoint, beside it.
+
+    :param path: the ``.pt`` file.
+    :return: the path of the ``.npz``.
+    :raises ModelError: when the checkpoint cannot be read.
+    """
+    path = Path(path)
+    return save_npz(path.with_suffix('.npz'), load_checkpoint(path), file_sha256(path))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Export the checkpoints named on the command line to their torch-free ``.npz``."""
+    parser = argparse.ArgumentParser(description='Write the torch-free .npz beside each .pt '
+                                     '(what the nodes load without importing torch).')
+    parser.add_argument('checkpoints', type=Path, nargs='+', help='.pt files')
+    args = parser.parse_args(argv)
+    for path in args.checkpoints:
+        try:
+            print(export_npz(path))
+        except ModelError as error:
+            print(f'error: {error}', file=sys.stderr)
+            return 1
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -14,6 +14,12 @@ memory of all steps since the start, whereas the model was trained on, and the n
 30-step sliding windows from a zero state. The node therefore re-runs the batch form on each
 vehicle's last 30 steps every cycle; the streaming form is for the start-up phase and for
 cheap approximations.
+
+Backends: :meth:`Predictor.from_checkpoint` loads the torch-free ``.npz`` export beside the
+``.pt`` when there is one (:mod:`lc_predictor.model.numpy_lstm`, what the nodes run: no torch
+import, 2-8 s less start-up) and refuses an export that is not of that ``.pt``; without an
+``.npz`` it loads the ``.pt`` with torch. A :class:`Predictor` built from a torch model (training,
+evaluation) runs torch. Both give the same numbers to float32 rounding, through the same API.
 """
 
 from __future__ import annotations
@@ -22,9 +28,9 @@ from pathlib import Path
 from typing import Sequence
 
 from lc_predictor.maneuvers import NUM_CLASSES
-from lc_predictor.model.checkpoint import load_checkpoint, LoadedModel, ModelError
+from lc_predictor.model.loaded import LoadedModel, ModelError
+from lc_predictor.model.numpy_lstm import load_npz, NumpyLSTM
 import numpy as np
-import torch
 
 
 def pad_histories(histories: Sequence[np.ndarray], steps: int) -> tuple[np.ndarray, np.ndarray]:
@@ -48,18 +54,47 @@ def pad_histories(histories: Sequence[np.ndarray], steps: int) -> tuple[np.ndarr
 
 
 class Predictor:
-    """Batch inference of a loaded checkpoint."""
+    """Batch inference of a loaded model (numpy or torch)."""
 
     def __init__(self, loaded: LoadedModel) -> None:
         """Wrap a loaded model."""
         self.loaded = loaded
-        self.model = loaded.model.eval()
+        self.model = loaded.model if isinstance(loaded.model, NumpyLSTM) else loaded.model.eval()
 
     @classmethod
     def from_checkpoint(cls, path: Path,
                         feature_names: Sequence[str] | None = None) -> Predictor:
-        """Load a checkpoint (see :func:`load_checkpoint` for the layout check)."""
+        """
+        Load a checkpoint: its ``.npz`` export when there is one (no torch), else the ``.pt``.
+
+        :param path: the ``.pt`` (an ``.npz`` path loads that export, checked against the
+            ``.pt`` beside it if there is one).
+        :param feature_names: the layout the caller will feed (see :func:`load_checkpoint`).
+        :raises ModelError: for an unreadable file, another layout or a stale ``.npz``.
+        """
+        path = Path(path)
+        if path.suffix == '.npz':
+            checkpoint = path.with_suffix('.pt')
+            return cls(load_npz(path, checkpoint if checkpoint.exists() else None,
+                                feature_names))
+        export = path.with_suffix('.npz')
+        if export.exists() and path.exists():
+            return cls(load_npz(export, path, feature_names))
+        from lc_predictor.model.checkpoint import load_checkpoint  # imports torch
         return cls(load_checkpoint(path, feature_names))
+
+    def set_threads(self, threads: int) -> None:
+        """Set the threads of the LSTM's matrix products (BLAS for numpy, intra-op for torch)."""
+        if isinstance(self.model, NumpyLSTM):
+            self.model.threads = max(int(threads), 1)
+        else:
+            import torch
+            torch.set_num_threads(max(int(threads), 1))
+
+    @property
+    def backend(self) -> str:
+        """Return what runs the model: ``'numpy'`` or ``'torch'``."""
+        return 'numpy' if isinstance(self.model, NumpyLSTM) else 'torch'
 
     @property
     def steps(self) -> int:
@@ -132,33 +167,31 @@ class Predictor:
         return windows, lengths
 
     def _logits(self, x: np.ndarray, lengths: np.ndarray | None
-                ) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """
-        Run the LSTM once over normalised windows: class logits and TTLC logits (or None).
+                ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Run the LSTM once over normalised windows: class logits and TTLC logits (or None)."""
+        if x.shape[0] == 0:
+            return np.zeros((0, NUM_CLASSES), dtype=np.float32), None
+        if isinstance(self.model, NumpyLSTM):
+            return self.model.forward_heads(x, lengths)
+        return _torch_logits(self.model, x, lengths)
 
-        Windows with a full history run as one plain batch (no gather and packing); only the
-        shorter ones are packed. Both give the same numbers up to float rounding.
-        """
-        n = x.shape[0]
-        heads = self.model.forward_heads
-        with torch.inference_mode():
-            if n == 0:
-                return torch.zeros(0, NUM_CLASSES), None
-            if lengths is None or bool(np.all(lengths == x.shape[1])):
-                return heads(torch.from_numpy(x), None)
-            full = np.flatnonzero(lengths == x.shape[1])
-            if full.size == 0:
-                return heads(torch.from_numpy(x), torch.from_numpy(lengths))
-            part = np.flatnonzero(lengths != x.shape[1])
-            outputs = [heads(torch.from_numpy(x[full]), None),
-                       heads(torch.from_numpy(x[part]), torch.from_numpy(lengths[part]))]
-            order = torch.from_numpy(np.argsort(np.concatenate([full, part])))
-            return tuple(None if out[0] is None else torch.cat(out)[order]
-                         for out in zip(*outputs))
+    def _step(self, x: np.ndarray, state: tuple[np.ndarray, np.ndarray]
+              ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+        """Advance the LSTM by one step from (h, c), each (N, H): logits and the new state."""
+        if isinstance(self.model, NumpyLSTM):
+            return self.model.step(x, state)
+        import torch
+        with torch.no_grad():
+            logits, (h, c) = self.model.step(
+                torch.from_numpy(x), tuple(torch.from_numpy(s)[None] for s in state))
+        return logits.numpy(), (h[0].numpy(), c[0].numpy())
 
     @staticmethod
-    def _probabilities(logits: torch.Tensor) -> np.ndarray:
-        return torch.softmax(logits.double(), dim=1).numpy()
+    def _probabilities(logits: np.ndarray) -> np.ndarray:
+        """Return the softmax of each row, in float64."""
+        z = np.asarray(logits, dtype=np.float64)
+        z = np.exp(z - z.max(axis=1, keepdims=True))
+        return z / z.sum(axis=1, keepdims=True)
 
     @property
     def has_ttlc(self) -> bool:
@@ -186,7 +219,7 @@ class Predictor:
         p = self._probabilities(logits)
         if len(p) == 0:
             return p, np.zeros(0), np.zeros(0)
-        bins = torch.softmax(ttlc_logits.double(), dim=1).numpy()
+        bins = self._probabilities(ttlc_logits)
         mean, spread = expected_time(bins, np.asarray(self.loaded.ttlc_edges))
         return p, mean, spread
 
@@ -197,7 +230,7 @@ class StreamingPredictor:
     def __init__(self, predictor: Predictor) -> None:
         """Start with no vehicles."""
         self.predictor = predictor
-        self._state: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
+        self._state: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._length: dict[int, int] = {}
 
     def step(self, vehicle_ids: Sequence[int],
@@ -216,18 +249,16 @@ class StreamingPredictor:
             raise ValueError('vehicle ids of one step must be distinct')
         if not ids:
             return np.zeros((0, NUM_CLASSES)), np.zeros(0, dtype=np.int64)
-        hidden = self.predictor.model.hidden_size
-        zero = torch.zeros(1, 1, hidden)
-        h = torch.cat([self._state.get(i, (zero, zero))[0] for i in ids], dim=1)
-        c = torch.cat([self._state.get(i, (zero, zero))[1] for i in ids], dim=1)
-        x = torch.from_numpy(self.predictor.loaded.normalisation.apply(features))
-        with torch.no_grad():
-            logits, (h, c) = self.predictor.model.step(x, (h, c))
+        zero = np.zeros(self.predictor.model.hidden_size, dtype=np.float32)
+        h = np.stack([self._state.get(i, (zero, zero))[0] for i in ids])
+        c = np.stack([self._state.get(i, (zero, zero))[1] for i in ids])
+        x = self.predictor.loaded.normalisation.apply(features)
+        logits, (h, c) = self.predictor._step(x, (h, c))
         for k, i in enumerate(ids):
-            self._state[i] = (h[:, k:k + 1].clone(), c[:, k:k + 1].clone())
+            self._state[i] = (h[k].copy(), c[k].copy())
             self._length[i] = self._length.get(i, 0) + 1
         length = np.array([self._length[i] for i in ids], dtype=np.int64)
-        return torch.softmax(logits.double(), dim=1).numpy(), length
+        return self.predictor._probabilities(logits), length
 
     def forget(self, vehicle_ids: Sequence[int]) -> None:
         """Drop the state of vehicles that left the scene."""
@@ -238,3 +269,30 @@ class StreamingPredictor:
     def vehicles(self) -> list[int]:
         """Return the ids of the vehicles with a state."""
         return sorted(self._state)
+
+
+def _torch_logits(model, x: np.ndarray, lengths: np.ndarray | None
+                  ) -> tuple[np.ndarray, np.ndarray | None]:
+    """
+    Run a torch ``LaneChangeLSTM`` over normalised windows; return numpy logits of both heads.
+
+    Windows with a full history run as one plain batch (no gather and packing); only the
+    shorter ones are packed. Both give the same numbers up to float rounding.
+    """
+    import torch
+    heads = model.forward_heads
+    with torch.inference_mode():
+        if lengths is None or bool(np.all(lengths == x.shape[1])):
+            outputs = heads(torch.from_numpy(x), None)
+        else:
+            full = np.flatnonzero(lengths == x.shape[1])
+            if full.size == 0:
+                outputs = heads(torch.from_numpy(x), torch.from_numpy(lengths))
+            else:
+                part = np.flatnonzero(lengths != x.shape[1])
+                pieces = [heads(torch.from_numpy(x[full]), None),
+                          heads(torch.from_numpy(x[part]), torch.from_numpy(lengths[part]))]
+                order = torch.from_numpy(np.argsort(np.concatenate([full, part])))
+                outputs = tuple(None if out[0] is None else torch.cat(out)[order]
+                                for out in zip(*pieces))
+    return tuple(None if out is None else out.numpy() for out in outputs)

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from lc_predictor.estimation.estimator import EstimatorConfig
-from lc_predictor.model.checkpoint import ModelError
 from lc_predictor.model.inference import Predictor
+from lc_predictor.model.loaded import ModelError
 from lc_predictor.nodes.common import (bool_param, choice_param, float_param, int_param,
                                        string_param)
 from lc_predictor.road import load_lane_map, RoadProjection
@@ -22,7 +22,6 @@ from lc_predictor.stages import defaults
 from lc_predictor.stages.adapter import TARGET_SELECTIONS
 from lc_predictor.traffic.tracked_objects import LaneGeometry
 from rclpy.node import Node
-import torch
 
 MARKER_RATE_HZ = 2.0  # markers are for people: a few per second are enough
 
@@ -116,7 +115,8 @@ def declare_predictor(node: Node, prefix: str = '') -> tuple[Predictor, Predicto
     :raises ValueError: for a missing or unreadable checkpoint (naming the file).
     """
     model_path = string_param(node, f'{prefix}model_path', '',
-                              'checkpoint (.pt); empty: the model shipped with the package')
+                              'checkpoint (.pt; its .npz export beside it runs without torch); '
+                              'empty: the model shipped with the package')
     settings = PredictorSettings(
         min_history_steps=int_param(node, f'{prefix}min_history_steps',
                                     defaults.MIN_HISTORY_STEPS, 1, 30,
@@ -129,17 +129,19 @@ def declare_predictor(node: Node, prefix: str = '') -> tuple[Predictor, Predicto
         predict_without_characteristics=bool_param(
             node, f'{prefix}predict_without_characteristics', False,
             'predict frames whose characteristics never came (characteristics_valid=false)'))
-    # torch's default of one intra-op thread per core spin-waits when the machine is busy:
-    # measured 436 ms against 6.5 ms for 100 windows on 2 loaded cores. One thread is best.
-    torch.set_num_threads(int_param(node, f'{prefix}torch_threads', 1, 1, 64,
-                                    'intra-op threads of the LSTM inference'))
+    threads = int_param(node, f'{prefix}torch_threads', 1, 1, 64,
+                        'threads of the LSTM inference (BLAS for the .npz, torch for the .pt)')
     path = Path(model_path) if model_path else defaults.DEFAULT_MODEL
     try:
         predictor = Predictor.from_checkpoint(path)
     except (ModelError, OSError) as err:
         raise ValueError(f'cannot load model_path {path}: {err}') from err
-    node.get_logger().info(f'model {path.name}: layout {predictor.loaded.layout}, '
-                           f'{len(predictor.feature_names)} features, {predictor.steps} steps')
+    # the default of one thread per core spin-waits when the machine is busy: measured 436 ms
+    # (torch) and 464 ms (numpy) against 6.5 and 13 ms for 100 windows on 2 loaded cores
+    predictor.set_threads(threads)
+    node.get_logger().info(f'model {path.name} ({predictor.backend}): layout '
+                           f'{predictor.loaded.layout}, {len(predictor.feature_names)} features, '
+                           f'{predictor.steps} steps')
     return predictor, settings
 
 
