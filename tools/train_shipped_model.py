@@ -681,7 +681,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                  f'{dev_scores["old"]["macro_f1"]:.3f})')
         else:
             for name in (SHIPPED_NAME, Path(SHIPPED_NAME).with_suffix('.json').name,
-                         'REPORT.md') + SIM_PNGS:
+                         Path(SHIPPED_NAME).with_suffix('.npz').name, 'REPORT.md') + SIM_PNGS:
                 if (out / name).exists():
                     shutil.copy2(out / name, MODELS_DIR / name)
             for png in MODELS_DIR.glob('*.png'):  # plots of an earlier report
