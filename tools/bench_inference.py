@@ -1,10 +1,13 @@
 """
-LSTM inference cost per cycle: the shipped model on N windows of 30 steps, one torch thread.
+LSTM inference cost per cycle: the shipped model on N windows of 30 steps, torch against numpy.
 
-Times ``Predictor.predict`` (what the predictor runs every cycle) for N vehicles, 80 % of them
-with a full 30-step history and the rest shorter (as in traffic where vehicles come and go),
-min and median of ``--repeat`` calls, and prints where the time goes (cProfile, top entries).
-The machine is shared: the minimum is the figure to compare between runs.
+Times ``Predictor.predict_with_ttlc`` (what the predictor runs every cycle) for N vehicles, 80 %
+of them with a full 30-step history and the rest shorter (as in traffic where vehicles come and
+go), once with the ``.pt`` run by torch and once with its ``.npz`` export run by numpy (what the
+nodes load), both on one thread. The two are called alternately, ``--repeat`` times each, so
+that both see the same load; min and median per backend, and the largest difference of their
+outputs. ``--profile`` prints where the time goes (cProfile, top entries). The machine is shared:
+the minimum is the figure to compare between runs.
 
     source tools/env.sh && python tools/bench_inference.py [--vehicles 100 400] [--repeat 20]
 """
@@ -19,46 +22,64 @@ import sys
 import time
 
 import lc_predictor
+from lc_predictor.model.checkpoint import load_checkpoint
 from lc_predictor.model.inference import Predictor
 import numpy as np
-import torch
+
+SHIPPED = Path(lc_predictor.__file__).parent / 'models' / 'lane_change_lstm.pt'
 
 
 def windows_for(n: int, predictor: Predictor, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Return n raw windows and history lengths (80 % full)."""
+    """Return n raw windows around the training distribution and history lengths (80 % full)."""
     rng = np.random.default_rng(seed)
-    windows = rng.normal(size=(n, predictor.steps, len(predictor.feature_names)))
+    norm = predictor.loaded.normalisation
+    windows = norm.mean + norm.std * rng.normal(
+        size=(n, predictor.steps, len(predictor.feature_names)))
     lengths = np.where(rng.random(n) < 0.8, predictor.steps, rng.integers(10, predictor.steps, n))
     return windows.astype(np.float32), lengths
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Print the timings and the profile."""
+    """Print the timings (and the profile)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
     parser.add_argument('--vehicles', type=int, nargs='+', default=[100, 400])
     parser.add_argument('--repeat', type=int, default=20)
+    parser.add_argument('--model', type=Path, default=SHIPPED, help='.pt with its .npz beside')
     parser.add_argument('--profile', action='store_true', help='print the cProfile top entries')
     args = parser.parse_args(argv)
-    torch.set_num_threads(1)
-    predictor = Predictor.from_checkpoint(
-        Path(lc_predictor.__file__).parent / 'models' / 'lane_change_lstm.pt')
+    backends = {'torch': Predictor(load_checkpoint(args.model)),
+                'numpy': Predictor.from_checkpoint(args.model)}
+    if backends['numpy'].backend != 'numpy':
+        print(f'no .npz beside {args.model}: python -m lc_predictor.model.checkpoint '
+              f'{args.model}', file=sys.stderr)
+        return 1
+    for predictor in backends.values():
+        predictor.set_threads(1)
+    print(f'{"vehicles":>8} {"torch min":>10} {"median":>8} {"numpy min":>10} {"median":>8} '
+          f'{"numpy/torch":>11} {"max |diff|":>11}  (ms, predict_with_ttlc)')
     for n in args.vehicles:
-        windows, lengths = windows_for(n, predictor)
-        predictor.predict(windows, lengths)
-        times = []
+        windows, lengths = windows_for(n, backends['torch'])
+        outputs = {name: p.predict_with_ttlc(windows, lengths) for name, p in backends.items()}
+        diff = max(float(np.abs(a - b).max()) for a, b in zip(*outputs.values()))
+        times: dict[str, list[float]] = {name: [] for name in backends}
         for _ in range(args.repeat):
-            start = time.perf_counter()
-            predictor.predict(windows, lengths)
-            times.append((time.perf_counter() - start) * 1e3)
-        print(f'{n} vehicles: predict min {min(times):.1f} ms, median {np.median(times):.1f} ms, '
-              f'{min(times) / n * 1e3:.0f} us per vehicle (min)')
+            for name, predictor in backends.items():
+                start = time.perf_counter()
+                predictor.predict_with_ttlc(windows, lengths)
+                times[name].append((time.perf_counter() - start) * 1e3)
+        best = {name: min(t) for name, t in times.items()}
+        print(f'{n:8d} {best["torch"]:10.1f} {np.median(times["torch"]):8.1f} '
+              f'{best["numpy"]:10.1f} {np.median(times["numpy"]):8.1f} '
+              f'{best["numpy"] / best["torch"]:11.2f} {diff:11.1e}')
         if args.profile:
-            profile = cProfile.Profile()
-            profile.enable()
-            for _ in range(5):
-                predictor.predict(windows, lengths)
-            profile.disable()
-            pstats.Stats(profile).sort_stats('tottime').print_stats(6)
+            for name, predictor in backends.items():
+                profile = cProfile.Profile()
+                profile.enable()
+                for _ in range(5):
+                    predictor.predict_with_ttlc(windows, lengths)
+                profile.disable()
+                print(f'-- {name}, {n} vehicles, 5 calls')
+                pstats.Stats(profile).sort_stats('tottime').print_stats(6)
     return 0
 
 

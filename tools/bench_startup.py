@@ -10,6 +10,10 @@ least one entry. "first input -> first prediction" is what a restarted node cost
 beyond its own start-up; with ``min_history_steps`` = 10 at 10 Hz it cannot be below 0.9 s.
 Also prints the import time of the node's module by top-level package (``python -X importtime``).
 
+``--compare-torch`` alternates each run with one of the same node given a copy of the shipped
+``.pt`` without its ``.npz`` export, so that it loads torch (what every start cost before the
+nodes ran the numpy export): before and after under the same load of the shared machine.
+
     source tools/env.sh && python tools/bench_startup.py [--node predictor] [--runs 3]
 """
 
@@ -17,6 +21,8 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
+import shutil
 import subprocess
 import sys
 import time
@@ -24,12 +30,15 @@ import time
 from bench_nodes import BenchClient, Traffic
 from lc_predictor.nodes.common import ns_to_stamp
 from lc_predictor.nodes.launcher import NodeProcess
+from lc_predictor.stages.defaults import DEFAULT_MODEL
 from lc_predictor_msgs.msg import LaneChangePredictionArray, TrackedObjectArray
 import numpy as np
 
 # node under test: (upstream nodes started first, its input topic, subscribers of it before)
 GRAPHS = {'predictor': (['tracker_adapter', 'estimator'], 'neighbourhoods', 1),
           'pipeline': ([], 'tracked_objects', 0)}
+MODEL_PARAMETER = {'predictor': 'model_path', 'pipeline': 'predictor.model_path'}
+TORCH_ONLY = Path(__file__).resolve().parents[1] / '.cache' / 'bench_startup' / DEFAULT_MODEL.name
 
 
 def import_times(module: str) -> list[tuple[str, float]]:
@@ -46,8 +55,9 @@ def import_times(module: str) -> list[tuple[str, float]]:
     return sorted(totals.items(), key=lambda item: -item[1])
 
 
-def one_start(node_name: str, args: argparse.Namespace) -> dict[str, float]:
-    """Stream traffic, start the node, return the start-up times in seconds."""
+def one_start(node_name: str, args: argparse.Namespace,
+              model: Path | None = None) -> dict[str, float]:
+    """Stream traffic, start the node (with ``model`` if given), return the start-up times (s)."""
     upstream, input_topic, baseline = GRAPHS[node_name]
     running = [NodeProcess(name, domain_id=args.domain) for name in upstream]
     client = BenchClient('bench_startup_client', args.domain)
@@ -85,7 +95,8 @@ def one_start(node_name: str, args: argparse.Namespace) -> dict[str, float]:
     start_k = k
     stream(lambda: k >= start_k + 30)  # the upstream nodes are matched and have history
     start = time.perf_counter()
-    tested = NodeProcess(node_name, domain_id=args.domain)
+    ros_args = ['-p', f'{MODEL_PARAMETER[node_name]}:={model}'] if model else None
+    tested = NodeProcess(node_name, domain_id=args.domain, ros_args=ros_args)
     deadline = time.monotonic() + 60.0
 
     def subscribed() -> bool:
@@ -110,14 +121,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--vehicles', type=int, default=100)
     parser.add_argument('--runs', type=int, default=3)
     parser.add_argument('--domain', type=int, default=int(os.environ.get('ROS_DOMAIN_ID', 0)))
+    parser.add_argument('--compare-torch', action='store_true',
+                        help='alternate with runs that load the .pt with torch (no .npz)')
     args = parser.parse_args(argv)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    runs = [one_start(args.node, args) for _ in range(args.runs)]
-    print(f'{args.node} started {args.runs} times into a 10 Hz stream of {args.vehicles} '
-          'vehicles (s; median, max):')
-    for key in runs[0]:
-        values = np.array([r[key] for r in runs])
-        print(f'  {key:34s}{np.median(values):7.2f}{values.max():7.2f}')
+    cases: dict[str, Path | None] = {'shipped model': None}
+    if args.compare_torch:
+        TORCH_ONLY.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(DEFAULT_MODEL, TORCH_ONLY)
+        TORCH_ONLY.with_suffix('.npz').unlink(missing_ok=True)
+        cases['.pt with torch'] = TORCH_ONLY
+    runs: dict[str, list[dict[str, float]]] = {case: [] for case in cases}
+    for _ in range(args.runs):
+        for case, model in cases.items():
+            runs[case].append(one_start(args.node, args, model))
+    for case, results in runs.items():
+        print(f'{args.node} ({case}) started {args.runs} times into a 10 Hz stream of '
+              f'{args.vehicles} vehicles (s; median, max):')
+        for key in results[0]:
+            values = np.array([r[key] for r in results])
+            print(f'  {key:34s}{np.median(values):7.2f}{values.max():7.2f}')
     print(f'import of lc_predictor.nodes.{args.node} by top-level package (s):')
     for package, seconds in import_times(f'lc_predictor.nodes.{args.node}')[:8]:
         print(f'  {package:34s}{seconds:7.2f}')
