@@ -5,9 +5,17 @@ replay: play an MCAP rosbag2 bag's topics into the ROS graph, with /clock.
 as the serialised bytes stored in the bag (no decode and re-encode). Modes:
 
 - ``--rate R``: real time scaled by R (1.0 = as recorded).
-- ``--rate 0 --wait-for TOPIC``: as fast as the nodes keep up: each frame is published only after
-  a message with the previous frame's header stamp arrived on TOPIC (or ``--wait-timeout``
-  passed), so no frame is dropped however slow the nodes are.
+- ``--rate 0``: as fast as possible, no pacing.
+- ``--rate 0 --wait-for TOPIC``: as fast as the nodes keep up, for any stamps of the input
+  (10 Hz on the grid, 20 Hz jittered, dropped messages, stray stamps): after an input message
+  (``--wait-topic-input``) stamped t, the answer on TOPIC stamped with the grid time
+  ``floor(t / --grid-period) * --grid-period`` (or later) shows that the nodes have taken it;
+  at most ``--window`` input messages are outstanding, and an answer covers every message
+  before it, so a message that completes no grid frame costs no time
+  (:mod:`lc_predictor.bag.pacing`). An outstanding message unanswered for ``--wait-timeout`` is
+  counted as missed; ``--max-missed`` of them in a row stop the replay (exit 1). No input
+  message is dropped however slow the nodes are. Stamps are the messages' header stamps (the
+  bag's log time for a type without a header).
 """
 
 from __future__ import annotations
@@ -19,6 +27,7 @@ import time
 
 from lc_predictor.bag.errors import BagError
 from lc_predictor.bag.msg_types import typestore
+from lc_predictor.bag.pacing import AnswerPacer, header_stamp_ns
 from lc_predictor.nodes.bag_tools import message_class
 from lc_predictor.nodes.common import ns_to_stamp, stamp_to_ns
 import rclpy
@@ -37,6 +46,12 @@ class ReplayAborted(Exception):
     """Playback stopped because the graph stopped answering."""
 
 
+def starts_with_header(cls: type) -> bool:
+    """Return whether messages of an rclpy message class begin with a std_msgs/Header."""
+    types = list(cls.get_fields_and_field_types().values())
+    return bool(types) and types[0] == 'std_msgs/Header'
+
+
 class BagReplay(Node):
     """Publish a bag's messages; optionally wait for an answer per frame."""
 
@@ -46,16 +61,21 @@ class BagReplay(Node):
         self._args = args
         self._clock = self.create_publisher(Clock, '/clock', 10)
         self._topic_publishers = {}
-        self._answered: set[int] = set()
+        self._with_header: dict[str, bool] = {}
         self._missed_in_a_row = 0
+        self.pacer: AnswerPacer | None = None
         if args.wait_for:
+            self.pacer = AnswerPacer(max(1, round(args.grid_period * 1e9)), args.window)
             self._wait_type = message_class(args.wait_for_type)
+            self._answer_has_header = starts_with_header(self._wait_type)
             self.create_subscription(self._wait_type, args.wait_for, self._answer_callback,
                                      REPLAY_QOS, raw=True)
 
     def _answer_callback(self, raw: bytes) -> None:
-        message = deserialize_message(raw, self._wait_type)
-        self._answered.add(stamp_to_ns(message.header.stamp))
+        stamp = header_stamp_ns(raw) if self._answer_has_header else None
+        if stamp is None:
+            stamp = stamp_to_ns(deserialize_message(raw, self._wait_type).header.stamp)
+        self.pacer.answered(stamp)
 
     def _wait_for_graph(self, timeout_s: float) -> None:
         """Wait until every played topic and every --require topic has its subscribers."""
@@ -76,28 +96,43 @@ class BagReplay(Node):
             rclpy.spin_once(self, timeout_sec=0.05)
         self.get_logger().warning('not every topic has its subscribers; playing anyway')
 
-    def _wait_answer(self, stamp_ns: int) -> bool:
-        """Wait for the answer to a frame; give up at once if nobody publishes the answer."""
-        deadline = time.monotonic() + self._args.wait_timeout
-        while stamp_ns not in self._answered and time.monotonic() < deadline and rclpy.ok():
-            if self.count_publishers(self._args.wait_for) == 0:
-                break
-            rclpy.spin_once(self, timeout_sec=0.01)
-        if stamp_ns in self._answered:
-            self._missed_in_a_row = 0
-            return True
-        self._missed_in_a_row += 1
-        if self._missed_in_a_row >= self._args.max_missed:
-            raise ReplayAborted(
-                f'{self._missed_in_a_row} frames in a row got no answer on '
-                f'{self._args.wait_for}: is the node that publishes it running?')
-        return False
+    def _wait_answers(self, final: bool = False) -> None:
+        """
+        Wait while the pacer has too many outstanding messages (``final``: any).
+
+        The oldest is given up on after ``--wait-timeout`` without progress, at once if nobody
+        publishes the answer topic.
+        """
+        pacer = self.pacer
+        while pacer.must_wait(final) and rclpy.ok():
+            outstanding = len(pacer.outstanding)
+            deadline = time.monotonic() + self._args.wait_timeout
+            while (len(pacer.outstanding) == outstanding and time.monotonic() < deadline
+                   and rclpy.ok()):
+                if self.count_publishers(self._args.wait_for) == 0:
+                    break
+                rclpy.spin_once(self, timeout_sec=0.01)
+            if len(pacer.outstanding) < outstanding:
+                self._missed_in_a_row = 0
+                continue
+            if not rclpy.ok():
+                return
+            pacer.give_up()
+            self._missed_in_a_row += 1
+            if self._missed_in_a_row >= self._args.max_missed:
+                raise ReplayAborted(
+                    f'{self._missed_in_a_row} frames in a row got no answer on '
+                    f'{self._args.wait_for}: is the node that publishes it running?')
+
+    def _stamp_ns(self, topic: str, timestamp: int, raw: bytes) -> int:
+        """Return an input message's header stamp (ns); the log time for a type without one."""
+        stamp = header_stamp_ns(raw) if self._with_header[topic] else None
+        return timestamp if stamp is None else stamp
 
     def play(self) -> int:
         """Play the bag once; return the number of messages published."""
         args = self._args
         count = 0
-        missed = 0
         bag = Path(args.bag)  # rosbags wants a Path: a str fails on every bag
         if not bag.exists():
             raise BagError(f'{bag}: no such bag')
@@ -106,35 +141,41 @@ class BagReplay(Node):
                            if not args.topics or c.topic in args.topics]
             for connection in connections:
                 if connection.topic not in self._topic_publishers:
+                    cls = message_class(connection.msgtype)
+                    self._with_header[connection.topic] = starts_with_header(cls)
                     self._topic_publishers[connection.topic] = self.create_publisher(
-                        message_class(connection.msgtype), connection.topic, REPLAY_QOS)
+                        cls, connection.topic, REPLAY_QOS)
+            paced = self.pacer if args.rate == 0 else None
+            wait_input = args.wait_topic_input or (
+                connections[0].topic if len({c.topic for c in connections}) == 1
+                else '/tracked_objects')
             self._wait_for_graph(args.subscriber_timeout)
             start_wall = time.monotonic()
             start_bag = None
-            pending_stamp = None
             for connection, timestamp, raw in reader.messages(connections=connections):
                 if not rclpy.ok():
                     break
                 if start_bag is None:
                     start_bag = timestamp
+                is_input = paced is not None and connection.topic == wait_input
                 if args.rate > 0:
                     due = start_wall + (timestamp - start_bag) * 1e-9 / args.rate
                     delay = due - time.monotonic()
                     if delay > 0:
                         time.sleep(delay)
-                elif args.wait_for and pending_stamp is not None and timestamp != pending_stamp:
-                    missed += not self._wait_answer(pending_stamp)
-                    pending_stamp = None
+                elif is_input:
+                    self._wait_answers()
                 self._clock.publish(Clock(clock=ns_to_stamp(timestamp)))
                 self._topic_publishers[connection.topic].publish(bytes(raw))
-                if args.wait_for and connection.topic == args.wait_topic_input:
-                    pending_stamp = timestamp
+                if is_input:
+                    paced.published(self._stamp_ns(connection.topic, timestamp, raw))
                 count += 1
-            if args.wait_for and pending_stamp is not None:
-                missed += not self._wait_answer(pending_stamp)
-        if missed:
-            self.get_logger().warning(f'{missed} frame(s) got no answer on {args.wait_for} '
-                                      f'within {args.wait_timeout} s')
+            if paced is not None:
+                self._wait_answers(final=True)
+        if paced is not None and paced.missed:
+            self.get_logger().warning(
+                f'{paced.missed} input message(s) got no answer on {args.wait_for} within '
+                f'{args.wait_timeout} s')
         self.get_logger().info(f'played {count} messages from {args.bag}')
         return count
 
@@ -158,8 +199,16 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument('--wait-for-type',
                         default='lc_predictor_msgs/msg/LaneChangePredictionArray',
                         help='message type of --wait-for')
-    parser.add_argument('--wait-topic-input', default='/tracked_objects',
-                        help='the input topic whose frames are answered')
+    parser.add_argument('--wait-topic-input', default='',
+                        help='the input topic whose frames are answered (default: the one '
+                             'played topic, else /tracked_objects)')
+    parser.add_argument('--grid-period', type=float, default=0.1,
+                        help='with --wait-for: period (s) of the grid the answers are stamped '
+                             'on (default 0.1, the model grid; 0: each answer carries its '
+                             "input's own stamp)")
+    parser.add_argument('--window', type=int, default=2,
+                        help='with --wait-for: input messages that may await their answer at '
+                             'once (default 2)')
     parser.add_argument('--wait-timeout', type=float, default=2.0,
                         help='seconds to wait for an answer (default 2)')
     parser.add_argument('--require', nargs='*', default=[], type=_topic_count,
@@ -175,6 +224,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.rate < 0:
         parser.error('--rate must be >= 0')
+    if args.grid_period < 0 or args.window < 1:
+        parser.error('--grid-period must be >= 0 and --window >= 1')
     return args
 
 
