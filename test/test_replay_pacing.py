@@ -140,6 +140,7 @@ def test_header_stamp_from_cdr_bytes():
     big_endian = bytes([0, 0, 0, 0]) + (7).to_bytes(4, 'big') + (5).to_bytes(4, 'big')
     assert header_stamp_ns(big_endian) == 7_000_000_005
     assert header_stamp_ns(b'\x00\x01\x00\x00') is None
+    assert header_stamp_ns(bytes([0, 3, 0, 0]) + bytes(8)) is None  # a parameter list
 
 
 @pytest.mark.ros

@@ -33,7 +33,9 @@ import struct
 GRID_PERIOD_NS = 100_000_000  # the model's 0.1 s grid (FRAME_PERIOD_S)
 STAMP_TOLERANCE_NS = 1_000  # an answer this much before a grid time counts as its answer
 RESTART_NS = 1_000_000_000  # the resampler's max_jump_s: further back is a new stream
-_CDR_LITTLE_ENDIAN = (0x0001, 0x0003)  # CDR_LE, PL_CDR_LE representation identifiers
+# representation identifiers whose body starts with the first field: CDR and XCDR2 of a final
+# type (ROS 2 messages), big and little endian (the low bit)
+_PLAIN_CDR = (0x0000, 0x0001, 0x0006, 0x0007)
 
 
 def header_stamp_ns(raw: bytes) -> int | None:
@@ -41,12 +43,13 @@ def header_stamp_ns(raw: bytes) -> int | None:
     Return the header stamp (ns) of a CDR message that starts with a std_msgs/Header.
 
     The serialised form is a 4-byte encapsulation header, then ``int32 sec`` and ``uint32
-    nanosec`` of the header's stamp. Returns None for a buffer too short to hold them.
+    nanosec`` of the header's stamp. Returns None for a buffer too short to hold them or
+    another representation (parameter lists), which the caller then decodes in full.
     """
-    if len(raw) < 12:
+    kind = (raw[0] << 8) | raw[1] if len(raw) >= 2 else None
+    if len(raw) < 12 or kind not in _PLAIN_CDR:
         return None
-    kind = (raw[0] << 8) | raw[1]
-    sec, nanosec = struct.unpack('<iI' if kind in _CDR_LITTLE_ENDIAN else '>iI', raw[4:12])
+    sec, nanosec = struct.unpack('<iI' if kind & 1 else '>iI', raw[4:12])
     return sec * 1_000_000_000 + nanosec
 
 
