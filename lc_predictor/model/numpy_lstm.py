@@ -10,8 +10,11 @@ float32 rounding (``test_numpy_lstm.py``).
 
 How it is computed, and why:
 
-- the input projection ``x W_ih^T + b`` of every step of every window is one matrix product
-  (the bias as a column of ones);
+- each step is one matrix product of the rows ``[x_t, 1, h]`` of all windows with the stacked
+  ``[W_ih^T; b; W_hh^T]`` (the bias by a column of ones). Projecting the inputs of all steps in
+  one product first was slower: 68 against 51 ms for 400 windows, 13.1 against 12.1 ms for 100
+  (minimum of 40 alternating calls, loaded machine), its (30, N, 600) buffer costing more memory
+  traffic than the larger per-step product;
 - windows are sorted by history length, longest first, so the windows that have started by
   step ``t`` are a prefix of the batch and only those rows are advanced (padding costs nothing
   and cannot leak into the state);
@@ -100,9 +103,9 @@ class NumpyLSTM:
         order = np.concatenate([np.arange(0, 2 * h), np.arange(3 * h, 4 * h),
                                 np.arange(2 * h, 3 * h)])
         scale = np.concatenate([np.full(3 * h, 0.5, np.float32), np.ones(h, np.float32)])
-        # input weights with the bias as their last row (F + 1, 4H), recurrent weights (H, 4H)
-        self._w_ih = np.ascontiguousarray(np.vstack([w_ih[order].T, bias[order]]) * scale)
-        self._w_hh = np.ascontiguousarray((w_hh[order] * scale[:, None]).T)
+        # one matrix (F + 1 + H, 4H) for the step's row [x_t, 1, h]: input weights, bias, recurrent
+        self._weights = np.ascontiguousarray(
+            np.vstack([w_ih[order].T, bias[order], w_hh[order].T]) * scale)
         self._fc_w, self._fc_b = self._head(state_dict, 'fc')
         self.ttlc_bins = 0
         self._ttlc_w = self._ttlc_b = None
@@ -167,20 +170,18 @@ class NumpyLSTM:
             lengths = np.clip(np.asarray(history_length, dtype=np.int64).reshape(n), 1, steps)
             order = np.argsort(-lengths, kind='stable')
             start = steps - lengths[order]  # ascending: started windows are a prefix
-        # time-major, so that the rows of one step are contiguous; a column of ones adds the bias
-        x_t = np.empty((steps, n, n_features + 1), dtype=np.float32)
-        x_t[:, :, :n_features] = x[order].transpose(1, 0, 2)
-        x_t[:, :, n_features] = 1.0
-        projected = (x_t.reshape(steps * n, n_features + 1) @ self._w_ih).reshape(
-            steps, n, 4 * h_size)
-        started = np.searchsorted(start, np.arange(steps), side='right')
-        h = np.zeros((n, h_size), dtype=np.float32)
+        steps_major = x.transpose(1, 0, 2)[:, order]  # (T, N, F), each step's rows contiguous
+        # row k: window k's input at this step, 1 (the bias) and its hidden state h (a view)
+        inputs = np.zeros((n, n_features + 1 + h_size), dtype=np.float32)
+        inputs[:, n_features] = 1.0
+        h = inputs[:, n_features + 1:]
         c = np.zeros((n, h_size), dtype=np.float32)
-        recurrent = np.empty((n, 4 * h_size), dtype=np.float32)
+        started = np.searchsorted(start, np.arange(steps), side='right')
+        buffer = np.empty((n, 4 * h_size), dtype=np.float32)
         for t in range(int(start[0]), steps):
             k = int(started[t])
-            gates = np.matmul(h[:k], self._w_hh, out=recurrent[:k])
-            gates += projected[t, :k]
+            inputs[:k, :n_features] = steps_major[t, :k]
+            gates = np.matmul(inputs[:k], self._weights, out=buffer[:k])
             self._advance(gates, h[:k], c[:k])
         out = np.empty_like(h)
         out[order] = h
@@ -213,9 +214,10 @@ class NumpyLSTM:
         if state is None:
             zero = np.zeros((x_t.shape[0], self.hidden_size), dtype=np.float32)
             state = (zero, zero)
+        ones = np.ones((x_t.shape[0], 1), dtype=np.float32)
+        inputs = np.hstack([x_t, ones, np.asarray(state[0], dtype=np.float32)])
         with blas_threads(self.threads):
-            gates = x_t @ self._w_ih[:-1] + self._w_ih[-1]
-            gates += np.asarray(state[0], dtype=np.float32) @ self._w_hh
+            gates = inputs @ self._weights
         h = np.empty((x_t.shape[0], self.hidden_size), dtype=np.float32)
         c = np.array(state[1], dtype=np.float32)
         self._advance(gates, h, c)
