@@ -24,8 +24,8 @@ pipeline:
       estimate_missing_rates: true  # causal lateral speed / acceleration where a tracker has none
     estimator:
       window_steps: 30            # 3 s of history at 0.1 s
-      population: 24              # GA population per vehicle
-      generations: 6              # GA generations per 0.1 s cycle (warm-started)
+      population: 12              # GA population per vehicle
+      generations: 3              # GA generations per 0.1 s cycle (warm-started, then polished)
       seed: 0
       use_clustering: true        # eTS-guided bounds (the paper's method)
       politeness: 0.35            # MOBIL p
@@ -55,8 +55,8 @@ tracker_adapter:
 estimator:
   ros__parameters:
     window_steps: 30
-    population: 24
-    generations: 6
+    population: 12
+    generations: 3
     seed: 0
     use_clustering: true
     politeness: 0.35

@@ -208,7 +208,9 @@ def test_clustering_follows_a_regime_change_beyond_the_bounds():
     ones = np.ones_like(run.v, dtype=bool)
     final_t = {}
     for probe, memory in ((True, 7), (False, 0)):
-        config = EstimatorConfig(seed=1, ets_probe=probe, ets_memory=memory)
+        # the polish searches the hard bounds and would escape the trap this test shows
+        config = EstimatorConfig(seed=1, ets_probe=probe, ets_memory=memory,
+                                 polish_iterations=0)
         result = replay(OnlineIdmEstimator(config), run.v, None, run.gap, run.v_lead, ones)
         final_t[probe] = np.median(result.parameters[-40:, :, 0])
     assert final_t[True] == pytest.approx(2.6, abs=0.15)

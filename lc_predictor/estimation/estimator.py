@@ -46,6 +46,19 @@ reason OK feed a per-driver Kalman memory (:mod:`lc_predictor.estimation.driver_
 is what :meth:`EstimatorBase.parameters` and the published characteristics use. The GA itself
 runs on every usable window as before (Table I is unchanged).
 
+Polish (issues 11, 13 and 14). After the GA, ``polish_iterations`` Levenberg-Marquardt steps
+refine each vehicle's best (:mod:`lc_predictor.estimation.levenberg_marquardt`): a pseudo-Huber
+loss of scale ``polish_robust_mps2`` (quadratic below it, absolute above, like the GA's mean
+absolute error) plus a weak Gaussian prior (the defaults, sd of the hard bounds read as
+uniform, weighed by ``polish_noise_mps2``), over the hard bounds. The GA still chooses the
+basin; the polish lands on that basin's minimum, which moves smoothly with the data, where the
+GA's best moved with every near-tie of its ranking. On the simulated square waves the
+polish with the smaller GA (12 x 3 instead of 24 x 6) lowers E from 0.0475 to 0.044 at about
+half the time; 1 mm more gap on every step moves T by more than 0.05 s in 0.3 % of the
+estimates instead of 7 %, and the map-frame 20 Hz input of the US-101 dev recordings agrees
+with the road-frame path within 0.02 on 99.2 % of the predictions instead of 98.2 %
+(``tools/verify_map_input.py``). Kept inside the eTS bounds instead, it agrees on 98.3 %.
+
 Random numbers (issues 11 and 13). The GA's draws are counter-based
 (:mod:`lc_predictor.estimation.counter_rng`): each vehicle's numbers in a cycle are a hash of
 ``seed``, its id and the frame (the ``frame`` of :meth:`OnlineIdmEstimator.update`, else the
@@ -66,12 +79,14 @@ from lc_predictor.estimation.cost import IdmWindows
 from lc_predictor.estimation.counter_rng import CounterRandom, problem_keys
 from lc_predictor.estimation.driver_memory import DriverMemory, MemorySettings
 from lc_predictor.estimation.ets_clustering import EtsClusters
-from lc_predictor.estimation.ga import evolve, GaSettings, random_population, ranked
+from lc_predictor.estimation.ga import (evolve, GaResult, GaSettings, random_population,
+                                        ranked)
 from lc_predictor.estimation.identifiability import (data_reasons, fit_reasons,
                                                      IdentifiabilitySettings, parameter_sd,
                                                      PRIOR_SD, VALIDITY_NO_DATA, VALIDITY_OK)
 from lc_predictor.estimation.idm import (DEFAULT_PARAMETERS, IdmFixedParameters, LOWER_BOUNDS,
                                          MIN_GAP_M, UPPER_BOUNDS)
+from lc_predictor.estimation.levenberg_marquardt import levenberg_marquardt
 from lc_predictor.estimation.slots import grow_rows, SlotMap
 import numpy as np
 
@@ -120,13 +135,18 @@ class EstimatorConfig:
         (only evaluated); 1 = the GA runs every cycle.
     :param settle_std_s: driver sd(T) below which a vehicle may settle.
     :param settle_error_ratio: allowed growth of the fitting error while settled.
+    :param polish_iterations: Levenberg-Marquardt iterations that refine the GA's best every
+        cycle (least squares with a weak prior, :mod:`lc_predictor.estimation.
+        levenberg_marquardt`); 0 = the GA's best as it is.
+    :param polish_noise_mps2: residual scale that weighs the polish's prior against the data.
+    :param polish_robust_mps2: scale of the polish's pseudo-Huber loss; 0 = squared residuals.
     :param fixed: fixed IDM parameters.
     """
 
     window_steps: int = 30
     # the GA's settings, flat so that nodes and tools set them by name; defaults from GaSettings
-    population: int = GaSettings.population
-    generations: int = GaSettings.generations
+    population: int = 12
+    generations: int = 3
     elite: int = GaSettings.elite
     tournament_size: int = GaSettings.tournament_size
     crossover_alpha: float = GaSettings.crossover_alpha
@@ -156,6 +176,9 @@ class EstimatorConfig:
     settle_steps: int = 1
     settle_std_s: float = 0.05
     settle_error_ratio: float = 1.1
+    polish_iterations: int = 8
+    polish_noise_mps2: float = 0.03
+    polish_robust_mps2: float = 0.02
     fixed: IdmFixedParameters = field(default_factory=IdmFixedParameters)
 
     def validate(self) -> None:
@@ -197,6 +220,12 @@ class EstimatorConfig:
             (self.settle_steps >= 1, f'settle_steps must be >= 1, got {self.settle_steps}'),
             (self.settle_error_ratio >= 1.0,
              f'settle_error_ratio must be >= 1, got {self.settle_error_ratio}'),
+            (self.polish_iterations >= 0,
+             f'polish_iterations must be >= 0, got {self.polish_iterations}'),
+            (self.polish_noise_mps2 > 0.0,
+             f'polish_noise_mps2 must be > 0, got {self.polish_noise_mps2}'),
+            (self.polish_robust_mps2 >= 0.0,
+             f'polish_robust_mps2 must be >= 0, got {self.polish_robust_mps2}'),
         )
         for ok, message in checks:
             if not ok:
@@ -488,6 +517,18 @@ class OnlineIdmEstimator(EstimatorBase):
         return (self._has_population[run] & stable & fits
                 & (self._skipped[run] < cfg.settle_steps - 1))
 
+    def _polish(self, windows: IdmWindows, result: GaResult) -> None:
+        """Refine the GA's best in place (hard bounds); it stays the first individual."""
+        cfg = self.config
+        best = levenberg_marquardt(windows, result.best, cfg.polish_iterations,
+                                   DEFAULT_PARAMETERS, PRIOR_SD, cfg.polish_noise_mps2,
+                                   cfg.polish_robust_mps2 or None)
+        cost = windows.errors(best[:, None, :])[:, 0]
+        result.best[:] = best
+        result.best_cost[:] = cost
+        result.population[:, 0] = best
+        result.costs[:, 0] = cost
+
     def update(self, vehicle_ids: np.ndarray, v: np.ndarray, a: np.ndarray, gap: np.ndarray,
                v_lead: np.ndarray, valid: np.ndarray,
                observed: np.ndarray | None = None,
@@ -543,6 +584,8 @@ class OnlineIdmEstimator(EstimatorBase):
                     for name in ('best', 'best_cost', 'population', 'costs'):
                         getattr(result, name)[~settled] = getattr(active, name)
             self._skipped[run] = np.where(settled, self._skipped[run] + 1, 0)
+            if cfg.polish_iterations:
+                self._polish(windows, result)
             self._params[run] = result.best
             self._error[run] = result.best_cost
             self._known[run] = True

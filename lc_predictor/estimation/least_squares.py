@@ -3,10 +3,8 @@ Faster alternative to the GA: batched, box-projected Levenberg-Marquardt on the 
 
 Same interface and window handling as :class:`~lc_predictor.estimation.estimator.
 OnlineIdmEstimator`, same hard bounds, but it minimises the *squared* residuals of
-:class:`~lc_predictor.estimation.cost.IdmWindows` (Levenberg 1944, Marquardt 1963, with
-Marquardt's diagonal scaling) and reports the same MAE fitting error. All vehicles iterate
-together: one iteration solves N 3x3 systems with ``numpy.linalg.solve``. Each step is projected
-onto the box; a step that does not lower the sum of squares is rejected and the damping raised.
+:class:`~lc_predictor.estimation.cost.IdmWindows` (Levenberg-Marquardt without a prior,
+:mod:`lc_predictor.estimation.levenberg_marquardt`) and reports the same MAE fitting error.
 Warm start: each cycle starts from the vehicle's last estimate (defaults for a new vehicle).
 No clustering: ``cluster_index`` is always -1 and ``cluster_count`` 0.
 """
@@ -15,37 +13,8 @@ from __future__ import annotations
 
 from lc_predictor.estimation.cost import IdmWindows
 from lc_predictor.estimation.estimator import EstimatorBase, EstimatorConfig, IdmEstimate
-from lc_predictor.estimation.idm import LOWER_BOUNDS, UPPER_BOUNDS
+from lc_predictor.estimation.levenberg_marquardt import levenberg_marquardt
 import numpy as np
-
-_DAMPING_START = 1e-2
-_DAMPING_MAX = 1e8
-
-
-def levenberg_marquardt(windows: IdmWindows, start: np.ndarray, iterations: int
-                        ) -> np.ndarray:
-    """Return (N, 3) parameters after ``iterations`` projected LM steps from ``start``."""
-    theta = np.clip(start, LOWER_BOUNDS, UPPER_BOUNDS)
-    damping = np.full(theta.shape[0], _DAMPING_START)
-    residual, jac = windows.residuals(theta)
-    sse = (residual * residual).sum(axis=1)
-    eye = np.eye(3)
-    for _ in range(iterations):
-        jtj = np.einsum('nwi,nwj->nij', jac, jac)
-        jtr = np.einsum('nwi,nw->ni', jac, residual)
-        diag = np.einsum('nii->ni', jtj) + 1e-9
-        system = jtj + damping[:, None, None] * diag[:, :, None] * eye
-        step = np.linalg.solve(system, -jtr[..., None])[..., 0]
-        candidate = np.clip(theta + step, LOWER_BOUNDS, UPPER_BOUNDS)
-        new_residual, new_jac = windows.residuals(candidate)
-        new_sse = (new_residual * new_residual).sum(axis=1)
-        better = new_sse < sse
-        theta = np.where(better[:, None], candidate, theta)
-        residual = np.where(better[:, None], new_residual, residual)
-        jac = np.where(better[:, None, None], new_jac, jac)
-        sse = np.where(better, new_sse, sse)
-        damping = np.clip(np.where(better, damping / 3.0, damping * 4.0), 1e-9, _DAMPING_MAX)
-    return theta
 
 
 class LeastSquaresIdmEstimator(EstimatorBase):
