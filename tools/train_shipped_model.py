@@ -4,18 +4,22 @@ Train, evaluate and ship the lane-change LSTM in one command (``make train``).
 Pipeline (every input in ``--input-mode``, default ``tracker``: raw positions and a causal
 lateral speed, as a tracker feeds the nodes; labels may look ahead):
 
-1. Simulation: ``--sim-seeds`` SUMO runs of ``--minutes`` each (SUMO -> NGSIM export -> the
-   NGSIM loader), built in a process pool of ``--workers`` and cached in
-   ``.cache/model/datasets``; the pooled vehicles are split 75/25 (one split for every layout).
+1. Data: ``--sim-seeds`` SUMO runs of ``--minutes`` each (``--lateral-model``; SUMO -> NGSIM
+   export -> the NGSIM loader -> the estimator stage), the dev recordings and (``--acceptance``)
+   the acceptance recordings, built as tasks of one process pool of ``--workers`` (longest
+   first) and cached in ``.cache/model/datasets`` under every input that changes them
+   (:func:`lc_predictor.model.sources.sumo_dataset_settings`); the pooled simulated vehicles
+   are split 75/25 (one split for every layout).
 2. Pre-training: every layout of ``--layouts`` with every seed of ``--seeds`` on the simulated
-   training vehicles, with the time-to-lane-change head (:mod:`lc_predictor.model.ttlc`);
+   training vehicles (independent seeded runs, ``--workers`` at a time), with the time-to-lane-change head (:mod:`lc_predictor.model.ttlc`);
    early stopping on held-out training vehicles. Scored with the rule on the simulated test
    vehicles (tables of the report). Per layout the seed with the lowest validation loss is kept
    and moved to the every-frame prior (:mod:`lc_predictor.model.prior`).
 3. Real data, cross-validation over recordings: the US-101 dev recordings (dev + dev_extra
    merged per recording, :mod:`lc_predictor.traffic.commonroad_sets`), every frame a window
    (>= 10 steps of history, padded like the node). ``--folds`` groups of recordings; for each,
-   every pre-trained layout is fine-tuned on the other groups and predicts the held-out one. The
+   every pre-trained layout is fine-tuned on the other groups and predicts the held-out one
+   (the layout x fold fits run ``--workers`` at a time). The
    pooled out-of-fold predictions of "<layout> tuned" are scored beside the same layouts
    without fine-tuning ("<layout> sim"), the model shipped before this run ("old") and the rule,
    on the same windows.
@@ -46,11 +50,13 @@ from __future__ import annotations
 import argparse
 from concurrent.futures import ProcessPoolExecutor
 import json
+from multiprocessing import get_context
 from pathlib import Path
+import resource
 import shutil
 import sys
 import time
-from typing import Sequence
+from typing import Any, Callable, Sequence
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the source tree, not install/
 
@@ -72,6 +78,7 @@ from lc_predictor.model.ttlc import ttlc_errors  # noqa: E402
 from lc_predictor.shared_data import PROJECT_ROOT  # noqa: E402
 from lc_predictor.stages.defaults import B_SAFE_MPS2, ESTIMATOR_FORGET_S  # noqa: E402
 from lc_predictor.stages.defaults import POLITENESS  # noqa: E402
+from lc_predictor.traffic.sumo_scenario import ScenarioConfig  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
@@ -109,36 +116,106 @@ def _ci(pair: Sequence[float]) -> str:
     return f'[{_f(pair[0])}, {_f(pair[1])}]'
 
 
-def _sumo_part(minutes: float, seed: int, input_mode: str) -> WindowDataset:
-    """Build one SUMO run's dataset (a process-pool task: one torch thread)."""
-    from lc_predictor.model.sources import dataset_from_sumo
+def _cpu_s() -> float:
+    """Return the CPU seconds of this process and its finished children (SUMO runs)."""
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + children.ru_utime + children.ru_stime
+
+
+_SHARED: dict[str, Any] = {}  # read-only inputs of the pool tasks, inherited by forked workers
+
+
+def run_tasks(task: Callable, jobs: Sequence[tuple], workers: int,
+              shared: dict[str, Any] | None = None) -> list:
+    """
+    Return ``task(*job)`` of every job (in job order), in ``workers`` forked processes.
+
+    ``shared`` (datasets, models) is put in :data:`_SHARED` before the fork, so the workers read
+    it without pickling; a result is pickled back. Jobs start in list order: longest first
+    keeps both cores busy to the end. ``workers <= 1`` runs them here, one after the other.
+    """
+    _SHARED.clear()
+    _SHARED.update(shared or {})
+    if workers <= 1 or len(jobs) <= 1:
+        return [task(*job) for job in jobs]
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)),
+                             mp_context=get_context('fork')) as pool:
+        futures = [pool.submit(task, *job) for job in jobs]
+        return [future.result() for future in futures]
+
+
+def _data_task(kind: str, input_mode: str, minutes: float = 0.0, seed: int = 0,
+               lateral_model: str = '') -> tuple[float, Any]:
+    """Build one input of the pipeline (a pool task, one torch thread); return (CPU s, result)."""
+    started = _cpu_s()
     torch.set_num_threads(1)
-    return dataset_from_sumo(minutes, seed, 'P_C', progress=False, input_mode=input_mode)
+    if kind == 'sumo':
+        from dataclasses import replace
+
+        from lc_predictor.model.sources import dataset_from_sumo
+        from lc_predictor.traffic.sumo_scenario import ScenarioConfig
+        result: Any = dataset_from_sumo(
+            minutes, seed, 'P_C', progress=False, input_mode=input_mode,
+            scenario=replace(ScenarioConfig(), lateral_model=lateral_model))
+    elif kind == 'dev':
+        result = build_dev_data(input_mode)
+    elif kind == 'acceptance':
+        from lc_predictor.model.sources import dataset_from_recordings
+        from lc_predictor.traffic.commonroad_sets import load_acceptance_union
+        result = dataset_from_recordings(load_acceptance_union(input_mode=input_mode), 'P_C',
+                                         lk_stride=1, min_steps=10, progress=False)
+    else:
+        raise ValueError(f'unknown data task {kind!r}')
+    return _cpu_s() - started, result
 
 
-def build_sim_data(minutes: float, sim_seeds: Sequence[int], input_mode: str, workers: int,
-                   ngsim_txt: Path | None = None, lane_count: int = 6) -> WindowDataset:
-    """Return the pooled ``P_C`` dataset of the SUMO runs (or of an NGSIM file), cached."""
+def build_data(args: argparse.Namespace) -> tuple[WindowDataset, Any, Any]:
+    """
+    Build the simulated, dev and (with ``--acceptance``) acceptance data on ``--workers`` cores.
+
+    The SUMO runs go first (the longest tasks), then the two real sets, so that both cores stay
+    busy. With ``--ngsim-txt`` that file replaces the SUMO runs (built here, cached).
+
+    :return: the pooled ``P_C`` simulated dataset, the dev ``(dataset, recording names)`` or
+        ``None`` (``--no-real``; a missing dev archive exits with a clear message), the
+        acceptance dataset or ``None``.
+    """
     from lc_predictor.model.sources import dataset_from_ngsim_txt
-    if ngsim_txt is not None:
-        data = dataset_from_ngsim_txt(ngsim_txt, lane_count, 'P_C', progress=True,
-                                      input_mode=input_mode)
-        _log(f'{ngsim_txt}: {len(data)} windows (LCL, LCR, LK = {data.class_counts().tolist()})')
-        return data
     started = time.monotonic()
-    with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
-        parts = list(pool.map(_sumo_part, [minutes] * len(sim_seeds), list(sim_seeds),
-                              [input_mode] * len(sim_seeds)))
-    for seed, part in zip(sim_seeds, parts):
-        _log(f'SUMO seed {seed}: {len(part)} windows (LCL, LCR, LK = '
-             f'{part.class_counts().tolist()})')
-    _log(f'simulated data ready in {time.monotonic() - started:.0f} s')
-    return WindowDataset.concatenate(parts)
+    jobs: list[tuple] = []
+    if args.ngsim_txt is None:
+        jobs += [('sumo', args.input_mode, args.minutes, seed, args.lateral_model)
+                 for seed in args.sim_seeds]
+    if not args.no_real:
+        jobs.append(('dev', args.input_mode))
+    if args.acceptance:
+        jobs.append(('acceptance', args.input_mode))
+    try:
+        results = run_tasks(_data_task, jobs, args.workers)
+    except FileNotFoundError as error:
+        raise SystemExit(f'{error}; --no-real trains on simulation only') from None
+    built = {(job[0], job[3] if job[0] == 'sumo' else None): r for job, r in zip(jobs, results)}
+    for (kind, seed), (seconds, result) in built.items():
+        data = result[0] if kind == 'dev' else result
+        _log(f'{kind}{"" if seed is None else f" seed {seed}"}: {len(data)} windows (LCL, LCR, '
+             f'LK = {data.class_counts().tolist()}), {seconds:.0f} s CPU')
+    if args.ngsim_txt is not None:
+        sim = dataset_from_ngsim_txt(args.ngsim_txt, args.lane_count, 'P_C', progress=True,
+                                     input_mode=args.input_mode)
+        _log(f'{args.ngsim_txt}: {len(sim)} windows (LCL, LCR, LK = '
+             f'{sim.class_counts().tolist()})')
+    else:
+        sim = WindowDataset.concatenate([built[('sumo', seed)][1] for seed in args.sim_seeds])
+    _log(f'data ready in {time.monotonic() - started:.0f} s')
+    dev = built[('dev', None)][1] if ('dev', None) in built else None
+    acceptance = built[('acceptance', None)][1] if ('acceptance', None) in built else None
+    return sim, dev, acceptance
 
 
 def build_dev_data(input_mode: str) -> tuple[WindowDataset, list[str]]:
     """Return the every-frame ``P_C`` dataset of the US-101 dev recordings and their names."""
-    from lc_predictor.model.sources import dataset_from_recordings
+    from lc_predictor.model.sources import data_code_version, dataset_from_recordings
+    from lc_predictor.model.sources import estimator_key
     from lc_predictor.traffic.commonroad_sets import DEV_ARCHIVES, load_dev_union
     from lc_predictor.shared_data import shared_file
     recordings = load_dev_union(input_mode=input_mode)
@@ -147,7 +224,8 @@ def build_dev_data(input_mode: str) -> tuple[WindowDataset, list[str]]:
               for p in (shared_file(*a) for a in DEV_ARCHIVES)]
     from lc_predictor.traffic.commonroad_import import _CACHE_VERSION as importer_version
     settings = {'kind': 'commonroad_dev_union', 'stamps': stamps, 'input_mode': input_mode,
-                'importer': importer_version,
+                'importer': importer_version, 'estimator': estimator_key(None),
+                'code': data_code_version(),
                 'layout': 'P_C', 'features': list(layout_features('P_C')), 'lk_stride': 1,
                 'min_steps': 10, 'recordings': names}
     data = cached_dataset(None, settings, lambda: dataset_from_recordings(
@@ -285,30 +363,48 @@ def fine_tune_config(args: argparse.Namespace, seed: int) -> TrainConfig:
                        threads=args.threads)
 
 
+def _tune_task(layout: str, k: int
+               ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, int, float]:
+    """Fine-tune ``layout`` on all folds but ``k``; predict fold ``k`` (a pool task)."""
+    started = _cpu_s()
+    dev, fold, args = _SHARED['dev'], _SHARED['fold'], _SHARED['args']
+    data = dev.project(layout_features(layout))
+    held = fold == k
+    tuned = fine_tune(data.select(~held), layout, _SHARED['initial'][layout],
+                      fine_tune_config(args, k))
+    p, mean, spread = predict_windows(tuned, data.select(held))
+    return p, mean, spread, int(tuned.training['best_epoch']), _cpu_s() - started
+
+
 def cross_validate(dev: WindowDataset, initial: dict, args: argparse.Namespace
                    ) -> tuple[dict, dict]:
     """
     Fine-tune every initial model on all folds but one and predict the held-out fold.
 
+    The (layout, fold) fits are independent and seeded: they run on ``--workers`` cores, with
+    the same results as one after the other.
+
     :return: per layout the pooled out-of-fold (p, ttlc mean, ttlc spread), and per layout the
         best epochs of the folds.
     """
     fold = recording_folds(dev.vehicle_id, args.folds)
+    jobs = [(layout, k) for layout in initial for k in range(args.folds)]
+    results = run_tasks(_tune_task, jobs, args.workers,
+                        {'dev': dev, 'fold': fold, 'args': args, 'initial': initial})
     out, epochs = {}, {}
-    for layout, loaded in initial.items():
-        data = dev.project(layout_features(layout))
-        p, mean, spread = np.zeros((len(dev), NUM_CLASSES)), np.zeros(len(dev)), \
-            np.zeros(len(dev))
-        epochs[layout] = []
-        for k in range(args.folds):
-            held = fold == k
-            started = time.monotonic()
-            tuned = fine_tune(data.select(~held), layout, loaded, fine_tune_config(args, k))
-            epochs[layout].append(tuned.training['best_epoch'])
-            p[held], mean[held], spread[held] = predict_windows(tuned, data.select(held))
-            _log(f'CV {layout} fold {k}: {int(held.sum())} held-out windows, best epoch '
-                 f'{tuned.training["best_epoch"]}, {time.monotonic() - started:.0f} s')
-        out[layout] = (p, mean, spread)
+    for (layout, k), (p_k, mean_k, spread_k, best_epoch, seconds) in zip(jobs, results):
+        held = fold == k
+        if layout not in out:
+            out[layout] = (np.zeros((len(dev), NUM_CLASSES)), np.zeros(len(dev)),
+                           np.zeros(len(dev)))
+            epochs[layout] = []
+        p, mean, spread = out[layout]
+        p[held] = p_k
+        if mean_k is not None:
+            mean[held], spread[held] = mean_k, spread_k
+        epochs[layout].append(best_epoch)
+        _log(f'CV {layout} fold {k}: {int(held.sum())} held-out windows, best epoch '
+             f'{best_epoch}, {seconds:.0f} s CPU')
     return out, epochs
 
 
@@ -492,31 +588,39 @@ def score_candidates(candidates: dict, data: WindowDataset, bootstrap: int) -> d
     return scores
 
 
+def _pretrain_task(layout: str, seed: int, config: TrainConfig, path: Path,
+                   training: dict) -> tuple[Path, str]:
+    """Train one layout x seed on the shared simulated training vehicles; save it (pool task)."""
+    t0, cpu = time.monotonic(), _cpu_s()
+    loaded, log = train_model(_SHARED['train'].project(layout_features(layout)), layout,
+                              TrainConfig(**dict(vars(config), seed=seed)), progress=False)
+    loaded.training.update(training, seconds=round(time.monotonic() - t0, 1))
+    loaded.metrics = {'epochs': log}
+    save_checkpoint(path, loaded)
+    return path, (f'pre-trained {layout} seed {seed}: best epoch '
+                  f'{loaded.training["best_epoch"]} of {len(log)}, val loss '
+                  f'{loaded.training["best_val_loss"]:.4f}, {_cpu_s() - cpu:.0f} s CPU')
+
+
 def pretrain(args: argparse.Namespace, train: WindowDataset, split: dict, out: Path) -> dict:
-    """Train (or with ``--reuse`` load) every layout x seed on the simulated training vehicles."""
+    """
+    Train (or with ``--reuse`` load) every layout x seed on the simulated training vehicles.
+
+    The runs are independent and seeded: they run on ``--workers`` cores (P_C, the longest,
+    first), with the same results as one after the other.
+    """
     config = TrainConfig(epochs=args.epochs, max_epoch_windows=args.epoch_windows,
                          max_val_windows=args.val_windows, threads=args.threads)
-    models: dict = {}
-    for layout in args.layouts:
-        for seed in args.seeds:
-            path = out / f'model_{layout}_s{seed}.pt'
-            if args.reuse and path.exists():
-                models[(layout, seed)] = load_checkpoint(path)
-                continue
-            t0 = time.monotonic()
-            loaded, log = train_model(train.project(layout_features(layout)), layout,
-                                      TrainConfig(**dict(vars(config), seed=seed)),
-                                      progress=False)
-            loaded.training.update(split=split, estimator=NODE_ESTIMATOR,
-                                   input_mode=args.input_mode,
-                                   seconds=round(time.monotonic() - t0, 1))
-            loaded.metrics = {'epochs': log}
-            save_checkpoint(path, loaded)
-            models[(layout, seed)] = loaded
-            _log(f'pre-trained {layout} seed {seed}: best epoch {loaded.training["best_epoch"]} '
-                 f'of {len(log)}, val loss {loaded.training["best_val_loss"]:.4f}, '
-                 f'{time.monotonic() - t0:.0f} s')
-    return models
+    training = {'split': split, 'estimator': NODE_ESTIMATOR, 'input_mode': args.input_mode}
+    order = sorted(args.layouts, key=lambda lay: lay != 'P_C')
+    jobs = [(layout, seed, config, out / f'model_{layout}_s{seed}.pt', training)
+            for layout in order for seed in args.seeds]
+    if args.reuse:
+        jobs = [job for job in jobs if not job[3].exists()]
+    for path, line in run_tasks(_pretrain_task, jobs, args.workers, {'train': train}):
+        _log(line)
+    return {(layout, seed): load_checkpoint(out / f'model_{layout}_s{seed}.pt')
+            for layout in args.layouts for seed in args.seeds}
 
 
 def sim_scores(models: dict, test: WindowDataset, bootstrap: int) -> tuple[dict, dict]:
@@ -554,13 +658,28 @@ def old_candidate(old: LoadedModel | None, data: WindowDataset) -> dict:
     return {'old': (p, mean, spread)}
 
 
+def _stage_timer() -> Callable[[str], None]:
+    """Return a function that logs the time since its last call (or creation) under a name."""
+    last = [time.monotonic()]
+
+    def stage(name: str) -> None:
+        now = time.monotonic()
+        _log(f'stage {name}: {now - last[0]:.0f} s')
+        last[0] = now
+    return stage
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the whole pipeline; print the report; optionally ship the chosen model."""
     parser = argparse.ArgumentParser(description=__doc__.strip().split('\n')[0])
     parser.add_argument('--input-mode', default='tracker', choices=['tracker', 'as-recorded'])
     parser.add_argument('--minutes', type=float, default=10.0, help='minutes per SUMO run')
     parser.add_argument('--sim-seeds', nargs='+', type=int, default=[0, 1, 2, 3])
-    parser.add_argument('--workers', type=int, default=2, help='processes for data building')
+    parser.add_argument('--workers', type=int, default=2,
+                        help='processes for data building, pre-training and the CV fits')
+    parser.add_argument('--lateral-model', default=ScenarioConfig.lateral_model,
+                        choices=['lc2013', 'sublane'],
+                        help='ScenarioConfig.lateral_model of the SUMO runs')
     parser.add_argument('--layouts', nargs='+', default=['P_A', 'P_B', 'P_C'])
     parser.add_argument('--seeds', nargs='+', type=int, default=[0, 1])
     parser.add_argument('--ngsim-txt', type=Path,
@@ -598,13 +717,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     old = load_old_model()  # before anything can replace it
     _log(f'input mode {args.input_mode}; data: '
          f'{args.ngsim_txt or f"{len(args.sim_seeds)} SUMO runs x {args.minutes:g} min"}')
-    data = build_sim_data(args.minutes, args.sim_seeds, args.input_mode, args.workers,
-                          args.ngsim_txt, args.lane_count)
+    stage = _stage_timer()
+    data, dev_built, acc = build_data(args)
+    stage('data')
     train_mask, test_mask = split_vehicles(data.vehicle_id, 0.75, seed=args.split_seed)
     train, test = data.select(train_mask), data.select(test_mask)
     split = check_split(train, test)
     _log(f'split: {split}')
     models = pretrain(args, train, split, out)
+    stage('pre-training')
     results, sim_rule = sim_scores(models, test, args.bootstrap)
     best_seed = {lay: min((s for (la, s) in models if la == lay),
                           key=lambda s: models[(lay, s)].training['best_val_loss'])
@@ -612,17 +733,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     every_frame = {lay: prior_corrected(models[(lay, best_seed[lay])], data.lk_stride)
                    for lay in args.layouts}
     _log('simulation scored; best seeds ' + str(best_seed))
+    stage('simulation scoring')
 
     dev_scores, dev_counts, cv_epochs, chosen_name = {}, '', {}, None
-    if not args.no_real:
-        try:
-            dev, rec_names = build_dev_data(args.input_mode)
-        except FileNotFoundError as error:
-            raise SystemExit(f'{error}; --no-real trains on simulation only') from None
+    if dev_built is not None:
+        dev, rec_names = dev_built
         dev_counts = str(dev.class_counts().tolist())
         _log(f'dev: {len(rec_names)} recordings, {len(dev)} windows {dev_counts}')
         as_trained = {lay: models[(lay, best_seed[lay])] for lay in args.layouts}
         oof, cv_epochs = cross_validate(dev, as_trained, args)
+        stage('dev cross-validation')
         candidates = {f'{lay} tuned': oof[lay] for lay in args.layouts}
         candidates.update({f'{lay} sim': predict_windows(m, dev)
                            for lay, m in every_frame.items()})
@@ -634,6 +754,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                           key=lambda n: dev_scores[n]['brier'])
         _log('dev CV: ' + ', '.join(f'{n} {dev_scores[n]["macro_f1"]:.3f}' for n in dev_scores)
              + f'; chosen {chosen_name}')
+        stage('dev scoring')
         layout, kind = chosen_name.split(' ')
         if kind == 'tuned':
             config = fine_tune_config(args, 0)
@@ -652,13 +773,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 'macro_f1', 'brier', 'false_alarms', 'ttlc')
                                 if k in dev_scores[chosen_name]} if dev_scores else None))
     save_checkpoint(out / SHIPPED_NAME, shipped)
+    stage('final fine-tuning')
 
     acceptance_scores, acc_counts = {}, ''
-    if args.acceptance:
-        from lc_predictor.model.sources import dataset_from_recordings
-        from lc_predictor.traffic.commonroad_sets import load_acceptance_union
-        acc = dataset_from_recordings(load_acceptance_union(input_mode=args.input_mode), 'P_C',
-                                      lk_stride=1, min_steps=10, progress=False)
+    if acc is not None:
         acc_counts = str(acc.class_counts().tolist())
         candidates = {f'{chosen_name} (shipped)': predict_windows(shipped, acc)}
         if chosen_name != f'{layout} sim':
@@ -668,6 +786,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         p_acc = candidates[f'{chosen_name} (shipped)'][0]
         plot_roc_reliability(out / 'acceptance_roc_reliability.png', chosen_name, p_acc, acc)
         _log('acceptance scored once')
+        stage('acceptance scoring')
 
     beats_old = bool(dev_scores) and 'old' in dev_scores and \
         dev_scores[chosen_name]['macro_f1'] > dev_scores['old']['macro_f1']

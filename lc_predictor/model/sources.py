@@ -7,7 +7,10 @@ node's stage, frame by frame (``stages.estimator.estimate_table``; skipped for s
 layouts) -> windows. NGSIM
 ``.txt`` files are read by :func:`lc_predictor.traffic.ngsim.read_txt`, which converts feet
 to metres; nothing here sees feet. Datasets built from a file are cached on disk under a hash of
-the file bytes and every setting (:func:`lc_predictor.model.dataset.cached_dataset`).
+the file bytes and every setting (:func:`lc_predictor.model.dataset.cached_dataset`); the key
+of every builder also holds the resolved estimator settings (:func:`estimator_key`), the SUMO
+scenario (:func:`sumo_dataset_settings`) and a fingerprint of the code that makes the data
+(:func:`data_code_version`), so a changed default or algorithm never serves stale windows.
 
 ``input_mode`` of the file, SUMO and CommonRoad builders says what the model sees
 (:mod:`lc_predictor.traffic.causal_kinematics`): ``'tracker'`` (default: raw positions, reported
@@ -17,8 +20,11 @@ smoothing, for comparison). Labels always come from the lanes and may look ahead
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import asdict, replace
+from functools import lru_cache
+import hashlib
 from pathlib import Path
+from typing import Any
 
 from lc_predictor.model.dataset import build_windows, cached_dataset, WindowDataset
 from lc_predictor.model.features import CHARACTERISTICS, layout_features
@@ -26,6 +32,36 @@ from lc_predictor.traffic.causal_kinematics import check_input_mode, DEFAULT_INP
 from lc_predictor.traffic.trajectories import Trajectories
 import numpy as np
 from tqdm import tqdm
+
+
+PACKAGE_DIR = Path(__file__).resolve().parents[1]
+# the code between a recording or a simulation and its windows: every change here can change them
+DATA_CODE = ('traffic', 'estimation', 'stages', 'road', 'maneuvers.py', 'model/dataset.py',
+             'model/features.py', 'model/online.py', 'model/sources.py')
+
+
+@lru_cache(maxsize=1)
+def data_code_version() -> str:
+    """
+    Return a hash of the package sources that turn inputs into windows (part of every cache key).
+
+    A cached dataset built by older code (e.g. another estimator random stream or loader) is
+    then rebuilt instead of silently reused; editing any of these files invalidates the cache.
+    """
+    digest = hashlib.sha256()
+    for entry in DATA_CODE:
+        path = PACKAGE_DIR / entry
+        for source in sorted(path.rglob('*.py')) if path.is_dir() else [path]:
+            digest.update(source.relative_to(PACKAGE_DIR).as_posix().encode())
+            digest.update(source.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def estimator_key(estimator_config: object | None) -> dict[str, Any]:
+    """Return the estimator settings a build really uses (defaults resolved), for a cache key."""
+    from lc_predictor.estimation.estimator import EstimatorConfig
+    from lc_predictor.stages.estimator import EstimatorSettings
+    return asdict(EstimatorSettings(estimator_config or EstimatorConfig()))
 
 
 def row_lookup(vehicle_id: np.ndarray, frame: np.ndarray, query_vehicle: np.ndarray,
@@ -128,11 +164,11 @@ def dataset_from_ngsim_txt(path: Path, lane_count: int, layout: str, *,
     :return: the dataset.
     """
     from lc_predictor.traffic.ngsim import read_txt
-    config = asdict(estimator_config) if estimator_config is not None else 'default'
     settings = {'kind': 'ngsim_txt', 'lane_count': lane_count, 'layout': layout,
-                'horizon_s': horizon_s, 'lk_stride': lk_stride, 'estimator': config,
+                'horizon_s': horizon_s, 'lk_stride': lk_stride,
+                'estimator': estimator_key(estimator_config),
                 'features': list(layout_features(layout)),
-                'input_mode': check_input_mode(input_mode)}
+                'input_mode': check_input_mode(input_mode), 'code': data_code_version()}
 
     def build() -> WindowDataset:
         return dataset_from_trajectories(
@@ -146,18 +182,51 @@ def dataset_from_ngsim_txt(path: Path, lane_count: int, layout: str, *,
 SUMO_VEHICLE_ID_STRIDE = 1_000_000  # vehicle ids of SUMO run ``seed`` are offset by seed * this
 
 
+def sumo_scenario(minutes: float, seed: int, scenario: object | None = None) -> Any:
+    """Return ``scenario`` (default ``ScenarioConfig()``) with the run's minutes and seed."""
+    from lc_predictor.traffic.sumo_scenario import ScenarioConfig
+    return replace(scenario or ScenarioConfig(), minutes=float(minutes), seed=int(seed))
+
+
+def sumo_dataset_settings(minutes: float, seed: int, layout: str, *, horizon_s: float = 3.0,
+                          lk_stride: int = 10, estimator_config: object | None = None,
+                          input_mode: str = DEFAULT_INPUT_MODE,
+                          scenario: object | None = None) -> dict[str, Any]:
+    """
+    Return the cache settings of one SUMO dataset: every input that changes its windows.
+
+    The whole scenario (lateral model, demand, driver parameters, ...), the resolved estimator
+    settings, the input mode, the layout and window settings, the SUMO version and the code
+    fingerprint (:func:`data_code_version`).
+    """
+    from importlib import metadata
+
+    from lc_predictor.traffic.ngsim import I80_LANE_COUNT
+    try:
+        sumo_version = metadata.version('eclipse-sumo')
+    except metadata.PackageNotFoundError:  # a system SUMO: its version is not read here
+        sumo_version = 'unknown'
+    return {'kind': 'sumo', 'minutes': float(minutes), 'seed': int(seed),
+            'scenario': asdict(sumo_scenario(minutes, seed, scenario)),
+            'lane_count': I80_LANE_COUNT, 'layout': layout, 'horizon_s': horizon_s,
+            'lk_stride': lk_stride, 'estimator': estimator_key(estimator_config),
+            'id_stride': SUMO_VEHICLE_ID_STRIDE, 'features': list(layout_features(layout)),
+            'input_mode': check_input_mode(input_mode), 'sumo': sumo_version,
+            'code': data_code_version()}
+
+
 def dataset_from_sumo(minutes: float, seed: int, layout: str, *, horizon_s: float = 3.0,
                       lk_stride: int = 10, estimator_config: object | None = None,
-                      progress: bool = True,
-                      input_mode: str = DEFAULT_INPUT_MODE) -> WindowDataset:
+                      progress: bool = True, input_mode: str = DEFAULT_INPUT_MODE,
+                      scenario: object | None = None) -> WindowDataset:
     """
     Simulate one seeded SUMO run and build (or load from the cache) its dataset.
 
     The run goes SUMO -> NGSIM export -> :func:`lc_predictor.traffic.ngsim.read_txt`
     (:func:`lc_predictor.traffic.traffic_bag.simulated_traffic`), so it is read like real NGSIM
     data. Vehicle ids are offset by ``seed * SUMO_VEHICLE_ID_STRIDE`` so that runs of several
-    seeds can be concatenated without two vehicles sharing an id. The cache key is the run
-    (minutes, seed) and every build setting; a hit skips the simulation.
+    seeds can be concatenated without two vehicles sharing an id. The cache key is
+    :func:`sumo_dataset_settings`; a hit skips the simulation.
 
     :param minutes: simulated minutes.
     :param seed: SUMO scenario seed.
@@ -167,43 +236,42 @@ def dataset_from_sumo(minutes: float, seed: int, layout: str, *, horizon_s: floa
     :param estimator_config: ``EstimatorConfig`` (default settings when ``None``).
     :param progress: show progress.
     :param input_mode: ``'tracker'`` or ``'as-recorded'`` (part of the cache key).
+    :param scenario: ``ScenarioConfig`` (default ``ScenarioConfig()``; its minutes and seed are
+        replaced by ``minutes`` and ``seed``; part of the cache key).
     :return: the dataset.
     """
     from lc_predictor.traffic.ngsim import I80_LANE_COUNT
-    config = asdict(estimator_config) if estimator_config is not None else 'default'
-    settings = {'kind': 'sumo', 'minutes': float(minutes), 'seed': int(seed),
-                'lane_count': I80_LANE_COUNT, 'layout': layout, 'horizon_s': horizon_s,
-                'lk_stride': lk_stride, 'estimator': config, 'id_stride': SUMO_VEHICLE_ID_STRIDE,
-                'features': list(layout_features(layout)),
-                'input_mode': check_input_mode(input_mode)}
+    settings = sumo_dataset_settings(minutes, seed, layout, horizon_s=horizon_s,
+                                     lk_stride=lk_stride, estimator_config=estimator_config,
+                                     input_mode=input_mode, scenario=scenario)
 
     def build() -> WindowDataset:
         data = dataset_from_trajectories(
-            sumo_traffic(minutes, seed, input_mode), I80_LANE_COUNT, layout,
+            sumo_traffic(minutes, seed, input_mode, scenario), I80_LANE_COUNT, layout,
             horizon_s=horizon_s, lk_stride=lk_stride, estimator_config=estimator_config,
-            progress=progress, description={'source': 'sumo', 'minutes': float(minutes),
-                                            'seed': int(seed), 'input_mode': input_mode})
+            progress=progress, description={
+                'source': 'sumo', 'minutes': float(minutes), 'seed': int(seed),
+                'input_mode': input_mode,
+                'lateral_model': settings['scenario']['lateral_model']})
         data.vehicle_id = data.vehicle_id + int(seed) * SUMO_VEHICLE_ID_STRIDE
         return data
 
     return cached_dataset(None, settings, build)
 
 
-def sumo_traffic(minutes: float, seed: int, input_mode: str = DEFAULT_INPUT_MODE
-                 ) -> Trajectories:
+def sumo_traffic(minutes: float, seed: int, input_mode: str = DEFAULT_INPUT_MODE,
+                 scenario: object | None = None) -> Trajectories:
     """
     Run the SUMO scenario; return its traffic read back from the NGSIM export in ``input_mode``.
 
     As :func:`lc_predictor.traffic.traffic_bag.simulated_traffic` (which always smooths), with
-    the input mode applied by the NGSIM loader.
+    the input mode applied by the NGSIM loader; ``scenario`` as in :func:`dataset_from_sumo`.
     """
-    from dataclasses import replace
     import tempfile
 
     from lc_predictor.traffic.ngsim import read_txt
-    from lc_predictor.traffic.sumo_scenario import ScenarioConfig
     from lc_predictor.traffic.sumo_sim import export, simulate
-    result = simulate(replace(ScenarioConfig(), minutes=minutes, seed=seed))
+    result = simulate(sumo_scenario(minutes, seed, scenario))
     with tempfile.TemporaryDirectory(prefix='lc_sumo_export_') as tmp:
         paths = export(result, Path(tmp))
         return read_txt(paths['trajectories'], input_mode=input_mode)
