@@ -5,13 +5,14 @@ Pipeline (every input in ``--input-mode``, default ``tracker``: raw positions an
 lateral speed, as a tracker feeds the nodes; labels may look ahead):
 
 1. Data: ``--sim-seeds`` SUMO runs of ``--minutes`` each (``--lateral-model``; SUMO -> NGSIM
-   export -> the NGSIM loader -> the estimator stage), the dev recordings and (``--acceptance``)
-   the acceptance recordings, built as tasks of one process pool of ``--workers`` (longest
-   first) and cached in ``.cache/model/datasets`` under every input that changes them
-   (:func:`lc_predictor.model.sources.sumo_dataset_settings`); the pooled simulated vehicles
-   are split 75/25 (one split for every layout).
+   export -> the NGSIM loader -> the estimator stage), the dev recordings, the urban
+   recordings (step 3) and (``--acceptance``) the acceptance recordings, built as tasks of one
+   process pool of ``--workers`` (longest first) and cached in ``.cache/model/datasets`` under
+   every input that changes them (:func:`lc_predictor.model.sources.sumo_dataset_settings`);
+   the pooled simulated vehicles are split 75/25 (one split for every layout).
 2. Pre-training: every layout of ``--layouts`` with every seed of ``--seeds`` on the simulated
-   training vehicles (independent seeded runs, ``--workers`` at a time), with the time-to-lane-change head (:mod:`lc_predictor.model.ttlc`);
+   training vehicles (independent seeded runs, ``--workers`` at a time), with the
+   time-to-lane-change head (:mod:`lc_predictor.model.ttlc`);
    early stopping on held-out training vehicles. Scored with the rule on the simulated test
    vehicles (tables of the report). Per layout the seed with the lowest validation loss is kept
    and moved to the every-frame prior (:mod:`lc_predictor.model.prior`).
@@ -19,14 +20,17 @@ lateral speed, as a tracker feeds the nodes; labels may look ahead):
    merged per recording, :mod:`lc_predictor.traffic.commonroad_sets`), every frame a window
    (>= 10 steps of history, padded like the node). ``--folds`` groups of recordings; for each,
    every pre-trained layout is fine-tuned on the other groups and predicts the held-out one
-   (the layout x fold fits run ``--workers`` at a time). The
+   (the layout x fold fits run ``--workers`` at a time). Unless ``--no-urban``, every
+   fine-tuning set also holds the NGSIM urban recordings (Lankershim, Peachtree; per-lanelet
+   import, :mod:`lc_predictor.traffic.commonroad_urban`), which are never scored or used
+   for a choice: CV scores stay on the US-101 dev folds. The
    pooled out-of-fold predictions of "<layout> tuned" are scored beside the same layouts
    without fine-tuning ("<layout> sim"), the model shipped before this run ("old") and the rule,
    on the same windows.
 4. Choice: the candidate with the highest CV macro-F1 (lower Brier breaks ties within 0.005);
-   a tuned candidate is then fine-tuned once more on all dev recordings. ``--ship`` replaces
-   ``lc_predictor/models/lane_change_lstm.pt`` only if the choice beats the old model's CV
-   macro-F1 on the same windows.
+   a tuned candidate is then fine-tuned once more on all dev (+ urban) recordings. ``--ship``
+   replaces ``lc_predictor/models/lane_change_lstm.pt`` only if the choice beats the old
+   model's CV macro-F1 on the same windows.
 5. ``--acceptance``: scores the chosen model, its layout's simulation-only model, the old model
    and the rule ONCE on the union of both acceptance archives (never used for a choice).
 
@@ -159,6 +163,8 @@ def _data_task(kind: str, input_mode: str, minutes: float = 0.0, seed: int = 0,
             scenario=replace(ScenarioConfig(), lateral_model=lateral_model))
     elif kind == 'dev':
         result = build_dev_data(input_mode)
+    elif kind == 'urban':
+        result = build_urban_data(input_mode)
     elif kind == 'acceptance':
         from lc_predictor.model.sources import dataset_from_recordings
         from lc_predictor.traffic.commonroad_sets import load_acceptance_union
@@ -169,7 +175,7 @@ def _data_task(kind: str, input_mode: str, minutes: float = 0.0, seed: int = 0,
     return _cpu_s() - started, result
 
 
-def build_data(args: argparse.Namespace) -> tuple[WindowDataset, Any, Any]:
+def build_data(args: argparse.Namespace) -> tuple[WindowDataset, Any, Any, Any]:
     """
     Build the simulated, dev and (with ``--acceptance``) acceptance data on ``--workers`` cores.
 
@@ -178,7 +184,8 @@ def build_data(args: argparse.Namespace) -> tuple[WindowDataset, Any, Any]:
 
     :return: the pooled ``P_C`` simulated dataset, the dev ``(dataset, recording names)`` or
         ``None`` (``--no-real``; a missing dev archive exits with a clear message), the
-        acceptance dataset or ``None``.
+        acceptance dataset or ``None``, the urban dataset (fine-tuning only) or ``None``
+        (``--no-real``, ``--no-urban``).
     """
     from lc_predictor.model.sources import dataset_from_ngsim_txt
     started = time.monotonic()
@@ -188,6 +195,8 @@ def build_data(args: argparse.Namespace) -> tuple[WindowDataset, Any, Any]:
                  for seed in args.sim_seeds]
     if not args.no_real:
         jobs.append(('dev', args.input_mode))
+        if not args.no_urban:
+            jobs.append(('urban', args.input_mode))
     if args.acceptance:
         jobs.append(('acceptance', args.input_mode))
     try:
@@ -209,7 +218,8 @@ def build_data(args: argparse.Namespace) -> tuple[WindowDataset, Any, Any]:
     _log(f'data ready in {time.monotonic() - started:.0f} s')
     dev = built[('dev', None)][1] if ('dev', None) in built else None
     acceptance = built[('acceptance', None)][1] if ('acceptance', None) in built else None
-    return sim, dev, acceptance
+    urban = built[('urban', None)][1] if ('urban', None) in built else None
+    return sim, dev, acceptance, urban
 
 
 def build_dev_data(input_mode: str) -> tuple[WindowDataset, list[str]]:
@@ -231,6 +241,40 @@ def build_dev_data(input_mode: str) -> tuple[WindowDataset, list[str]]:
     data = cached_dataset(None, settings, lambda: dataset_from_recordings(
         recordings, 'P_C', lk_stride=1, min_steps=10, progress=False))
     return data, names
+
+
+URBAN_VEHICLE_ID_OFFSET = 10 ** 12  # urban vehicle ids: above every dev vehicle id
+
+
+def build_urban_data(input_mode: str) -> WindowDataset:
+    """
+    Return the every-frame ``P_C`` dataset of the NGSIM urban sets (extra fine-tuning data).
+
+    Per-lanelet import (:mod:`lc_predictor.traffic.commonroad_urban`), one recording per road
+    section; vehicle ids offset by :data:`URBAN_VEHICLE_ID_OFFSET`, so they never meet a dev id.
+    """
+    from lc_predictor.model.sources import data_code_version, dataset_from_recordings
+    from lc_predictor.model.sources import estimator_key
+    from lc_predictor.shared_data import shared_file
+    from lc_predictor.traffic import commonroad_urban
+    recordings = commonroad_urban.load_urban(input_mode=input_mode)
+    stamps = [f'{p.stat().st_size}_{p.stat().st_mtime_ns}'
+              for p in (shared_file(*a) for a in commonroad_urban.URBAN_TARBALLS)]
+    settings = {'kind': 'commonroad_urban', 'stamps': stamps, 'input_mode': input_mode,
+                'estimator': estimator_key(None), 'code': data_code_version(), 'layout': 'P_C',
+                'features': list(layout_features('P_C')), 'lk_stride': 1, 'min_steps': 10,
+                'recordings': [rec.name for rec in recordings]}
+    data = cached_dataset(None, settings, lambda: dataset_from_recordings(
+        recordings, 'P_C', lk_stride=1, min_steps=10, progress=False))
+    data.vehicle_id = data.vehicle_id + URBAN_VEHICLE_ID_OFFSET
+    return data
+
+
+def with_extra(data: WindowDataset, extra: WindowDataset | None) -> WindowDataset:
+    """Return the fine-tuning windows plus the extra (urban) ones in the same layout."""
+    if extra is None or len(extra) == 0:
+        return data
+    return WindowDataset.concatenate([data, extra.project(data.feature_names)])
 
 
 def check_split(train: WindowDataset, test: WindowDataset) -> dict:
@@ -370,16 +414,16 @@ def _tune_task(layout: str, k: int
     dev, fold, args = _SHARED['dev'], _SHARED['fold'], _SHARED['args']
     data = dev.project(layout_features(layout))
     held = fold == k
-    tuned = fine_tune(data.select(~held), layout, _SHARED['initial'][layout],
-                      fine_tune_config(args, k))
+    tuned = fine_tune(with_extra(data.select(~held), _SHARED['urban']), layout,
+                      _SHARED['initial'][layout], fine_tune_config(args, k))
     p, mean, spread = predict_windows(tuned, data.select(held))
     return p, mean, spread, int(tuned.training['best_epoch']), _cpu_s() - started
 
 
-def cross_validate(dev: WindowDataset, initial: dict, args: argparse.Namespace
-                   ) -> tuple[dict, dict]:
+def cross_validate(dev: WindowDataset, initial: dict, args: argparse.Namespace,
+                   urban: WindowDataset | None = None) -> tuple[dict, dict]:
     """
-    Fine-tune every initial model on all folds but one and predict the held-out fold.
+    Fine-tune every initial model on all folds but one (+ ``urban``) and predict the held-out one.
 
     The (layout, fold) fits are independent and seeded: they run on ``--workers`` cores, with
     the same results as one after the other.
@@ -390,7 +434,8 @@ def cross_validate(dev: WindowDataset, initial: dict, args: argparse.Namespace
     fold = recording_folds(dev.vehicle_id, args.folds)
     jobs = [(layout, k) for layout in initial for k in range(args.folds)]
     results = run_tasks(_tune_task, jobs, args.workers,
-                        {'dev': dev, 'fold': fold, 'args': args, 'initial': initial})
+                        {'dev': dev, 'fold': fold, 'args': args, 'initial': initial,
+                         'urban': urban})
     out, epochs = {}, {}
     for (layout, k), (p_k, mean_k, spread_k, best_epoch, seconds) in zip(jobs, results):
         held = fold == k
@@ -411,7 +456,7 @@ def cross_validate(dev: WindowDataset, initial: dict, args: argparse.Namespace
 def write_report(out: Path, args: argparse.Namespace, data: WindowDataset, split: dict,
                  results: dict, sim_rule: dict, dev_scores: dict, dev_counts: str,
                  cv_epochs: dict, chosen: str, acceptance: dict, acc_counts: str,
-                 beats_old: bool) -> str:
+                 beats_old: bool, urban_counts: str = '') -> str:
     """Write ``REPORT.md`` and ``metrics.json`` to ``out``; return the report."""
     source = (f'{args.ngsim_txt.name} (lane count {args.lane_count})' if args.ngsim_txt else
               f'{len(args.sim_seeds)} SUMO runs (seeds {args.sim_seeds}) x {args.minutes:g} min')
@@ -442,7 +487,10 @@ def write_report(out: Path, args: argparse.Namespace, data: WindowDataset, split
                   f'simulation, fine-tuned on the other folds (LK windows every '
                   f'{TUNE_LK_STRIDE} frames like pre-training, then the every-frame prior '
                   f'correction) '
-                  f'(AdamW lr {args.tune_lr}, up to {args.tune_epochs} epochs of '
+                  + (f'with the NGSIM urban recordings (Lankershim, Peachtree; per-lanelet '
+                     f'import, windows {urban_counts}) added to every fine-tuning set, never '
+                     f'scored ' if urban_counts else '')
+                  + f'(AdamW lr {args.tune_lr}, up to {args.tune_epochs} epochs of '
                   f'{args.tune_epoch_windows} windows, early stopping on '
                   '20 % of the training-fold vehicles; best epochs '
                   + ', '.join(f'{k} {v}' for k, v in cv_epochs.items()) + '), pooled '
@@ -479,9 +527,12 @@ def write_report(out: Path, args: argparse.Namespace, data: WindowDataset, split
         'about 5 % of the frames), which keeps false alarms and ECE low at the price of recall; '
         'a lower P(change) threshold buys recall with false alarms (see the column "recall at '
         'the rule FA").',
-        '- The NGSIM urban arterial sets (Lankershim, Peachtree) are not used: their lanelet '
-        'networks branch, the importer refuses them, and a per-lanelet import was not built in '
-        'the time available.',
+        ('- The NGSIM urban arterial sets (Lankershim, Peachtree) only add fine-tuning '
+         f'windows ({urban_counts}): a vehicle is seen for a few seconds per multi-lane road '
+         'section, so few of their lane changes have the 1 s in both lanes the labels need '
+         'and 10 steps of history; arterial traffic (signals, turning lanes), scored nowhere.'
+         if urban_counts else '- The NGSIM urban arterial sets (Lankershim, Peachtree) are '
+         'not used in this run (`--no-urban`).'),
         '']
     lines += [
         '## Simulation (pre-training)', '',
@@ -699,6 +750,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--tune-lr', type=float, default=3e-4)
     parser.add_argument('--no-real', action='store_true',
                         help='simulation only: no dev cross-validation, no fine-tuning')
+    parser.add_argument('--no-urban', action='store_true',
+                        help='fine-tune without the NGSIM urban recordings')
     parser.add_argument('--bootstrap', type=int, default=200)
     parser.add_argument('--threads', type=int, default=1)
     parser.add_argument('--acceptance', action='store_true',
@@ -718,7 +771,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     _log(f'input mode {args.input_mode}; data: '
          f'{args.ngsim_txt or f"{len(args.sim_seeds)} SUMO runs x {args.minutes:g} min"}')
     stage = _stage_timer()
-    data, dev_built, acc = build_data(args)
+    data, dev_built, acc, urban = build_data(args)
     stage('data')
     train_mask, test_mask = split_vehicles(data.vehicle_id, 0.75, seed=args.split_seed)
     train, test = data.select(train_mask), data.select(test_mask)
@@ -741,7 +794,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         dev_counts = str(dev.class_counts().tolist())
         _log(f'dev: {len(rec_names)} recordings, {len(dev)} windows {dev_counts}')
         as_trained = {lay: models[(lay, best_seed[lay])] for lay in args.layouts}
-        oof, cv_epochs = cross_validate(dev, as_trained, args)
+        oof, cv_epochs = cross_validate(dev, as_trained, args, urban)
         stage('dev cross-validation')
         candidates = {f'{lay} tuned': oof[lay] for lay in args.layouts}
         candidates.update({f'{lay} sim': predict_windows(m, dev)
@@ -759,8 +812,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if kind == 'tuned':
             config = fine_tune_config(args, 0)
             config.epochs = max(1, int(np.median(cv_epochs[layout])) + 1)
-            shipped = fine_tune(dev.project(layout_features(layout)), layout,
-                                models[(layout, best_seed[layout])], config)
+            shipped = fine_tune(with_extra(dev.project(layout_features(layout)), urban),
+                                layout, models[(layout, best_seed[layout])], config)
         else:
             shipped = every_frame[layout]
     else:
@@ -791,7 +844,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     beats_old = bool(dev_scores) and 'old' in dev_scores and \
         dev_scores[chosen_name]['macro_f1'] > dev_scores['old']['macro_f1']
     report = write_report(out, args, data, split, results, sim_rule, dev_scores, dev_counts,
-                          cv_epochs, chosen_name, acceptance_scores, acc_counts, beats_old)
+                          cv_epochs, chosen_name, acceptance_scores, acc_counts, beats_old,
+                          str(urban.class_counts().tolist()) if urban is not None else '')
     print(report)
     if args.ship:
         if dev_scores and 'old' in dev_scores and not beats_old:
