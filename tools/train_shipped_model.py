@@ -44,9 +44,32 @@ Usage::
     python tools/train_shipped_model.py --reuse                # reuse the pre-trained models
     python tools/train_shipped_model.py --no-real              # simulation only
 
-Run time of the shipped run on this 2-core machine while about 7 other jobs ran (load 10-15):
-data (4 x 10 min of SUMO, two workers) 19 min, pre-training 3 layouts x 2 seeds 21 min, dev
-cross-validation, final fine-tuning and the acceptance scoring 10 min.
+Run time. The log gives the CPU seconds of every pool task and the wall time of every stage.
+The run before the pool (serial pre-training and CV, load 10-15 from other jobs) took 50 min:
+data 19, pre-training 21, CV + scoring 10. Estimate of the defaults on two free cores, from CPU
+seconds measured with small runs (``--minutes 3 --sim-seeds 0 1`` and one 10-min run) and
+scaled to the default sizes; a pool keeps both cores busy, so wall = CPU / 2 per stage:
+
+========================  ==========  =========================================================
+stage                     wall (min)  how
+========================  ==========  =========================================================
+data                      2.5         4 x 10-min SUMO runs 58 s CPU each (SUMO + estimator), dev
+                                      15 s, urban 30 s (import cached after the first run),
+                                      acceptance about 10 s; 0 on a cache hit
+pre-training              2.5         5 s CPU per epoch (12000 + 6000 windows) for every layout;
+                                      P_C 12 epochs, P_A/P_B 7-9 (early stopping): 280 s CPU
+simulation scoring        0.5         6 models on the test vehicles, serial
+dev CV                    1.5         12 fine-tuning fits, 91 s CPU without the urban windows
+                                      (3-min run), about 150 s CPU with them
+dev scoring, final,       1           8 candidates scored with 200 bootstrap draws (2 s each),
+acceptance                            one fine-tuning fit, the acceptance scoring
+total                     about 8
+========================  ==========  =========================================================
+
+Other jobs on the machine stretch every stage by about (load / 2) once the load passes 2: the
+small runs above took 2.5-4.5 times their CPU time at load 5-10 (``--minutes 3 --sim-seeds 0
+1``: 13.5 min at load 9). ``--seeds 0`` cuts the pre-training by about 40 %, ``--minutes 5``
+the data by about 40 %; the 30-minute budget holds up to a load of about 7.
 """
 
 from __future__ import annotations
