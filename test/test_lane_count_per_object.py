@@ -205,3 +205,16 @@ def test_offline_rows_can_carry_the_maps_lane_counts():
     counts = np.arange(len(traj)) % 3 + 4
     np.testing.assert_array_equal(objects_of(traj, rows, counts).lane_count, counts[rows])
     assert (objects_of(traj, rows).lane_count == 0).all()
+
+
+def test_resampler_takes_the_lane_count_of_the_sample_nearer_in_time(tmp_path):
+    """Between a sample with 2 lanes and one with 3, a grid frame gets the nearer one's count."""
+    road = _ramp_map(tmp_path / 'ramp.yaml')
+    for before_s, after_s, want in ((0.07, 0.12, 3), (0.09, 0.16, 2)):
+        resampler = GridResampler()
+        out = []
+        for stamp, x in ((before_s, 295.0), (after_s, 305.0)):
+            frame, _ = to_object_frame(_cars([x], [2]), road)
+            out += resampler.push(stamp, frame)
+        assert [k for k, _ in out] == [1]
+        assert out[0][1].lane_count.tolist() == [want]

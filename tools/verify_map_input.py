@@ -11,9 +11,10 @@ and predicted (:mod:`lc_predictor.road.map_stream`). Printed and written to
 ``reports/map_input/summary.json``: predictions matched, missing, extra, the share with
 max |dp| <= 0.02 and dp percentiles. ``--floor`` adds the pipeline's own sensitivity: the
 road-frame path again with 1 mm of noise on s. The road-frame rows carry the lane count of the
-lane map at their position (``RoadProjection.lane_count_at``), as the projected map-frame
-objects do, so that both paths see the same lanes where lanes begin and end (USA_US101-10);
-``--fixed-lane-count`` gives the road-frame path the map's largest count everywhere instead.
+lane map at their position (the projection of their own rebuilt map-frame state), as the
+projected map-frame objects do, so that both paths see the same lanes where lanes begin and
+end (USA_US101-10); ``--fixed-lane-count`` gives the road-frame path the map's largest count
+everywhere instead.
 
     python tools/verify_map_input.py --rates 20,12.5,10 --modes tracker,as-recorded --floor
 """
@@ -25,13 +26,15 @@ import json
 import sys
 import time
 
-from lc_predictor.offline_pipeline import predict_traffic
+from lc_predictor.offline_pipeline import objects_of, predict_traffic
 from lc_predictor.road import LaneMap, RoadProjection
+from lc_predictor.road.map_objects import from_road_frame
 from lc_predictor.road.map_stream import compare_predictions, map_stream, predict_map_stream
 from lc_predictor.shared_data import PROJECT_ROOT, shared_file
 from lc_predictor.traffic.causal_kinematics import apply_input_mode
 from lc_predictor.traffic.commonroad_import import DEV_TARBALL, load_dev_set, unpack
 from lc_predictor.traffic.tracked_objects import LaneGeometry
+from lc_predictor.traffic.trajectories import Trajectories
 import numpy as np
 
 
@@ -40,6 +43,14 @@ def _row(label: str, stats: dict) -> str:
     return (f'{label:<34} {stats["reference"]:>6} {stats["missing"]:>5} {stats["extra"]:>5} '
             f'{stats["share_within"]:>8.4f} {stats["dp_p50"]:>8.5f} {stats["dp_p99"]:>7.4f} '
             f'{stats["dp_max"]:>6.3f}')
+
+
+def _lane_counts(table: Trajectories, road: RoadProjection) -> np.ndarray:
+    """Return the lane count at each row: the projection of the row's rebuilt map-frame state."""
+    rebuilt = from_road_frame(road, objects_of(table, np.arange(len(table))))
+    return road.project_states(np.column_stack((rebuilt.x, rebuilt.y)), rebuilt.yaw,
+                               rebuilt.length, np.column_stack((rebuilt.vx, rebuilt.vy))
+                               ).lane_count
 
 
 def _add(total: dict, stats: dict, dp_share_weight: int) -> None:
@@ -81,8 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         geometry = LaneGeometry(lane_count=rec.lane_count, ramp_lanes=0)
         for mode in args.modes.split(','):
             table = apply_input_mode(rec.trajectories, mode).sorted_by_vehicle()
-            counts = (None if args.fixed_lane_count
-                      else road.lane_count_at(table.s - 0.5 * table.length))
+            counts = None if args.fixed_lane_count else _lane_counts(table, road)
             reference = predict_traffic(table, geometry=geometry, lane_counts=counts)
             runs = []
             for rate in rates:

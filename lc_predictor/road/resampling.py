@@ -14,8 +14,9 @@ has arrived, so it never uses a sample from the future of the newest message. Pe
   with its own speeds;
 - otherwise the track has no value at that grid time (counted as ``not_reached``).
 
-Discrete columns (host flag, sizes, the lanes side by side ``lane_count``) come from the latest
-sample used; the lane too, except that between two samples in different lanes it follows d.
+Discrete columns (host flag, sizes) come from the latest sample used; the lane too, except that
+between two samples in different lanes it follows d; the lanes side by side (``lane_count``,
+a property of the place) from the sample nearer in time.
 
 Stamps: a message stamped before the last emitted grid time cannot be used any more and is
 dropped (``late``). A stamp more than ``max_jump_s`` away from the newest one is held back: if
@@ -294,10 +295,13 @@ class GridResampler:
         self.report.not_reached += int(np.count_nonzero(~emitted))
         # discrete columns: from the latest sample used (the one after, when there is one)
         source = np.where(oka & (interp | backward), 'a0', 'b0')
+        # the lanes side by side belong to a place: those of the sample nearer in time
+        count_source = np.where(interp & ~exact & (tau - t0 < ta - tau), 'b0', source)
         lane = np.zeros(n, np.int64)
+        lane_count = np.zeros(n, np.int64)
         columns = {name: np.zeros(n, kind) for name, kind in (
             ('is_host', bool), ('has_vd', bool), ('has_a', bool), ('length', np.float64),
-            ('width', np.float64), ('lane_count', np.int64))}
+            ('width', np.float64))}
         lane_before = np.zeros(n, np.int64)
         for key in ('a0', 'b0'):
             msg, row = picks[key]
@@ -310,11 +314,13 @@ class GridResampler:
                 lane[pick] = frame.lane[row[pick]]
                 for name, column in columns.items():
                     column[pick] = getattr(frame, name)[row[pick]]
+                pick = sel & (count_source == key)
+                lane_count[pick] = frame.lane_count[row[pick]]
         changed = interp & ~exact & (lane != lane_before)
         derived = np.floor(np.nan_to_num(values[:, 1]) / cfg.lane_width_m).astype(np.int64) + 1
         low, high = np.minimum(lane, lane_before), np.maximum(lane, lane_before)
         lane = np.where(changed, np.clip(np.where(changed, derived, 0), low, high), lane)
-        out = ObjectFrame(ids=ids, lane=lane, **columns,
+        out = ObjectFrame(ids=ids, lane=lane, lane_count=lane_count, **columns,
                           **{name: values[:, j] for j, name in enumerate(_CONTINUOUS)})
         return out.select(emitted)
 
