@@ -126,6 +126,18 @@ def test_refuses_an_empty_window():
         AnswerPacer(window=0)
 
 
+def test_the_paced_input_topic_is_one_that_is_played():
+    from lc_predictor.nodes.replay import input_topic
+    assert input_topic('', {'/map_objects'}) == '/map_objects'
+    assert input_topic('', {'/map_objects', '/lane_change_labels'}) == '/map_objects'
+    assert input_topic('', {'/tracked_objects', '/lane_change_labels'}) == '/tracked_objects'
+    assert input_topic('/a', {'/a', '/b'}) == '/a'
+    with pytest.raises(ValueError, match='/tracked_objects is not one of the played topics'):
+        input_topic('/tracked_objects', {'/map_objects'})
+    with pytest.raises(ValueError, match='nothing would be paced'):
+        input_topic('', {'/a', '/b'})
+
+
 def test_header_stamp_from_cdr_bytes():
     from lc_predictor_msgs.msg import LaneChangePredictionArray, MapObject, MapObjectArray
     from rclpy.serialization import serialize_message

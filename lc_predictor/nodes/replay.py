@@ -15,7 +15,8 @@ as the serialised bytes stored in the bag (no decode and re-encode). Modes:
   (:mod:`lc_predictor.bag.pacing`). An outstanding message unanswered for ``--wait-timeout`` is
   counted as missed; ``--max-missed`` of them in a row stop the replay (exit 1). No input
   message is dropped however slow the nodes are. Stamps are the messages' header stamps (the
-  bag's log time for a type without a header).
+  bag's log time for a type without a header). The input topic is the one played topic, else
+  ``/tracked_objects`` or ``/map_objects``; one that is not played is an error (exit 1).
 """
 
 from __future__ import annotations
@@ -50,6 +51,25 @@ def starts_with_header(cls: type) -> bool:
     """Return whether messages of an rclpy message class begin with a std_msgs/Header."""
     types = list(cls.get_fields_and_field_types().values())
     return bool(types) and types[0] == 'std_msgs/Header'
+
+
+def input_topic(requested: str, played: set[str]) -> str:
+    """
+    Return the input topic whose messages are paced by their answers.
+
+    :param requested: ``--wait-topic-input`` ('' to choose: the one played topic, else
+        /tracked_objects or /map_objects, whichever is played)
+    :param played: the topics being played
+    :raises ValueError: if that topic is not played (nothing would be paced)
+    """
+    if not requested:
+        candidates = sorted(played) if len(played) == 1 else [
+            t for t in ('/tracked_objects', '/map_objects') if t in played]
+        requested = candidates[0] if len(candidates) == 1 else ''
+    if requested not in played:
+        raise ValueError(f'--wait-topic-input {requested or "(not given)"} is not one of the '
+                         f'played topics {", ".join(sorted(played))}: nothing would be paced')
+    return requested
 
 
 class BagReplay(Node):
@@ -146,9 +166,8 @@ class BagReplay(Node):
                     self._topic_publishers[connection.topic] = self.create_publisher(
                         cls, connection.topic, REPLAY_QOS)
             paced = self.pacer if args.rate == 0 else None
-            wait_input = args.wait_topic_input or (
-                connections[0].topic if len({c.topic for c in connections}) == 1
-                else '/tracked_objects')
+            wait_input = (input_topic(args.wait_topic_input, {c.topic for c in connections})
+                          if paced is not None else '')
             self._wait_for_graph(args.subscriber_timeout)
             start_wall = time.monotonic()
             start_bag = None
@@ -201,7 +220,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help='message type of --wait-for')
     parser.add_argument('--wait-topic-input', default='',
                         help='the input topic whose frames are answered (default: the one '
-                             'played topic, else /tracked_objects)')
+                             'played topic, else /tracked_objects or /map_objects)')
     parser.add_argument('--grid-period', type=float, default=0.1,
                         help='with --wait-for: period (s) of the grid the answers are stamped '
                              'on (default 0.1, the model grid; 0: each answer carries its '
