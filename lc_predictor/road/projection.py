@@ -27,8 +27,6 @@ from dataclasses import dataclass
 from lc_predictor.road.lane_map import LaneMap, LaneMapError, LanePiece
 from lc_predictor.traffic.trajectories import LANE_WIDTH_M
 import numpy as np
-from scipy.signal import savgol_filter
-from scipy.spatial import cKDTree
 
 _BELOW_ONE = 1.0 - 1e-9  # keeps a car on a marking inside its lane: floor(d / W) + 1 == lane
 _WINDOW = 3  # segments either side of the nearest KD-tree vertex that are checked
@@ -72,6 +70,7 @@ class Polyline:
             owner.append(np.full(count, i))
         samples.append(points[-1:])
         owner.append(np.array([len(self.seg) - 1]))
+        from scipy.spatial import cKDTree  # only with a lane map: keeps node imports short
         self._tree = cKDTree(np.concatenate(samples))
         self._owner = np.concatenate(owner)
 
@@ -163,6 +162,9 @@ def smooth_reference(line: np.ndarray, spacing_m: float = 1.0,
                  len(dense) - 1 + len(dense) % 2)
     if window < 5:
         return dense
+    # Imported here, not at the top: scipy.signal takes about 1 s to import and only a lane map
+    # (not the road-frame input of the nodes) needs it.
+    from scipy.signal import savgol_filter
     return savgol_filter(dense, window, 2, axis=0, mode='interp')
 
 
