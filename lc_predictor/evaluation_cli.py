@@ -23,6 +23,11 @@ one-vs-rest AUC per class, recall of changes (right side) by time to the crossin
 the time-to-change error on true changes when the model has that head. The rule baseline
 (:mod:`lc_predictor.model.baseline`) is scored beside the model on the same rows and input.
 
+The model's classes are the decision the nodes publish as ``maneuver``: the causal alarm
+decision stored beside the model (:mod:`lc_predictor.model.alarm`, ``<model>.alarm.json``),
+run over each vehicle's rows in frame order, or the argmax without one (``--decision argmax``
+forces it). The false-alarm onsets and recalls are those of that decision.
+
 ::
 
     evaluate ../shared/commonroad/commonroad_us101_dev.tar.xz --out reports/eval_dev
@@ -42,6 +47,7 @@ from typing import Sequence
 
 from lc_predictor.maneuvers import CLASS_NAMES, LANE_KEEP
 from lc_predictor.model import metrics
+from lc_predictor.model.alarm import AlarmSettingsError, decide, load_alarm_settings
 from lc_predictor.model.dataset import WindowDataset
 from lc_predictor.model.evaluate import baseline_prediction
 from lc_predictor.model.inference import Predictor
@@ -288,7 +294,8 @@ def report_markdown(results: dict) -> str:
     scored = [results['predictors'][n] for n in names]
     lines = ['# Lane-change prediction: evaluation', '',
              f'Data: {results["data"]} ({results["sources"]} recording(s)); model '
-             f'{results["model"]}; input mode **{results["input_mode"]}**; '
+             f'{results["model"]}; input mode **{results["input_mode"]}**; model decision: '
+             f'{results.get("decision", "argmax")}; '
              f'{scored[0]["rows"]} rows of {scored[0]["vehicles"]} vehicles (support LCL/LCR/LK '
              f'{scored[0]["support"]}), every frame with >= {results["min_steps"]} frames of '
              f'history. Brackets: 95 % bootstrap over vehicles ({results["bootstrap"]} '
@@ -321,9 +328,12 @@ def report_markdown(results: dict) -> str:
 def evaluate_data(data_path: Path, out_dir: Path, *, model_path: Path = DEFAULT_MODEL,
                   input_mode: str = DEFAULT_INPUT_MODE, lane_count: int = 6,
                   location: str | None = None, min_steps: int = 10, bootstrap: int = 300,
-                  seed: int = 0, progress: bool = False) -> dict:
+                  seed: int = 0, progress: bool = False, use_alarm: bool = True) -> dict:
     """
     Score the model and the rule on the data and write report.md, report.json, predictions.csv.
+
+    :param use_alarm: score the model's alarm decision (its ``.alarm.json``) when it has one;
+        false: the argmax.
 
     :return: the figures (what ``report.json`` holds).
     """
@@ -334,16 +344,24 @@ def evaluate_data(data_path: Path, out_dir: Path, *, model_path: Path = DEFAULT_
         predictor = Predictor.from_checkpoint(Path(model_path))
     except (ModelError, OSError) as err:
         raise EvaluationError(f'{model_path}: cannot load the model: {err}') from err
+    alarm, decision = None, 'argmax (--decision argmax)'
+    if use_alarm:
+        try:
+            alarm, decision = load_alarm_settings(Path(model_path))
+        except AlarmSettingsError as err:
+            raise EvaluationError(str(err)) from err
     sources = load_sources(Path(data_path), input_mode, lane_count=lane_count,
                            location=location)
     data, owner = build_dataset(sources, predictor.loaded.layout, min_steps, progress)
     data = data.project(predictor.feature_names)
     probabilities, predicted_ttc = predict_rows(predictor, data)
     rule_class, rule_p = baseline_prediction(data)
+    model_class = decide(data.vehicle_id, data.end_frame, probabilities, alarm)
     results = {'data': str(data_path), 'model': str(model_path), 'input_mode': input_mode,
+               'decision': decision, 'alarm': None if alarm is None else alarm.to_dict(),
                'min_steps': min_steps, 'bootstrap': bootstrap, 'sources': len(sources),
                'predictors': {
-                   'model': score_predictions(data, probabilities, probabilities.argmax(axis=1),
+                   'model': score_predictions(data, probabilities, model_class,
                                               predicted_ttc=predicted_ttc,
                                               bootstrap=bootstrap, seed=seed),
                    'lateral rule': score_predictions(data, rule_p, rule_class,
@@ -372,6 +390,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--min-steps', type=int, default=10,
                         help='frames of history before a vehicle is predicted (node default)')
     parser.add_argument('--bootstrap', type=int, default=300)
+    parser.add_argument('--decision', choices=('model', 'argmax'), default='model',
+                        help="model: the alarm decision stored beside the model (the nodes' "
+                             'maneuver; the argmax when it has none); argmax: the argmax')
     parser.add_argument('--out', type=Path, default=Path('reports') / 'evaluate')
     args = parser.parse_args(argv)
     if args.min_steps < 1 or args.bootstrap < 0:
@@ -379,7 +400,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         evaluate_data(args.data, args.out, model_path=args.model, input_mode=args.input,
                       lane_count=args.lane_count, location=args.location,
-                      min_steps=args.min_steps, bootstrap=args.bootstrap, progress=True)
+                      min_steps=args.min_steps, bootstrap=args.bootstrap, progress=True,
+                      use_alarm=args.decision == 'model')
     except (EvaluationError, ValueError) as err:
         print(f'evaluate: {" ".join(str(err).split())}', file=sys.stderr)
         return 1

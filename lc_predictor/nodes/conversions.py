@@ -264,10 +264,11 @@ def predictions_to_msg(vehicle_ids: Sequence[int], probabilities: np.ndarray,
                        current_lane: np.ndarray | None = None,
                        target_lane: np.ndarray | None = None,
                        ttlc_s: np.ndarray | None = None, ttlc_spread_s: np.ndarray | None = None,
+                       maneuver: np.ndarray | None = None,
                        on_rejected: Callable[[int], None] | None = None
                        ) -> LaneChangePredictionArray:
     """
-    Return (N, 3) probabilities [LCL, LCR, LK] as a predictions message (argmax = maneuver).
+    Return (N, 3) probabilities [LCL, LCR, LK] as a predictions message.
 
     A row that is not a distribution (non-finite, negative or all zero) becomes uniform, with
     target lane LANE_NONE; the others are normalised to sum 1. Vehicles whose id does not fit
@@ -281,6 +282,8 @@ def predictions_to_msg(vehicle_ids: Sequence[int], probabilities: np.ndarray,
     :param target_lane: (N,) lane of each vehicle's likeliest manoeuvre (LANE_NONE: none).
     :param ttlc_s: (N,) expected time to the lane change (s), or None without a TTLC head.
     :param ttlc_spread_s: (N,) its standard deviation (s).
+    :param maneuver: (N,) the decided manoeuvre (the alarm decision); None: the argmax. A row
+        that is not a distribution keeps the argmax of its uniform replacement.
     """
     ids = np.asarray(vehicle_ids).reshape(-1)
     p = np.asarray(probabilities, dtype=np.float64).reshape(-1, 3)
@@ -308,7 +311,10 @@ def predictions_to_msg(vehicle_ids: Sequence[int], probabilities: np.ndarray,
     has_ttlc = np.isfinite(ttlc) & np.isfinite(spread)
     ttlc, spread = (np.clip(np.where(has_ttlc, column, 0.0), 0.0, _FLOAT32_MAX)
                     for column in (ttlc, spread))
-    columns = (ids[keep].astype(np.int64).tolist(), *rows, p.argmax(axis=1).tolist(),
+    decided = p.argmax(axis=1)
+    if maneuver is not None:
+        decided = np.where(ok, np.asarray(maneuver, dtype=np.int64).reshape(-1)[keep], decided)
+    columns = (ids[keep].astype(np.int64).tolist(), *rows, decided.tolist(),
                hist.tolist(), valid.tolist(), lanes[0].tolist(), lanes[1].tolist(),
                has_ttlc.tolist(), ttlc.tolist(), spread.tolist())
     horizon = _duration(float(horizon_s))

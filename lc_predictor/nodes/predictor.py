@@ -51,7 +51,7 @@ class PredictionPublisher:
             out.vehicle_ids.tolist(), out.probabilities, out.history_length,
             out.characteristics_valid, out.tag, horizon_s=out.horizon_s,
             current_lane=out.current_lane, target_lane=out.target_lane, ttlc_s=out.ttlc_s,
-            ttlc_spread_s=out.ttlc_spread_s))
+            ttlc_spread_s=out.ttlc_spread_s, maneuver=out.maneuver))
         self.published += 1
         if self.markers.get_subscription_count() > 0 and self._rate.due(out.time_s):
             self.markers.publish(marker_array(out, out.tag, self._lane_width_m))

@@ -8,10 +8,11 @@ settings object. Defaults come from :mod:`lc_predictor.stages.defaults` and ``Es
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from lc_predictor.estimation.estimator import EstimatorConfig
+from lc_predictor.model.alarm import AlarmSettingsError, load_alarm_settings
 from lc_predictor.model.inference import Predictor
 from lc_predictor.model.loaded import ModelError
 from lc_predictor.nodes.common import (bool_param, choice_param, float_param, int_param,
@@ -129,6 +130,9 @@ def declare_predictor(node: Node, prefix: str = '') -> tuple[Predictor, Predicto
         predict_without_characteristics=bool_param(
             node, f'{prefix}predict_without_characteristics', False,
             'predict frames whose characteristics never came (characteristics_valid=false)'))
+    use_alarm = bool_param(node, f'{prefix}alarm_decision', True,
+                           'publish as maneuver the causal alarm decision stored beside the '
+                           'model (<model>.alarm.json); false or no file: the argmax')
     threads = int_param(node, f'{prefix}torch_threads', 1, 1, 64,
                         'threads of the LSTM inference (BLAS for the .npz, torch for the .pt)')
     path = Path(model_path) if model_path else defaults.DEFAULT_MODEL
@@ -136,12 +140,19 @@ def declare_predictor(node: Node, prefix: str = '') -> tuple[Predictor, Predicto
         predictor = Predictor.from_checkpoint(path)
     except (ModelError, OSError) as err:
         raise ValueError(f'cannot load model_path {path}: {err}') from err
+    decision = 'argmax (alarm_decision false)'
+    if use_alarm:
+        try:
+            alarm, decision = load_alarm_settings(path)
+        except AlarmSettingsError as err:
+            raise ValueError(f'cannot load the alarm settings of {path}: {err}') from err
+        settings = replace(settings, alarm=alarm)
     # the default of one thread per core spin-waits when the machine is busy: measured 436 ms
     # (torch) and 464 ms (numpy) against 6.5 and 13 ms for 100 windows on 2 loaded cores
     predictor.set_threads(threads)
     node.get_logger().info(f'model {path.name} ({predictor.backend}): layout '
                            f'{predictor.loaded.layout}, {len(predictor.feature_names)} features, '
-                           f'{predictor.steps} steps')
+                           f'{predictor.steps} steps; maneuver: {decision}')
     return predictor, settings
 
 

@@ -6,7 +6,9 @@ FeatureHistory`, consecutive frames only, as the training windows), forgets vehi
 ``forget_after_s`` and runs the LSTM on the last 30 rows of every target with at least
 ``min_history_steps`` rows, in one batch. Each output also says how far ahead the model looks
 (its label horizon), the current and target lane of every target and, when the model has a
-time-to-lane-change head, the expected time to the change and its spread.
+time-to-lane-change head, the expected time to the change and its spread. The manoeuvre is
+the causal alarm decision (:mod:`lc_predictor.model.alarm`, per track, dropped with the track)
+when ``PredictorSettings.alarm`` is set, else the argmax; the probabilities stay the model's.
 
 Fused (:meth:`PredictorStage.step`): both inputs of a frame arrive together. Separate nodes
 (:meth:`receive_neighbourhoods`, :meth:`receive_characteristics`): the two halves of a frame are
@@ -24,6 +26,7 @@ from typing import Any, TYPE_CHECKING
 
 from lc_predictor.estimation.characteristics import Characteristics
 from lc_predictor.maneuvers import target_lanes
+from lc_predictor.model.alarm import AlarmSettings, AlarmTracker, argmax_maneuver
 from lc_predictor.model.features import CHARACTERISTICS, row_features
 from lc_predictor.model.online import FeatureHistory
 from lc_predictor.stages.characteristics import align_characteristics, as_arrays
@@ -50,9 +53,12 @@ class PredictorSettings:
     forget_after_s: float = PREDICTOR_FORGET_S
     max_pending_frames: int = MAX_PENDING_FRAMES
     predict_without_characteristics: bool = False
+    alarm: AlarmSettings | None = None  # the published manoeuvre's decision; None: argmax
 
     def __post_init__(self) -> None:
         """Refuse settings no frame could satisfy."""
+        if self.alarm is not None and not isinstance(self.alarm, AlarmSettings):
+            raise ValueError(f'alarm must be AlarmSettings or None, got {self.alarm!r}')
         if self.min_history_steps < 1 or self.max_pending_frames < 1:
             raise ValueError('min_history_steps and max_pending_frames must be >= 1')
         if not self.forget_after_s > 0.0:
@@ -75,6 +81,14 @@ class PredictorOutput:
     horizon_s: float = 0.0  # the model's label horizon: how far ahead the probabilities look
     ttlc_s: np.ndarray | None = None  # (M,) expected time to lane change (s); None: no TTLC head
     ttlc_spread_s: np.ndarray | None = None  # (M,) its standard deviation (s)
+    maneuver: np.ndarray | None = None  # (M,) the decided manoeuvre; None: the argmax
+
+    @property
+    def decided(self) -> np.ndarray:
+        """Return each target's manoeuvre: the alarm decision, or the argmax without one."""
+        if self.maneuver is not None:
+            return np.asarray(self.maneuver, dtype=np.int64)
+        return argmax_maneuver(self.probabilities)
 
     @property
     def current_lane(self) -> np.ndarray:
@@ -83,8 +97,8 @@ class PredictorOutput:
 
     @property
     def target_lane(self) -> np.ndarray:
-        """Return the lane of each target's likeliest manoeuvre (``maneuvers.target_lanes``)."""
-        return target_lanes(self.current_lane, np.argmax(self.probabilities, axis=1),
+        """Return the lane of each target's decided manoeuvre (``maneuvers.target_lanes``)."""
+        return target_lanes(self.current_lane, self.decided,
                             self.neighbourhoods.left_lane_exists[self.ready],
                             self.neighbourhoods.right_lane_exists[self.ready])
 
@@ -122,6 +136,7 @@ class PredictorStage:
         self.history = FeatureHistory(len(names), predictor.steps)
         self._forget_frames = int(round(settings.forget_after_s / FRAME_PERIOD_S))
         self._pending: OrderedDict[int, _Pending] = OrderedDict()
+        self.alarm = None if settings.alarm is None else AlarmTracker(settings.alarm)
 
     def step(self, nbh: Neighbourhoods, characteristics: Characteristics | dict | None,
              time_s: float, tag: Any = None) -> StageResult:
@@ -230,6 +245,10 @@ class PredictorStage:
             probabilities = self.predictor.predict(windows[ready], length[ready])
         valid = np.zeros(len(ids), dtype=bool) if chars is None else \
             np.asarray(chars['found'], dtype=bool)
+        maneuver = None
+        if self.alarm is not None:
+            self.alarm.drop_stale(frame, self._forget_frames)
+            maneuver = self.alarm.update(frame, ids[ready], probabilities)
         return PredictorOutput(message.time_s, frame, message.tag, nbh, ready, ids[ready],
                                probabilities, length[ready], valid[ready],
-                               self.predictor.loaded.horizon_s, ttlc, spread)
+                               self.predictor.loaded.horizon_s, ttlc, spread, maneuver)
