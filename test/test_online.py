@@ -50,3 +50,18 @@ def test_default_rule_is_consecutive_frames_as_in_training():
     assert history.history_length(np.array([1])).tolist() == [2]  # restarted at frame 3
     assert continues_history(np.array([4, 4, 4]), np.array([5, 6, 4])).tolist() == \
         [True, False, False]
+
+
+def test_a_slot_freed_by_a_stale_vehicle_starts_a_new_vehicle_with_zero_padding():
+    """Rows live in shared slots: a new vehicle must not see the rows of a forgotten one."""
+    history = FeatureHistory(n_features=2, steps=3)
+    for frame in range(3):
+        history.push(frame, np.array([7]), np.full((1, 2), 5.0 + frame))
+    assert history.drop_stale(10, 2) == [7]
+    history.push(10, np.array([8, 8]), np.array([[1.0, 2.0], [9.0, 9.0]]))  # second copy ignored
+    windows, length = history.windows(np.array([8, 7]))
+    np.testing.assert_array_equal(windows[0], [[0.0, 0.0], [0.0, 0.0], [1.0, 2.0]])
+    np.testing.assert_array_equal(windows[1], np.zeros((3, 2)))
+    np.testing.assert_array_equal(length, [1, 0])
+    np.testing.assert_array_equal(history.last_frames(np.array([8, 7])), [10, -1])
+    assert len(history) == 1 and history.restarts == 0

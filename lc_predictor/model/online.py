@@ -25,7 +25,14 @@ def continues_history(previous_frame: np.ndarray, frame: np.ndarray,
 
 
 class FeatureHistory:
-    """Ring buffers of the last ``steps`` feature rows of each vehicle, keyed by id."""
+    """
+    The last ``steps`` feature rows of each vehicle, keyed by id.
+
+    All vehicles' rows live in one (capacity, steps, F) array, a vehicle's in one slot, oldest
+    row first and zeros before its first row, so that a cycle appends the rows of all targets
+    and gathers their windows with a few array operations (the former per-vehicle buffers and
+    per-vehicle continuity checks were Python loops over the targets every frame).
+    """
 
     def __init__(self, n_features: int, steps: int = 30,
                  max_gap_frames: int = HISTORY_MAX_GAP_FRAMES) -> None:
@@ -41,14 +48,33 @@ class FeatureHistory:
         self.steps = steps
         self.n_features = n_features
         self.max_gap_frames = max_gap_frames
-        self._rows: dict[int, np.ndarray] = {}
-        self._length: dict[int, int] = {}
-        self._last_frame: dict[int, int] = {}
+        self._slot: dict[int, int] = {}  # vehicle id -> slot
+        self._free: list[int] = []
+        self._rows = np.zeros((0, steps, n_features), dtype=np.float32)
+        self._length = np.zeros(0, dtype=np.int64)
+        self._last_frame = np.zeros(0, dtype=np.int64)
         self.restarts = 0
 
     def __len__(self) -> int:
         """Return the number of vehicles with a history."""
-        return len(self._rows)
+        return len(self._slot)
+
+    def _slots(self, vehicle_ids: list[int]) -> np.ndarray:
+        """Return the slot of each vehicle, -1 for vehicles without a history."""
+        get = self._slot.get
+        return np.array([get(v, -1) for v in vehicle_ids], dtype=np.int64)
+
+    def _new_slots(self, count: int) -> np.ndarray:
+        """Take count free slots, growing the arrays when too few are left."""
+        if len(self._free) < count:
+            old = len(self._length)
+            grow = max(count - len(self._free), old, 16)
+            self._rows = np.concatenate(
+                (self._rows, np.zeros((grow, self.steps, self.n_features), dtype=np.float32)))
+            self._length = np.concatenate((self._length, np.zeros(grow, dtype=np.int64)))
+            self._last_frame = np.concatenate((self._last_frame, np.zeros(grow, dtype=np.int64)))
+            self._free.extend(range(old + grow - 1, old - 1, -1))
+        return np.array([self._free.pop() for _ in range(count)], dtype=np.int64)
 
     def push(self, frame: int, vehicle_ids: np.ndarray, rows: np.ndarray) -> None:
         """
@@ -56,42 +82,63 @@ class FeatureHistory:
 
         A vehicle already pushed at this frame keeps its first row (duplicate ids are ignored).
         """
-        rows = np.asarray(rows, dtype=np.float32).reshape(len(vehicle_ids), self.n_features)
-        for vid, row in zip(np.asarray(vehicle_ids, dtype=np.int64).tolist(), rows):
-            last = self._last_frame.get(vid)
-            if last == frame:
-                continue
-            if last is None or not continues_history(last, frame, self.max_gap_frames):
-                if last is not None:
-                    self.restarts += 1
-                self._rows[vid] = np.zeros((self.steps, self.n_features), dtype=np.float32)
-                self._length[vid] = 0
-            buffer = self._rows[vid]
-            buffer[:-1] = buffer[1:]
-            buffer[-1] = row
-            self._length[vid] = min(self._length[vid] + 1, self.steps)
-            self._last_frame[vid] = frame
+        ids = np.asarray(vehicle_ids, dtype=np.int64).reshape(-1)
+        rows = np.asarray(rows, dtype=np.float32).reshape(len(ids), self.n_features)
+        _, first = np.unique(ids, return_index=True)
+        first.sort()  # the first row of each id, in the message's order
+        ids, rows = ids[first], rows[first]
+        slots = self._slots(ids.tolist())
+        known = slots >= 0
+        pushed = ~known
+        pushed[known] = self._last_frame[slots[known]] != frame
+        ids, rows, slots, known = ids[pushed], rows[pushed], slots[pushed], known[pushed]
+        restart = known.copy()
+        restart[known] = ~continues_history(self._last_frame[slots[known]], frame,
+                                            self.max_gap_frames)
+        self.restarts += int(np.count_nonzero(restart))
+        if not known.all():
+            fresh = self._new_slots(int(np.count_nonzero(~known)))
+            slots[~known] = fresh
+            self._slot.update(zip(ids[~known].tolist(), fresh.tolist()))
+        cleared = slots[restart | ~known]  # a slot freed by drop_stale keeps its old rows
+        self._rows[cleared] = 0.0
+        self._length[cleared] = 0
+        if self.steps > 1:
+            self._rows[slots, :-1] = self._rows[slots, 1:]
+        self._rows[slots, -1] = rows
+        self._length[slots] = np.minimum(self._length[slots] + 1, self.steps)
+        self._last_frame[slots] = frame
 
     def history_length(self, vehicle_ids: np.ndarray) -> np.ndarray:
         """Return how many real rows each vehicle has (0 for unknown vehicles)."""
-        return np.array([self._length.get(int(v), 0) for v in vehicle_ids], dtype=np.int64)
+        slots = self._slots(np.asarray(vehicle_ids, dtype=np.int64).reshape(-1).tolist())
+        return np.where(slots >= 0, self._length[slots], 0) if len(self._length) else \
+            np.zeros(len(slots), dtype=np.int64)
 
     def last_frames(self, vehicle_ids: np.ndarray) -> np.ndarray:
         """Return the frame of each vehicle's newest row (-1 for unknown vehicles)."""
-        return np.array([self._last_frame.get(int(v), -1) for v in vehicle_ids], dtype=np.int64)
+        slots = self._slots(np.asarray(vehicle_ids, dtype=np.int64).reshape(-1).tolist())
+        return np.where(slots >= 0, self._last_frame[slots], -1) if len(self._length) else \
+            np.full(len(slots), -1, dtype=np.int64)
 
     def windows(self, vehicle_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return each vehicle's right-aligned, zero-padded window and its history length."""
-        ids = np.asarray(vehicle_ids, dtype=np.int64).tolist()
-        empty = np.zeros((self.steps, self.n_features), dtype=np.float32)
-        windows = np.stack([self._rows.get(v, empty) for v in ids]) if ids else \
-            np.zeros((0, self.steps, self.n_features), dtype=np.float32)
-        return windows, self.history_length(ids)
+        slots = self._slots(np.asarray(vehicle_ids, dtype=np.int64).reshape(-1).tolist())
+        windows = np.zeros((len(slots), self.steps, self.n_features), dtype=np.float32)
+        known = slots >= 0
+        windows[known] = self._rows[slots[known]]
+        length = np.zeros(len(slots), dtype=np.int64)
+        length[known] = self._length[slots[known]]
+        return windows, length
 
     def drop_stale(self, frame: int, max_age_frames: int) -> list[int]:
         """Forget vehicles not pushed within ``max_age_frames`` of ``frame`` (or in its future)."""
-        stale = [v for v, last in self._last_frame.items()
-                 if frame - last > max_age_frames or last > frame + max_age_frames]
-        for vid in stale:
-            del self._rows[vid], self._length[vid], self._last_frame[vid]
-        return stale
+        if not self._slot:
+            return []
+        ids = np.fromiter(self._slot.keys(), dtype=np.int64, count=len(self._slot))
+        slots = np.fromiter(self._slot.values(), dtype=np.int64, count=len(self._slot))
+        last = self._last_frame[slots]
+        stale = (frame - last > max_age_frames) | (last > frame + max_age_frames)
+        for vid in ids[stale].tolist():
+            self._free.append(self._slot.pop(vid))
+        return ids[stale].tolist()
