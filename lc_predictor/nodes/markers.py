@@ -21,6 +21,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 _COLOURS = ((0.1, 0.4, 1.0), (1.0, 0.2, 0.1), (0.2, 0.8, 0.2))  # LCL blue, LCR red, LK green
 _YAW = (np.pi / 2, -np.pi / 2, 0.0)  # LCL points left (ROS +y), LCR right, LK ahead
+_QUATERNION_ZW = tuple((float(np.sin(yaw / 2)), float(np.cos(yaw / 2))) for yaw in _YAW)
 LIFETIME_NS = 300_000_000
 NAMESPACES = ('lane_change', 'lane_change_high')  # track ids below 2**31, and the others
 _INT32_SPAN = 2**31
@@ -58,18 +59,21 @@ def marker_array(prediction: PredictorOutput, header: Header, lane_width_m: floa
                             neginf=0.0).tolist()
     ids = np.asarray(prediction.vehicle_ids).reshape(-1)
     drawn = ~id_out_of_range(ids)
-    for k, (vid, p) in enumerate(zip(ids.tolist(), probabilities)):
+    # per-row values as Python floats and ints in one pass each, not per marker
+    p = np.asarray(probabilities, dtype=np.float64).reshape(len(ids), 3)
+    maneuvers = p.argmax(axis=1)
+    lengths = (1.0 + 4.0 * p[np.arange(len(ids)), maneuvers]).tolist()
+    high = ids >= _INT32_SPAN
+    marker_ids = np.where(high, ids - _INT32_SPAN, ids).tolist()
+    for k, (maneuver, is_high) in enumerate(zip(maneuvers.tolist(), high.tolist())):
         if not drawn[k]:
             continue
-        maneuver = int(np.argmax(p))
-        high = int(vid) >= _INT32_SPAN
-        marker = Marker(header=header, ns=NAMESPACES[high], id=int(vid) - high * _INT32_SPAN,
+        marker = Marker(header=header, ns=NAMESPACES[is_high], id=marker_ids[k],
                         type=Marker.ARROW, action=Marker.ADD)
-        marker.pose.position.x = float(s[k])
-        marker.pose.position.y = -float(lateral[k])  # ROS y points left, d points right
-        marker.pose.orientation.z = float(np.sin(_YAW[maneuver] / 2))
-        marker.pose.orientation.w = float(np.cos(_YAW[maneuver] / 2))
-        marker.scale.x = 1.0 + 4.0 * float(p[maneuver])
+        marker.pose.position.x = s[k]
+        marker.pose.position.y = -lateral[k]  # ROS y points left, d points right
+        marker.pose.orientation.z, marker.pose.orientation.w = _QUATERNION_ZW[maneuver]
+        marker.scale.x = lengths[k]
         marker.scale.y = marker.scale.z = 0.6
         marker.color.r, marker.color.g, marker.color.b = _COLOURS[maneuver]
         marker.color.a = 0.9
