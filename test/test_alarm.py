@@ -204,3 +204,35 @@ def test_evaluate_scores_the_models_alarm_decision(tmp_path, tiny_model_path):
     assert np.array(tuned['confusion'])[:, :2].sum() == 0  # every row decided LK
     forced = evaluate_data(bag, tmp_path / 'c', model_path=model, bootstrap=0, use_alarm=False)
     assert forced['predictors']['model']['confusion'] == base['confusion']
+
+
+def test_training_tool_writes_dev_predictions_the_tuning_tool_reads(tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    from lc_predictor.model.dataset import WindowDataset
+    tools = Path(__file__).resolve().parents[1] / 'tools'
+    loaded = {}
+    for name in ('train_shipped_model', 'tune_alarm'):
+        spec = importlib.util.spec_from_file_location(name, tools / f'{name}.py')
+        loaded[name] = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(loaded[name])
+    label = np.array([LANE_KEEP] * 40 + [LANE_CHANGE_RIGHT] * 20)
+    n = len(label)
+    ttc = np.r_[np.full(40, -1.0), np.arange(20, 0, -1) * 0.1]
+    dev = WindowDataset(
+        features=np.zeros((n, 1), np.float32), feature_names=('x',),
+        window_rows=np.arange(n)[:, None], label=label, time_to_lane_change=ttc,
+        vehicle_id=np.repeat([1, 2, 3], 20), end_frame=np.tile(np.arange(20), 3),
+        row_lateral_offset=np.zeros(n), row_vd=np.zeros(n),
+        row_left_lane_exists=np.ones(n, bool), row_right_lane_exists=np.ones(n, bool))
+    p = np.tile([0.1, 0.2, 0.7], (n, 1))
+    p[50:] = [0.02, 0.9, 0.08]  # vehicle 3 is called in its last second only
+    path = tmp_path / 'dev_predictions.npz'
+    loaded['train_shipped_model'].save_dev_predictions(path, dev, {'P_C tuned': (p, None, None)},
+                                                       'P_C tuned')
+    assert loaded['tune_alarm'].main(['--oof', str(path), '--out', str(tmp_path / 'r')]) == 0
+    grid = json.loads((tmp_path / 'r' / 'grid.json').read_text())
+    chosen = grid['results']['model (OOF)']['chosen']
+    assert chosen['onsets'] == 0 and chosen['recall_0_1'] == 1.0 and chosen['recall_1_2'] == 0.0
+    assert 'lateral rule' in grid['results']

@@ -34,7 +34,9 @@ lateral speed, as a tracker feeds the nodes; labels may look ahead):
 5. ``--acceptance``: scores the chosen model, its layout's simulation-only model, the old model
    and the rule ONCE on the union of both acceptance archives (never used for a choice).
 
-Writes ``REPORT.md`` (+ ``metrics.json``, checkpoints, PNGs of simulated data) to ``--out``
+Writes ``REPORT.md`` (+ ``metrics.json``, checkpoints, PNGs of simulated data and
+``dev_predictions.npz``, the dev CV predictions the alarm decision is tuned on with
+``tools/tune_alarm.py --oof``) to ``--out``
 (default ``reports/train/``); ``--ship`` copies the model, its JSON, the report and the
 simulation PNGs into ``lc_predictor/models/``. PNGs of real data stay in ``--out``.
 
@@ -118,6 +120,7 @@ NODE_ESTIMATOR = {'config': f'EstimatorConfig() defaults (population {_ESTIMATOR
                             f'{_ESTIMATOR.use_clustering})',
                   'politeness': POLITENESS, 'b_safe': B_SAFE_MPS2,
                   'stale_after_s': ESTIMATOR_FORGET_S}
+DEV_PREDICTIONS = 'dev_predictions.npz'  # dev rows + CV predictions, for tools/tune_alarm.py
 TUNE_LK_STRIDE = 10  # LK windows kept for fine-tuning (then the every-frame prior correction)
 GOAL = {'macro_f1': 0.80, 'recall_0_1': 0.8, 'recall_1_2': 0.6, 'fa_per_hour': 5.0,
         'ece': 0.05, 'ttlc_rmse': 0.7}
@@ -662,6 +665,23 @@ def score_candidates(candidates: dict, data: WindowDataset, bootstrap: int) -> d
     return scores
 
 
+def save_dev_predictions(path: Path, dev: WindowDataset, candidates: dict, chosen: str) -> None:
+    """
+    Write the dev rows and every candidate's dev probabilities (``tools/tune_alarm.py --oof``).
+
+    ``probabilities`` are the chosen candidate's: out-of-fold for a tuned one, never trained on
+    dev for a simulation-only one; ``p_<candidate>`` all of them, ``p_rule`` / ``rule_class``
+    the lateral rule's. Derived from the dev data: it stays in ``--out`` (not committed).
+    """
+    rule_class, rule_p = baseline_prediction(dev)
+    np.savez_compressed(
+        path, vehicle_id=dev.vehicle_id, end_frame=dev.end_frame, label=dev.label,
+        time_to_lane_change=dev.time_to_lane_change, lk_stride=dev.lk_stride,
+        probabilities=candidates[chosen][0], chosen=chosen, p_rule=rule_p,
+        rule_class=rule_class,
+        **{f'p_{name.replace(" ", "_")}': c[0] for name, c in candidates.items()})
+
+
 def _pretrain_task(layout: str, seed: int, config: TrainConfig, path: Path,
                    training: dict) -> tuple[Path, str]:
     """Train one layout x seed on the shared simulated training vehicles; save it (pool task)."""
@@ -830,6 +850,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                           key=lambda n: dev_scores[n]['brier'])
         _log('dev CV: ' + ', '.join(f'{n} {dev_scores[n]["macro_f1"]:.3f}' for n in dev_scores)
              + f'; chosen {chosen_name}')
+        save_dev_predictions(out / DEV_PREDICTIONS, dev, candidates, chosen_name)
         stage('dev scoring')
         layout, kind = chosen_name.split(' ')
         if kind == 'tuned':
