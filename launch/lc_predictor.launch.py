@@ -4,7 +4,7 @@ import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable
 from launch.conditions import IfCondition, UnlessCondition
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
@@ -15,9 +15,13 @@ def generate_launch_description():
     Return the graph; ``graph:=three_nodes`` selects three nodes, ``*_topic`` remap the inputs.
 
     ``lane_map_file:=FILE`` sets the adapter's lane map (it wins over the params file's value).
+    Unless ``FASTRTPS_DEFAULT_PROFILES_FILE`` is set, the nodes use the package's Fast DDS
+    discovery profile (``config/fastdds_discovery.xml``: a restarted node is found at once).
     """
-    default_params = os.path.join(get_package_share_directory('lc_predictor'), 'config',
-                                  'lc_predictor.yaml')
+    config = os.path.join(get_package_share_directory('lc_predictor'), 'config')
+    default_params = os.path.join(config, 'lc_predictor.yaml')
+    profiles = os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE',
+                              os.path.join(config, 'fastdds_discovery.xml'))
     params_file = LaunchConfiguration('params_file')
     objects_topic = LaunchConfiguration('objects_topic')
     use_sim_time = LaunchConfiguration('use_sim_time')
@@ -27,6 +31,7 @@ def generate_launch_description():
     remap = [('tracked_objects', objects_topic),
              ('map_objects', LaunchConfiguration('map_objects_topic'))]
     return LaunchDescription([
+        SetEnvironmentVariable('FASTRTPS_DEFAULT_PROFILES_FILE', profiles),
         DeclareLaunchArgument('params_file', default_value=default_params,
                               description='YAML with the parameters of the nodes'),
         DeclareLaunchArgument('objects_topic', default_value='tracked_objects',

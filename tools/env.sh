@@ -12,4 +12,6 @@ case $- in *u*) _lc_nounset=1; set +u ;; *) _lc_nounset= ;; esac
 source "$_lc_root/install/setup.bash"
 [ -n "$_lc_nounset" ] && set -u
 unset _lc_nounset
+# Fast DDS discovery profile of the package: a restarted node is discovered at once
+export FASTRTPS_DEFAULT_PROFILES_FILE=${FASTRTPS_DEFAULT_PROFILES_FILE:-$_lc_root/config/fastdds_discovery.xml}
 unset _lc_root

@@ -2,8 +2,9 @@
 Start the installed node executables as separate processes, as ``ros2 run`` would.
 
 Used by the demo, the regression tests and the benchmarks, where ``ros2 launch`` is not
-available. Each process gets the caller's ROS_DOMAIN_ID and
-ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST;
+available. Each process gets the caller's ROS_DOMAIN_ID,
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and, unless set, the package's Fast DDS discovery
+profile;
 ``stop()`` sends SIGINT (what Ctrl-C and ``ros2 launch`` send) and returns the exit code and the
 stderr text, so callers can check that the shutdown was clean.
 """
@@ -17,6 +18,7 @@ import subprocess
 import sys
 import tempfile
 
+from ament_index_python.packages import get_package_share_directory
 from lc_predictor.shared_data import PROJECT_ROOT
 
 # The workspace's executables: beside the source checkout, or relative to this installed module
@@ -36,10 +38,23 @@ def executable(name: str) -> list[str]:
     return [sys.executable, '-m', f'lc_predictor.nodes.{name}']
 
 
+def discovery_profile() -> str | None:
+    """Return the package's Fast DDS discovery profile (a restarted node is found at once)."""
+    name = 'fastdds_discovery.xml'
+    try:
+        path = Path(get_package_share_directory('lc_predictor')) / 'config' / name
+    except LookupError:  # the package is not installed: run from source
+        path = PROJECT_ROOT / 'config' / name
+    return str(path) if path.exists() else None
+
+
 def ros_env(domain_id: int | None = None) -> dict[str, str]:
     """Return the environment for node processes, confined to this machine."""
     env = dict(os.environ)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    profile = discovery_profile()
+    if profile is not None:
+        env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', profile)
     if domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(domain_id)
     env.setdefault('PYTHONUNBUFFERED', '1')
