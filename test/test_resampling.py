@@ -97,25 +97,124 @@ def test_streams_give_the_10hz_values_within_the_interpolation_bound(rate_hz):
     assert report.rate_ok and abs(report.rate_hz - rate_hz) < 0.1 * rate_hz
 
 
-def test_a_track_missing_from_the_newest_message_is_extrapolated_from_its_last_two():
-    """Vehicle 11 stops being reported: it is extrapolated once, within reach, then not."""
-    stamps = 1.0 + np.arange(0.0, 2.0, 0.05) + 0.011
+@pytest.mark.parametrize('has_a', [True, False])
+def test_the_speed_follows_the_accelerations_between_samples(has_a):
+    """
+    With accelerations, v between two samples lies on their cubic Hermite (error ~ g^4).
+
+    v = 25 + 1.5 sin(t + phase) and a = dv/dt: the Hermite errs by at most
+    max|d4v/dt4| g^4 / 384 (1.5 m/s^5); without accelerations (has_a false) v is linear,
+    within M g^2 / 8 only.
+    """
+    stamps = _stream(12.5, 20.0, seed=7)
+    resampler = GridResampler()
+    worst = 0.0
+    for t in stamps:
+        message = _message(float(t))
+        message.has_a[:] = has_a
+        for k, frame in resampler.push(float(t), message):
+            if k * FRAME_PERIOD_S < stamps[0]:
+                continue  # the first frame, moved back from the first sample
+            truth = [_state(v, np.array([k * FRAME_PERIOD_S]))['v'][0] for v in frame.ids]
+            worst = max(worst, float(np.abs(frame.v - truth).max()))
+    gap = np.diff(stamps).max()
+    hermite_bound = CURVE * gap ** 4 / 384.0
+    assert bool(worst <= hermite_bound + 1e-9) is has_a, (worst, hermite_bound)
+    assert worst <= SECOND_DERIVATIVE[2] * gap ** 2 / 8.0 + 1e-9
+
+
+@pytest.mark.parametrize('phase_s', [0.011, 0.031])
+def test_a_track_missing_from_the_newest_message_is_carried_half_way_to_it(phase_s):
+    """Vehicle 11 stops being reported: extrapolated from its last two, half-way to the next."""
+    stamps = 1.0 + np.arange(0.0, 2.0, 0.05) + phase_s
     end = 2.0
     resampler, grid = _run(stamps, vehicles_at=lambda t: VEHICLES if t < end else (3, 7))
     last_sample = stamps[stamps < end][-1]
     reached = [k for k, f in grid.items() if 11 in f.ids.tolist()]
-    # the grid time just after its last sample is within max_extrapolation_s (0.05 s)
-    assert max(reached) == math.floor((last_sample + 0.05) / FRAME_PERIOD_S)
+    # grid time 2.0 lies 0.039 s after its last sample and 0.011 s before the message without
+    # it (phase 0.011: not reached), or 0.019 s after and 0.031 s before (phase 0.031: reached)
+    assert max(reached) == math.floor((last_sample + 0.025) / FRAME_PERIOD_S)
+    assert (max(reached) == 20) is (phase_s > 0.025)
     k = max(reached)
     frame = grid[k]
     row = frame.ids.tolist().index(11)
     tau = k * FRAME_PERIOD_S
-    previous = last_sample - 0.05
-    truth = _state(11, np.array([tau]))
-    bound = SECOND_DERIVATIVE[0] * (tau - last_sample) * (tau - previous) / 2.0
-    assert abs(frame.s[row] - truth['s'][0]) <= bound + 1e-9
-    assert resampler.report.extrapolated >= 1
+    if tau > last_sample:
+        previous = last_sample - 0.05
+        truth = _state(11, np.array([tau]))
+        bound = SECOND_DERIVATIVE[0] * (tau - last_sample) * (tau - previous) / 2.0
+        assert abs(frame.s[row] - truth['s'][0]) <= bound + 1e-9
+        assert resampler.report.extrapolated >= 1
     assert resampler.report.not_reached >= 1  # the frames after, while it is still remembered
+
+
+def _tracker_stream(rate_hz: float, spans: dict[int, tuple[int, int]], seed: int,
+                    lost: tuple[int, ...] = ()) -> GridResampler:
+    """
+    Push a jittered stream in which each vehicle is reported as map_stream reports it.
+
+    A vehicle with rows at grid frames first..last is in every message whose nominal stamp lies
+    within half an input period of one of its rows; messages at the indices in ``lost`` are
+    dropped. Returns the resampler after checking no grid frame comes twice.
+    """
+    period = 1.0 / rate_hz
+    half = 0.5 * period
+    nominal = np.arange(math.floor(1.0 / period), math.ceil(7.0 / period)) * period
+    stamps = nominal + np.random.default_rng(seed).uniform(-0.02, 0.02, nominal.size)
+    resampler = GridResampler()
+    resampler.grid = {}
+    for i, (n, t) in enumerate(zip(nominal, stamps)):
+        if i in lost:
+            continue
+        seen = tuple(v for v, (first, last) in spans.items()
+                     if first * FRAME_PERIOD_S - half - 1e-6 <= n <= last * FRAME_PERIOD_S + half
+                     + 1e-6)
+        for k, frame in resampler.push(float(t), _message(float(t), seen)):
+            assert k not in resampler.grid
+            resampler.grid[k] = frame
+    return resampler
+
+
+@pytest.mark.parametrize('rate_hz', [20.0, 12.5, 10.0])
+@pytest.mark.parametrize('seed', range(3))
+def test_tracks_begin_and_end_on_the_grid_frames_of_their_rows(rate_hz, seed):
+    """
+    Tracks starting and ending at every phase of the input period have exactly their frames.
+
+    Issue 13: with a fixed reach of 0.05 s, a track's first row could get an extra frame before
+    it at 12.5 Hz (a first sample 0.06 s early lies 0.04 s after the grid time before), and
+    after a dropped message a first or last row was missing.
+    """
+    rng = np.random.default_rng(100 + seed)
+    spans = {1: (10, 70)}  # always there: the stream has objects
+    for v in range(2, 60):
+        first = int(rng.integers(14, 40))
+        spans[v] = (first, first + int(rng.integers(3, 25)))
+    resampler = _tracker_stream(rate_hz, spans, seed)
+    for k, frame in resampler.grid.items():
+        if k < 12 or k > 68:
+            continue
+        want = sorted(v for v, (first, last) in spans.items() if first <= k <= last)
+        assert sorted(frame.ids.tolist()) == want, k
+
+
+def test_a_track_next_to_dropped_messages_takes_the_nearer_message():
+    """
+    Real cases of issue 13 where messages next to a track's first or last sample were lost.
+
+    USA_US101-6 at 12.5 Hz: the message at 0.0 s was lost, the one before (-0.097 s) had no
+    objects, every track starts at 0.092 s: grid time 0.0 is nearer to that (tracks present).
+    USA_US101-20 at 10 Hz: a track last seen at 1.313 s, the messages at 1.4 and 1.5 s lost, the
+    next (1.61 s) without it: present at 1.4 s (0.087 s from its sample), not at 1.5 s.
+    """
+    resampler = GridResampler()
+    grid = {}
+    for t, vehicles in ((0.903, ()), (1.092, (3, 7)), (1.163, (3, 7)), (1.24, (3, 7)),
+                        (1.313, (3, 7)), (1.61, (3,)), (1.686, (3,))):
+        for k, frame in resampler.push(t, _message(t, vehicles)):
+            grid[k] = sorted(frame.ids.tolist())
+    assert grid[10] == [3, 7]  # first samples 0.092 s after, previous message 0.097 s before
+    assert grid[14] == [3, 7] and grid[15] == [3] and grid[16] == [3]
 
 
 @pytest.mark.parametrize('offset_s', [3.0, -3.0])

@@ -12,13 +12,14 @@ values differ from the 10 Hz samples by millimetres (more in noisy raw vd), and 
 GA amplifies any change of its own input (its random numbers no longer depend on other vehicles,
 but a near-tie in its ranking still sends its search elsewhere; 1 mm of noise on s alone leaves
 99.1 % within 0.02 over the dev set, ``tools/verify_map_input.py --floor``). These tests hold
-what is reached (96.3-97.8 % here) with a margin, and none missing beyond what dropped
-messages at a track's ends cost.
+what is reached (96.3-97.8 % here) with a margin, and no track-frame missing or extra except
+next to a dropped message.
 """
 
 from __future__ import annotations
 
 from conftest import require_shared
+import numpy as np
 import pytest
 
 LAST_FRAME = 60  # the first 6 s of the recording keep the test short
@@ -75,10 +76,19 @@ def test_exact_stamps_give_identical_predictions_with_a_stray_stamp(case):
 def test_jittered_streams_with_drops_stay_close(case, rate_hz):
     """+-20 ms jitter, 2 % drops: nearly all predictions there and close to the 10 Hz path."""
     from lc_predictor.road.map_stream import map_stream
-    table, road, _, _ = case
-    stats, result = _compare(case, map_stream(table, road, rate_hz, seed=3))
-    assert stats['extra'] == 0
-    assert stats['missing'] <= 0.005 * stats['reference'], stats
+    table, road, _, reference = case
+    messages = list(map_stream(table, road, rate_hz, seed=3))
+    stats, result = _compare(case, iter(messages))
+    assert stats['missing'] + stats['extra'] <= 0.005 * stats['reference'], stats
+    # a track's grid frame is missing or extra only next to a lost message (the grid time lies
+    # nearer to the received message on the other side of the loss, which lacks or has it)
+    stamps = np.array([stamp for stamp, _ in messages])
+    ours = result.predictions
+    differ = (set(zip(reference.vehicle_id.tolist(), reference.frame.tolist()))
+              ^ set(zip(ours.vehicle_id.tolist(), ours.frame.tolist())))
+    for _, frame in differ:
+        t = frame * 0.1
+        assert stamps[stamps >= t].min() - stamps[stamps < t].max() > 1.5 / rate_hz, frame
     assert stats['share_within'] >= 0.94, stats
     assert stats['dp_p50'] <= 1e-3, stats
     assert result.resampling.rate_ok and not result.resampling.dropped

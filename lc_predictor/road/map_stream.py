@@ -5,8 +5,8 @@ Road-frame recordings replayed as a map-frame tracker stream, and the map-frame 
 table on a lane map (:func:`~lc_predictor.road.map_objects.from_road_frame`) and publishes them
 as a tracker at another rate would: messages every ``1 / rate_hz`` with uniform stamp jitter and
 randomly dropped messages, each vehicle reported over the same span of time as in the table
-(half an input period beyond its first and last row; states between rows interpolated on a
-C1 cubic through them or linearly, beyond them extrapolated linearly).
+(in every message within half an input period of one of its rows; states between rows
+interpolated on a C1 cubic through them or linearly, beyond them extrapolated linearly).
 :func:`predict_map_stream` runs such a stream through projection, resampling and the
 pipeline; :func:`compare_predictions` measures it against the road-frame 10 Hz path
 (:func:`lc_predictor.offline_pipeline.predict_traffic`).
@@ -33,6 +33,7 @@ import numpy as np
 import torch
 
 _STATE = ('x', 'y', 'yaw', 'vx', 'vy', 'ax', 'ay')
+_TIE_S = 1e-6  # s: stamps closer than this are the same time
 
 
 def _interpolate(t: np.ndarray, f: np.ndarray, at: np.ndarray, cubic: bool) -> np.ndarray:
@@ -88,7 +89,11 @@ def map_stream(traj: Trajectories, road: RoadProjection, rate_hz: float, *,
     bounds = np.flatnonzero(np.diff(srt.vehicle_id)) + 1
     for rows in np.split(np.arange(len(srt)), bounds):
         t = srt.time_s[rows]
-        seen = np.flatnonzero((nominal >= t[0] - half) & (nominal < t[-1] + half))
+        # within half a period of a row, both ends closed (with a rounding margin): at 12.5 Hz
+        # every fourth row lies exactly half a period from a nominal stamp, which a half-open
+        # test included or not by floating-point rounding
+        seen = np.flatnonzero((nominal >= t[0] - half - _TIE_S)
+                              & (nominal <= t[-1] + half + _TIE_S))
         at = stamps[seen]
         values = {}
         for name in _STATE:

@@ -7,12 +7,21 @@ map objects) and emits grid frame k as soon as a message stamped at or after ``k
 has arrived, so it never uses a sample from the future of the newest message. Per track:
 
 - a sample before and one at/after the grid time, at most ``max_gap_s`` apart: linear
-  interpolation of s, d, v, vd and a (the lane follows d when the two samples' lanes differ);
-- only samples before it (the track is missing from the newest message), the last within
-  ``max_extrapolation_s``: linear extrapolation from the last two samples;
-- only a sample after it within ``max_extrapolation_s`` (a new track): that sample moved back
-  with its own speeds;
+  interpolation of s, d, vd and a, the speed v on the cubic Hermite whose end slopes are the
+  two samples' accelerations (when both have one; linear otherwise); the lane follows d when
+  the two samples' lanes differ;
+- only samples before it (the track is missing from the newest message): linear
+  extrapolation from the last two samples, if the grid time is nearer to the track's last
+  sample than to the next message (which lacks it);
+- only a sample after it (a new track): that sample moved back with its own speeds, if the
+  grid time is nearer to it than to the message before (which lacks it); in the stream's first
+  message, within ``max_extrapolation_s``;
 - otherwise the track has no value at that grid time (counted as ``not_reached``).
+
+So a track exists at a grid time when the message nearest to it in time has it (at most
+``max_gap_s / 2`` beyond its samples): its first and last grid frames do not depend on the
+input rate's phase against the grid, and a dropped message next to a track's first or last
+sample costs a grid frame only when the grid time is nearer to the message that lacks it.
 
 Discrete columns (host flag, sizes) come from the latest sample used; the lane too, except that
 between two samples in different lanes it follows d; the lanes side by side (``lane_count``,
@@ -37,6 +46,7 @@ from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M
 import numpy as np
 
 _CONTINUOUS = ('s', 'd', 'v', 'vd', 'a')
+_V, _A, _HAS_A = 2, 4, 5  # columns of _Message.values
 _EPS_S = 1e-9
 
 
@@ -46,7 +56,7 @@ class ResamplerConfig:
 
     period_s: float = FRAME_PERIOD_S
     max_gap_s: float = 0.5  # longest time between two samples that is interpolated across
-    max_extrapolation_s: float = 0.05  # furthest a grid time lies from the nearest sample
+    max_extrapolation_s: float = 0.05  # reach before the first message of the stream
     max_jump_s: float = 1.0  # a stamp further from the newest one waits for confirmation
     rate_window_s: float = 2.0  # the input rate is measured over this span of stamps
     min_rate_hz: float = 5.0
@@ -100,13 +110,14 @@ class _Message:
     stamp: float
     frame: ObjectFrame
     order: np.ndarray  # argsort of frame.ids
-    values: np.ndarray  # (n, 5) s, d, v, vd, a
+    values: np.ndarray  # (n, 6) s, d, v, vd, a and has_a (1.0 or 0.0)
 
     @classmethod
     def of(cls, stamp: float, frame: ObjectFrame) -> _Message:
         """Index a frame's objects."""
         return cls(stamp, frame, np.argsort(frame.ids, kind='stable'),
-                   np.column_stack([getattr(frame, name) for name in _CONTINUOUS]))
+                   np.column_stack([getattr(frame, name) for name in _CONTINUOUS]
+                                   + [np.asarray(frame.has_a, dtype=np.float64)]))
 
     def rows(self, ids: np.ndarray) -> np.ndarray:
         """Return the row of each id in this message, -1 where absent."""
@@ -231,6 +242,37 @@ class GridResampler:
             self.report.rate_ok = (cfg.min_rate_hz * (1.0 - cfg.rate_margin) <= rate
                                    <= cfg.max_rate_hz * (1.0 + cfg.rate_margin))
 
+    def _reach(self, last: np.ndarray, first: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Return how far after a track's last sample and before its first one it still exists.
+
+        A grid time takes a track's presence from the message nearest to it in time: a sample
+        says nothing about a time nearer to another message that lacks the track. So a track
+        missing from the next message after its last sample (it ended, or the tracker lost it)
+        is carried forward half-way to that message, and a new one back half-way to the message
+        before its first sample; at most ``max_gap_s / 2``. Before the stream's first message
+        nothing is known: a track in it is carried back ``max_extrapolation_s``.
+
+        :param last: stamp of each track's latest sample before the grid time (nan: none)
+        :param first: stamp of each track's first sample at or after it (nan: none)
+        :return: the reach after ``last`` and before ``first`` (s)
+        """
+        cfg = self.config
+        cap = 0.5 * cfg.max_gap_s
+        stamps = np.array([m.stamp for m in self._buffer])
+        after = np.zeros(last.size)
+        known = np.isfinite(last)
+        nxt = np.searchsorted(stamps, last[known], side='right')
+        has = nxt < stamps.size
+        gap = np.where(has, stamps[np.minimum(nxt, stamps.size - 1)] - last[known], 0.0)
+        after[known] = np.minimum(0.5 * gap, cap)
+        before = np.zeros(first.size)
+        known = np.isfinite(first)
+        prev = np.searchsorted(stamps, first[known], side='left') - 1
+        gap = first[known] - stamps[np.maximum(prev, 0)]
+        before[known] = np.where(prev >= 0, np.minimum(0.5 * gap, cap), cfg.max_extrapolation_s)
+        return after, before
+
     def _emit(self, tau: float) -> ObjectFrame:
         """Return every reachable track's values at grid time tau."""
         cfg = self.config
@@ -261,7 +303,7 @@ class GridResampler:
         def gather(key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             msg, row = picks[key]
             ok = msg >= 0
-            values = np.full((n, len(_CONTINUOUS)), np.nan)
+            values = np.full((n, len(_CONTINUOUS) + 1), np.nan)
             t = np.full(n, np.nan)
             for i in np.unique(msg[ok]):
                 sel = msg == i
@@ -272,13 +314,19 @@ class GridResampler:
         ok0, t0, v0 = gather('b0')
         ok1, t1, v1 = gather('b1')
         oka, ta, va = gather('a0')
+        accelerations = ok0 & oka & (v0[:, _HAS_A] > 0.0) & (va[:, _HAS_A] > 0.0)
+        v0, v1, va = v0[:, :_HAS_A], v1[:, :_HAS_A], va[:, :_HAS_A]
         interp = ok0 & oka & (ta - t0 <= cfg.max_gap_s + _EPS_S)
-        reach = cfg.max_extrapolation_s + _EPS_S
-        forward = ~interp & ok0 & (tau - t0 <= reach)
-        backward = ~interp & ~forward & oka & (ta - tau <= reach)
+        reach_after, reach_before = self._reach(t0, ta)
+        forward = ~interp & ok0 & (tau - t0 <= reach_after + _EPS_S)
+        backward = ~interp & ~forward & oka & (ta - tau <= reach_before + _EPS_S)
         values = np.full((n, len(_CONTINUOUS)), np.nan)
         w = ((tau - t0) / np.where(interp, ta - t0, 1.0))[:, None]
         values[interp] = (v0 + w * (va - v0))[interp]
+        # the speed on the cubic Hermite with the tracker's accelerations as its slopes
+        hermite = interp & accelerations
+        values[hermite, _V] = _hermite(v0[:, _V], va[:, _V], v0[:, _A], va[:, _A], t0, ta,
+                                       tau)[hermite]
         two = forward & ok1 & (t0 - t1 <= cfg.max_gap_s + _EPS_S) & (t0 > t1)
         slope = (v0 - v1) / np.where(two, t0 - t1, 1.0)[:, None]
         values[two] = (v0 + slope * (tau - t0)[:, None])[two]
@@ -323,6 +371,16 @@ class GridResampler:
         out = ObjectFrame(ids=ids, lane=lane, lane_count=lane_count, **columns,
                           **{name: values[:, j] for j, name in enumerate(_CONTINUOUS)})
         return out.select(emitted)
+
+
+def _hermite(f0: np.ndarray, f1: np.ndarray, slope0: np.ndarray, slope1: np.ndarray,
+             t0: np.ndarray, t1: np.ndarray, tau: float) -> np.ndarray:
+    """Return f(tau) on the cubic through (t0, f0) and (t1, f1) with the given end slopes."""
+    h = np.where(t1 > t0, t1 - t0, 1.0)
+    u = (tau - t0) / h
+    u2, u3 = u * u, u * u * u
+    return ((2 * u3 - 3 * u2 + 1) * f0 + (u3 - 2 * u2 + u) * h * slope0
+            + (-2 * u3 + 3 * u2) * f1 + (u3 - u2) * h * slope1)
 
 
 def _shift(values: np.ndarray, dt: np.ndarray) -> np.ndarray:
