@@ -1,9 +1,9 @@
-"""Recovery of SUMO drivers' time headway T by the online estimator (node path, driver memory)."""
+"""Recovery of SUMO drivers' T and a by the online estimator (node path, driver memory)."""
 
 from __future__ import annotations
 
 from lc_predictor.estimation.characteristics import estimate_characteristics
-from lc_predictor.estimation.identifiability import VALIDITY_OK
+from lc_predictor.estimation.identifiability import PRIOR_SD, VALIDITY_OK
 from lc_predictor.traffic.neighbourhood import build_neighbourhoods, TARGET
 from lc_predictor.traffic.sumo_scenario import ScenarioConfig
 from lc_predictor.traffic.sumo_sim import simulate
@@ -14,14 +14,19 @@ MIN_WINDOWS = 5  # OK windows a driver needs to be scored
 
 
 @pytest.fixture(scope='module')
-def per_vehicle_t():
-    """Return (true T, last published driver estimate) of drivers with enough OK windows."""
+def characteristics():
+    """Return the neighbourhoods, ground truth and characteristics of one SUMO run."""
     sim = simulate(ScenarioConfig(minutes=1.5, seed=3))
     nbh = build_neighbourhoods(sim.trajectories, 6)
-    ch = estimate_characteristics(nbh)
+    return nbh, sim.ground_truth, estimate_characteristics(nbh)
+
+
+@pytest.fixture(scope='module')
+def per_vehicle_t(characteristics):
+    """Return (true T, last published driver estimate) of drivers with enough OK windows."""
+    nbh, ground_truth, ch = characteristics
     ids = nbh.ids[:, TARGET]
-    truth_of = dict(zip(sim.ground_truth['vehicle_id'].tolist(),
-                        sim.ground_truth['T_s'].tolist()))
+    truth_of = dict(zip(ground_truth['vehicle_id'].tolist(), ground_truth['T_s'].tolist()))
     truth, estimate = [], []
     order = np.argsort(nbh.frame, kind='stable')
     for vehicle in np.unique(ids):
@@ -43,3 +48,24 @@ def test_driver_t_correlates_with_the_truth_and_beats_a_constant(per_vehicle_t):
           f'r {corr:.2f}')
     assert corr > 0.6
     assert error < 0.9 * constant
+
+
+def test_driver_a_beats_a_constant(characteristics):
+    """The published a (pooled fit) of drivers with a known a errs less than the median truth."""
+    nbh, ground_truth, ch = characteristics
+    ids = nbh.ids[:, TARGET]
+    truth_of = dict(zip(ground_truth['vehicle_id'].tolist(), ground_truth['a_mps2'].tolist()))
+    known = ch.max_acceleration_std < 0.999 * PRIOR_SD[1]
+    order = np.argsort(nbh.frame, kind='stable')
+    truth, estimate = [], []
+    for vehicle in np.unique(ids):
+        rows = order[ids[order] == vehicle]
+        if (ch.validity[rows] == VALIDITY_OK).sum() >= 10 and known[rows[-1]]:
+            truth.append(truth_of[int(vehicle)])
+            estimate.append(ch.max_acceleration[rows[-1]])
+    truth, estimate = np.array(truth), np.array(estimate)
+    error = np.median(np.abs(estimate - truth))
+    constant = np.median(np.abs(np.median(truth) - truth))
+    print(f'drivers {truth.size}, median |da| {error:.3f} m/s^2 (constant {constant:.3f})')
+    assert truth.size >= 8
+    assert error < 0.8 * constant

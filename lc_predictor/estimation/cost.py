@@ -50,6 +50,7 @@ class IdmWindows:
         self._log_x = np.log(np.maximum(v, 1e-6) / fixed.v0_mps)
         self._approach = v * (v - v_lead) / (2.0 * np.sqrt(fixed.b_mps2))
         self._inv_gap = 1.0 / gap
+        self._dv = v - v_lead
 
     def __len__(self) -> int:
         """Return the number of vehicles."""
@@ -76,6 +77,10 @@ class IdmWindows:
         s_ratio = (self._fixed.s0_m + np.where(positive, dynamic, 0.0)) * inv_gap
         free = np.exp(delta * log_x)
         return t, a, delta, inv_sqrt_a, positive, s_ratio, free
+
+    def steps(self) -> tuple[np.ndarray, ...]:
+        """Return the (N, W) v, a, gap, v_lead and mask (safe values where masked)."""
+        return (self._v, self._a_meas, 1.0 / self._inv_gap, self._v - self._dv, self.mask)
 
     def errors(self, params: np.ndarray) -> np.ndarray:
         """Return the fitting error E (m/s^2) of (N, P, 3) parameter sets as (N, P)."""
@@ -114,3 +119,36 @@ class IdmWindows:
         jac[..., 2] = d_s_star * positive * self._approach * (-0.5) / (
             np.sqrt(a) * self._fixed.b_mps2)
         return jac * self.mask[..., None]
+
+    def joint_residuals(self, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Return the masked (N, W) residual and (N, W, 6) Jacobian of [T, a, delta, v0, s0, b].
+
+        The fixed v0, s0 and b become parameters (the pooled fit of
+        :mod:`~lc_predictor.estimation.driver_pool`); with ``params[:, 3:]`` the fixed set it
+        equals :meth:`residuals` beside :meth:`nuisance_jacobian`.
+
+        :param params: (N, 6) [T, a, delta, v0, s0, b].
+        """
+        t, a, delta, v0, s0, b = (params[:, j][:, None] for j in range(6))
+        v = self._v
+        log_x = np.log(np.maximum(v, 1e-6) / v0)
+        approach = v * self._dv / (2.0 * np.sqrt(a * b))
+        dynamic = v * t + approach
+        positive = dynamic > 0.0
+        s_ratio = (s0 + np.where(positive, dynamic, 0.0)) * self._inv_gap
+        free = np.exp(delta * log_x)
+        predicted = a * (1.0 - free - s_ratio * s_ratio)
+        m = self.mask
+        residual = np.where(m, predicted - self._a_meas, 0.0)
+        d_s_star = -2.0 * a * s_ratio * self._inv_gap  # d acc / d s*
+        d_dynamic = d_s_star * positive
+        jac = np.empty(residual.shape + (6,))
+        jac[..., 0] = d_dynamic * v
+        jac[..., 1] = 1.0 - free - s_ratio * s_ratio - 0.5 * d_dynamic * approach / a
+        jac[..., 2] = -a * free * log_x
+        jac[..., 3] = a * delta * free / v0
+        jac[..., 4] = d_s_star
+        jac[..., 5] = -0.5 * d_dynamic * approach / b
+        jac *= m[..., None]
+        return residual, jac

@@ -19,7 +19,9 @@ fit but a running combination of the identifiable ones (reason ``OK``,
   worse, see ``tools/verify_estimator_sumo.py``).
 
 The published standard deviation is ``sqrt(P)`` (Kalman) or the weighted spread (EWMA); it
-covers the noise of the windows, not the bias from the fixed v0, s0, b.
+covers the noise of the windows, not the bias from the fixed v0, s0, b. With the estimator's
+driver pool on (default) the a column is not updated here but set by :meth:`DriverMemory.assign`
+from the pooled joint fit (:mod:`lc_predictor.estimation.driver_pool`).
 """
 
 from __future__ import annotations
@@ -132,3 +134,10 @@ class DriverMemory:
             self.mean[take, j] = mean
             self.variance[take, j] = var
             self.windows[take, j] += 1
+
+    def assign(self, slots: np.ndarray, column: int, mean: np.ndarray, sd: np.ndarray) -> None:
+        """Set parameter ``column`` of the slots to an estimate made elsewhere (pooled a)."""
+        self.mean[slots, column] = mean
+        self.variance[slots, column] = np.square(sd)
+        self.windows[slots, column] += 1
+        self._outliers[slots, column] = 0

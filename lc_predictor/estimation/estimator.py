@@ -44,7 +44,11 @@ Identifiability and memory (issue 11). Every window also gets a reason code and 
 deviations of its T and a (:mod:`lc_predictor.estimation.identifiability`); the windows with
 reason OK feed a per-driver Kalman memory (:mod:`lc_predictor.estimation.driver_memory`), which
 is what :meth:`EstimatorBase.parameters` and the published characteristics use. The GA itself
-runs on every usable window as before (Table I is unchanged).
+runs on every usable window as before (Table I is unchanged). The driver's a is not the memory
+of the window fits' a, which a window cannot tell from the driver's own v0, s0, b and delta
+(it ran low, worse than a constant guess on SUMO drivers), but a joint fit of all six over the
+pooled steps of the driver's OK windows (:mod:`lc_predictor.estimation.driver_pool`,
+``pool_steps``), published where its sd(a) is at most ``max_acceleration_sd``; T is unchanged.
 
 Polish (issues 11, 13 and 14). After the GA, ``polish_iterations`` Levenberg-Marquardt steps
 refine each vehicle's best (:mod:`lc_predictor.estimation.levenberg_marquardt`): a pseudo-Huber
@@ -78,6 +82,7 @@ from dataclasses import dataclass, field
 from lc_predictor.estimation.cost import IdmWindows
 from lc_predictor.estimation.counter_rng import CounterRandom, problem_keys
 from lc_predictor.estimation.driver_memory import DriverMemory, MemorySettings
+from lc_predictor.estimation.driver_pool import DriverPool
 from lc_predictor.estimation.ets_clustering import EtsClusters
 from lc_predictor.estimation.ga import (evolve, GaResult, GaSettings, random_population,
                                         ranked)
@@ -120,8 +125,8 @@ class EstimatorConfig:
     :param max_time_gap_s: median time gap above which a window is free road.
     :param max_fitting_error_mps2: mean fitting error above which a window is a poor fit.
     :param max_time_headway_sd_s: sd(T) of a window above which T is not identifiable.
-    :param max_acceleration_sd: sd(a) of an OK window above which it does not update the
-        driver's a (m/s^2).
+    :param max_acceleration_sd: sd(a) of the pooled fit (with ``pool_steps`` 0: of an OK
+        window) above which it does not update the driver's a (m/s^2).
     :param noise_floor_mps2: smallest residual scale of the window uncertainty.
     :param memory_kind: per-driver memory, ``'kalman'`` or ``'ewma'``
         (:mod:`lc_predictor.estimation.driver_memory`).
@@ -140,6 +145,12 @@ class EstimatorConfig:
         levenberg_marquardt`); 0 = the GA's best as it is.
     :param polish_noise_mps2: residual scale that weighs the polish's prior against the data.
     :param polish_robust_mps2: scale of the polish's pseudo-Huber loss; 0 = squared residuals.
+    :param pool_steps: steps of a driver's OK windows pooled for its a
+        (:mod:`lc_predictor.estimation.driver_pool`); 0 = the driver's a is the Kalman memory
+        of the window fits' a (fixed v0, s0, b, delta near 4; biased, see there).
+    :param pool_min_steps: fewest pooled steps before the pooled a is published.
+    :param pool_iterations: Levenberg-Marquardt iterations of a refit of the pooled fit.
+    :param pool_refit_steps: new pooled steps before a driver's pooled fit is refitted.
     :param fixed: fixed IDM parameters.
     """
 
@@ -179,6 +190,10 @@ class EstimatorConfig:
     polish_iterations: int = 8
     polish_noise_mps2: float = 0.03
     polish_robust_mps2: float = 0.02
+    pool_steps: int = 200
+    pool_min_steps: int = 30
+    pool_iterations: int = 4
+    pool_refit_steps: int = 20
     fixed: IdmFixedParameters = field(default_factory=IdmFixedParameters)
 
     def validate(self) -> None:
@@ -226,6 +241,13 @@ class EstimatorConfig:
              f'polish_noise_mps2 must be > 0, got {self.polish_noise_mps2}'),
             (self.polish_robust_mps2 >= 0.0,
              f'polish_robust_mps2 must be >= 0, got {self.polish_robust_mps2}'),
+            (self.pool_steps >= 0, f'pool_steps must be >= 0, got {self.pool_steps}'),
+            (self.pool_min_steps >= 1,
+             f'pool_min_steps must be >= 1, got {self.pool_min_steps}'),
+            (self.pool_iterations >= 1,
+             f'pool_iterations must be >= 1, got {self.pool_iterations}'),
+            (self.pool_refit_steps >= 1,
+             f'pool_refit_steps must be >= 1, got {self.pool_refit_steps}'),
         )
         for ok, message in checks:
             if not ok:
@@ -327,6 +349,7 @@ class EstimatorBase:
         self._error = np.zeros(cap)
         self._window_sd = np.tile(PRIOR_SD[:2], (cap, 1))
         self._memory = DriverMemory(cap, config.memory_settings())
+        self._pool = DriverPool(cap, max(config.pool_steps, 1), config.fixed)
         self._quality = config.identifiability_settings()
 
     def __len__(self) -> int:
@@ -347,6 +370,7 @@ class EstimatorBase:
             extra = capacity - self._window_sd.shape[0]
             self._window_sd = np.concatenate([self._window_sd, np.tile(PRIOR_SD[:2], (extra, 1))])
         self._memory.resize(capacity)
+        self._pool.resize(capacity)
 
     def _reset(self, slots: np.ndarray) -> None:
         self._params[slots] = DEFAULT_PARAMETERS
@@ -354,6 +378,7 @@ class EstimatorBase:
         self._error[slots] = 0.0
         self._window_sd[slots] = PRIOR_SD[:2]
         self._memory.reset(slots)
+        self._pool.reset(slots)
 
     def forget(self, vehicle_ids: np.ndarray) -> None:
         """Drop the state of the given vehicles (unknown ids are ignored)."""
@@ -411,9 +436,21 @@ class EstimatorBase:
             reason[usable] = fit_reasons(reason[usable], self._error[run], sd, self._quality)
         reason[~usable & (reason == VALIDITY_OK)] = VALIDITY_NO_DATA
         ok = usable & (reason == VALIDITY_OK)
-        ok = np.stack([ok, ok & (self._window_sd[slots, 1] <= self.config.max_acceleration_sd)],
-                      axis=1)
-        self._memory.update(slots, self._params[slots, :2], self._window_sd[slots], ok)
+        cfg = self.config
+        pooled = cfg.pool_steps > 0
+        ok_a = ok & (self._window_sd[slots, 1] <= cfg.max_acceleration_sd) & (not pooled)
+        self._memory.update(slots, self._params[slots, :2], self._window_sd[slots],
+                            np.stack([ok, ok_a], axis=1))
+        if pooled:
+            self._pool.age(slots)
+            if windows is not None and ok.any():
+                self._pool.add(slots[ok], *windows.subset(ok[usable]).steps())
+                refit = self._pool.due(slots[ok], cfg.pool_min_steps, cfg.pool_refit_steps)
+                self._pool.refit(refit, cfg.pool_iterations, cfg.polish_noise_mps2,
+                                 cfg.polish_robust_mps2 or None, cfg.noise_floor_mps2)
+                publish = refit[self._pool.sd[refit] <= cfg.max_acceleration_sd]
+                self._memory.assign(publish, 1, self._pool.fit[publish, 1],
+                                    self._pool.sd[publish])
         params = self._params[slots]
         remembered = self._memory.known(slots)
         driver = np.where(remembered, self._memory.mean[slots], params[:, :2])

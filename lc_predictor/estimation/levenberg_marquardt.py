@@ -23,15 +23,21 @@ import numpy as np
 
 _DAMPING_START = 1e-2
 _DAMPING_MAX = 1e8
+# Box of the joint fit [T, a, delta, v0 (m/s), s0 (m), b (m/s^2)]: the hard bounds for T and a,
+# physical limits for the rest (the priors keep them near their defaults where the data do not
+# tell them).
+JOINT_LOWER = np.r_[LOWER_BOUNDS[:2], 1.0, 5.0, 0.0, 0.3]
+JOINT_UPPER = np.r_[UPPER_BOUNDS[:2], 10.0, 60.0, 10.0, 9.0]
 
 
 def levenberg_marquardt(windows: IdmWindows, start: np.ndarray, iterations: int,
                         prior_mean: np.ndarray | None = None,
                         prior_sd: np.ndarray | None = None,
                         noise_mps2: float = 0.1,
-                        robust_scale_mps2: float | None = None) -> np.ndarray:
+                        robust_scale_mps2: float | None = None,
+                        joint: bool = False) -> np.ndarray:
     """
-    Return (N, 3) parameters after ``iterations`` projected LM steps from ``start``.
+    Return (N, P) parameters after ``iterations`` projected LM steps from ``start``.
 
     :param windows: the N prepared windows.
     :param start: (N, 3) start [T, a, delta]; clipped to the hard bounds.
@@ -43,11 +49,17 @@ def levenberg_marquardt(windows: IdmWindows, start: np.ndarray, iterations: int,
         loss ``2 c^2 (sqrt(1 + (r / c)^2) - 1)``: quadratic below c, absolute above, so that
         steps that no single IDM explains (a window straddling a change of style) count as in
         the GA's mean absolute error; solved by iteratively reweighted steps. None: squares.
+    :param joint: fit P = 6 parameters [T, a, delta, v0, s0, b]
+        (:meth:`~lc_predictor.estimation.cost.IdmWindows.joint_residuals`) inside
+        :data:`JOINT_LOWER` / :data:`JOINT_UPPER`; else P = 3, [T, a, delta] inside the hard
+        bounds.
     """
-    theta = np.clip(start, LOWER_BOUNDS, UPPER_BOUNDS)
+    lower, upper = (JOINT_LOWER, JOINT_UPPER) if joint else (LOWER_BOUNDS, UPPER_BOUNDS)
+    residuals = windows.joint_residuals if joint else windows.residuals
+    theta = np.clip(start, lower, upper)
     if prior_mean is None:
-        precision = np.zeros(3)
-        mean = np.zeros(3)
+        precision = np.zeros(theta.shape[1])
+        mean = np.zeros(theta.shape[1])
     else:
         precision = noise_mps2 ** 2 / np.asarray(prior_sd, dtype=float) ** 2
         mean = np.asarray(prior_mean, dtype=float)
@@ -67,18 +79,21 @@ def levenberg_marquardt(windows: IdmWindows, start: np.ndarray, iterations: int,
         return loss(residual).sum(axis=1) + ((params - mean) ** 2 * precision).sum(axis=1)
 
     damping = np.full(theta.shape[0], _DAMPING_START)
-    residual, jac = windows.residuals(theta)
+    residual, jac = residuals(theta)
     value = objective(residual, theta)
-    eye = np.eye(3)
+    eye = np.eye(theta.shape[1])
     for _ in range(iterations):
         weighted = jac * weight(residual)[..., None] if robust_scale_mps2 else jac
-        jtj = np.einsum('nwi,nwj->nij', weighted, jac) + precision * eye
+        if joint:  # batched matmul, 10x faster on the long pools than einsum's generic loop
+            jtj = weighted.transpose(0, 2, 1) @ jac + precision * eye
+        else:  # kept as it was: the window fits stay the same bit for bit
+            jtj = np.einsum('nwi,nwj->nij', weighted, jac) + precision * eye
         gradient = np.einsum('nwi,nw->ni', weighted, residual) + precision * (theta - mean)
         diag = np.einsum('nii->ni', jtj) + 1e-9
         system = jtj + damping[:, None, None] * diag[:, :, None] * eye
         step = np.linalg.solve(system, -gradient[..., None])[..., 0]
-        candidate = np.clip(theta + step, LOWER_BOUNDS, UPPER_BOUNDS)
-        new_residual, new_jac = windows.residuals(candidate)
+        candidate = np.clip(theta + step, lower, upper)
+        new_residual, new_jac = residuals(candidate)
         new_value = objective(new_residual, candidate)
         better = new_value < value
         theta = np.where(better[:, None], candidate, theta)

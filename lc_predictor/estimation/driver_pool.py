@@ -1,0 +1,145 @@
+"""
+A driver's a from a joint fit over the steps of all its identifiable windows (issue 11).
+
+Why. Within one 3 s window the speed barely changes, so the free-road term ``(v / v0)^delta``
+is a constant the window cannot tell from ``a``: IDM's acceleration is then
+``a (1 - F) - a (s* / s)^2`` and only ``a (1 - F)`` and ``s* sqrt(a)`` are identified. With
+v0, s0 and b fixed and delta held near 4 the window fit's a absorbs the driver's own free-road
+term and desired gap. On SUMO drivers with delta 2-6 and v0, s0, b of their own it ran low (a
+median 0.6 of the truth in free flow, even in windows fitted to 0.01 m/s^2), and the a-validity
+rule picked exactly those windows; the published a was worse than a constant guess. Fitting v0,
+s0, b and delta per window does not help (the window has no information on them), so
+the steps of a driver's windows with reason OK are pooled: over many windows the speed, gap and
+approach rate vary enough to tell a from the nuisances.
+
+What. Each vehicle slot keeps the last ``capacity`` usable steps (v, measured acceleration,
+gap, leader speed) of its OK windows, each step once (a ring buffer, so a slow change of style
+is followed). Once ``refit_steps`` new steps have come in since its last fit (the pool holds
+many more, so a fit barely moves in fewer), a vehicle's ``[T, a, delta, v0, s0, b]`` is refitted
+to its pool by a few Levenberg-Marquardt iterations
+(:func:`~lc_predictor.estimation.levenberg_marquardt.levenberg_marquardt`, ``joint=True``),
+warm-started from its last pooled fit: a Gaussian prior centred on the defaults and the fixed
+set (sds of :mod:`lc_predictor.estimation.identifiability`), the polish's robust loss. The
+sd of a is the joint posterior's at the residual scale of the fit (at least the noise floor);
+the estimator publishes the pooled a where that sd is at most ``max_acceleration_sd``.
+Everything is causal: only steps already seen enter.
+"""
+
+from __future__ import annotations
+
+from lc_predictor.estimation.cost import IdmWindows
+from lc_predictor.estimation.identifiability import DELTA_SD, NUISANCE_SD, PRIOR_SD
+from lc_predictor.estimation.idm import DEFAULT_PARAMETERS, IdmFixedParameters
+from lc_predictor.estimation.levenberg_marquardt import levenberg_marquardt
+from lc_predictor.estimation.slots import grow_rows
+import numpy as np
+
+# Prior of the pooled fit [T, a, delta, v0, s0, b]: the sds of the window uncertainty.
+POOL_PRIOR_SD = np.r_[PRIOR_SD[:2], DELTA_SD, NUISANCE_SD]
+_FIELDS = ('v', 'a', 'gap', 'v_lead')
+
+
+class DriverPool:
+    """Ring buffers of each slot's usable steps of OK windows and the pooled joint fit."""
+
+    def __init__(self, slots: int, capacity: int, fixed: IdmFixedParameters) -> None:
+        """Allocate ``slots`` empty pools of ``capacity`` steps each."""
+        self.capacity = capacity
+        self.fixed = fixed
+        self.prior_mean = np.r_[DEFAULT_PARAMETERS, fixed.v0_mps, fixed.s0_m, fixed.b_mps2]
+        self.data = {name: np.zeros((slots, capacity)) for name in _FIELDS}
+        self.count = np.zeros(slots, dtype=np.int64)
+        self.head = np.zeros(slots, dtype=np.int64)
+        self.since = np.full(slots, -1, dtype=np.int64)  # cycles since the last add, -1 never
+        self.pending = np.zeros(slots, dtype=np.int64)  # steps added since the last refit
+        self.fit = np.tile(self.prior_mean, (slots, 1))
+        self.sd = np.tile(POOL_PRIOR_SD[1], slots)
+
+    def resize(self, slots: int) -> None:
+        """Grow to ``slots`` slots."""
+        old = self.count.shape[0]
+        if slots <= old:
+            return
+        for name in _FIELDS:
+            self.data[name] = grow_rows(self.data[name], slots)
+        self.count = grow_rows(self.count, slots)
+        self.head = grow_rows(self.head, slots)
+        self.since = grow_rows(self.since, slots, -1)
+        self.pending = grow_rows(self.pending, slots)
+        self.fit = np.concatenate([self.fit, np.tile(self.prior_mean, (slots - old, 1))])
+        self.sd = grow_rows(self.sd, slots, POOL_PRIOR_SD[1])
+
+    def reset(self, slots: np.ndarray) -> None:
+        """Forget the given slots."""
+        self.count[slots] = 0
+        self.head[slots] = 0
+        self.since[slots] = -1
+        self.pending[slots] = 0
+        self.fit[slots] = self.prior_mean
+        self.sd[slots] = POOL_PRIOR_SD[1]
+
+    def age(self, slots: np.ndarray) -> None:
+        """Count one more cycle for the slots of this cycle."""
+        self.since[slots] = np.where(self.since[slots] >= 0, self.since[slots] + 1, -1)
+
+    def add(self, slots: np.ndarray, v: np.ndarray, a: np.ndarray, gap: np.ndarray,
+            v_lead: np.ndarray, usable: np.ndarray) -> None:
+        """
+        Add the steps of these OK windows that no earlier add of the slot covered.
+
+        A window's newest step has no forward-difference acceleration yet, so an add covers
+        the window up to its second newest step; ``g`` cycles after the last add, the ``g``
+        columns before the newest are new (all of them at the first add).
+
+        :param slots: (N,) distinct slots with an OK window this cycle.
+        :param v: (N, W) speed; ``a``, ``gap``, ``v_lead`` likewise.
+        :param usable: (N, W) steps that may enter a fit.
+        """
+        w = usable.shape[1]
+        since = self.since[slots]
+        new = np.where(since < 0, w, since)
+        column = np.arange(w)[None, :]
+        take = usable & (column >= (w - 1 - new)[:, None]) & (column < w - 1)
+        rank = np.cumsum(take, axis=1) - 1
+        row, col = np.nonzero(take)
+        target = slots[row]
+        position = (self.head[target] + rank[row, col]) % self.capacity
+        for name, values in zip(_FIELDS, (v, a, gap, v_lead)):
+            self.data[name][target, position] = values[row, col]
+        added = take.sum(axis=1)
+        self.head[slots] = (self.head[slots] + added) % self.capacity
+        self.count[slots] = np.minimum(self.count[slots] + added, self.capacity)
+        self.pending[slots] += added
+        self.since[slots] = 0
+
+    def due(self, slots: np.ndarray, min_steps: int, refit_steps: int) -> np.ndarray:
+        """Return the slots with at least ``min_steps`` pooled and ``refit_steps`` new ones."""
+        return slots[(self.count[slots] >= min_steps) & (self.pending[slots] >= refit_steps)]
+
+    def refit(self, slots: np.ndarray, iterations: int, noise_mps2: float,
+              robust_mps2: float | None, noise_floor_mps2: float) -> None:
+        """
+        Refit the pooled [T, a, delta, v0, s0, b] of the slots and the sd of a.
+
+        :param slots: (N,) distinct slots to refit.
+        :param iterations: Levenberg-Marquardt iterations (warm start from the last fit).
+        :param noise_mps2: residual scale that weighs the prior against the data.
+        :param robust_mps2: pseudo-Huber scale, None for squared residuals.
+        :param noise_floor_mps2: smallest residual scale of the sd.
+        """
+        if slots.size == 0:
+            return
+        mask = np.arange(self.capacity)[None, :] < self.count[slots][:, None]
+        windows = IdmWindows(*(self.data[name][slots] for name in ('v', 'a', 'gap', 'v_lead')),
+                             mask, self.fixed)
+        fit = levenberg_marquardt(windows, self.fit[slots], iterations, self.prior_mean,
+                                  POOL_PRIOR_SD, noise_mps2, robust_mps2, joint=True)
+        residual, jac = windows.joint_residuals(fit)
+        dof = np.maximum(windows.count - fit.shape[1], 1)
+        sigma2 = np.maximum((residual * residual).sum(axis=1) / dof, noise_floor_mps2 ** 2)
+        information = jac.transpose(0, 2, 1) @ jac / sigma2[:, None, None]
+        information += np.diag(1.0 / POOL_PRIOR_SD ** 2)[None]
+        variance = np.linalg.inv(information)[:, 1, 1]
+        self.fit[slots] = fit
+        self.pending[slots] = 0
+        self.sd[slots] = np.sqrt(np.maximum(variance, 0.0))

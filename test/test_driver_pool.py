@@ -1,0 +1,92 @@
+"""The pooled a of a driver (issue 11): joint residuals, the ring of steps, recovery."""
+
+from dataclasses import replace
+
+from lc_predictor.estimation.cost import IdmWindows
+from lc_predictor.estimation.driver_pool import DriverPool
+from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
+from lc_predictor.estimation.identifiability import PRIOR_SD
+from lc_predictor.estimation.idm import IdmFixedParameters
+from lc_predictor.estimation.replay import replay
+import numpy as np
+
+FIXED = IdmFixedParameters()
+
+
+def random_windows(n: int = 4, w: int = 30) -> IdmWindows:
+    """Return windows of random but plausible car-following data."""
+    rng = np.random.default_rng(0)
+    v = rng.uniform(5.0, 25.0, (n, w))
+    return IdmWindows(v, rng.normal(0.0, 0.5, (n, w)), rng.uniform(8.0, 40.0, (n, w)),
+                      v + rng.normal(0.0, 2.0, (n, w)), np.ones((n, w), dtype=bool), FIXED)
+
+
+def test_joint_residuals_match_fixed_model_and_finite_differences():
+    windows = random_windows()
+    theta = np.tile([1.2, 1.3, 4.0], (4, 1))
+    joint = np.concatenate([theta, np.tile([FIXED.v0_mps, FIXED.s0_m, FIXED.b_mps2], (4, 1))],
+                           axis=1)
+    residual, jac = windows.joint_residuals(joint)
+    residual3, jac3 = windows.residuals(theta)
+    assert np.allclose(residual, residual3)
+    assert np.allclose(jac[..., :3], jac3)
+    assert np.allclose(jac[..., 3:], windows.nuisance_jacobian(theta))
+    for k in range(6):
+        shifted = joint.copy()
+        shifted[:, k] += 1e-6
+        numeric = (windows.joint_residuals(shifted)[0] - residual) / 1e-6
+        assert np.allclose(numeric, jac[..., k], atol=1e-4)
+
+
+def test_pool_takes_each_step_once_and_keeps_the_newest():
+    w, capacity = 30, 50
+    pool = DriverPool(1, capacity, FIXED)
+    slots = np.array([0])
+    series = np.arange(200.0)
+    for k in range(w - 1, 121):
+        pool.age(slots)
+        window = series[None, k - w + 1:k + 1]
+        usable = np.ones((1, w), dtype=bool)
+        if k % 7 == 0:  # a window that is not OK adds nothing, its steps come with the next
+            continue
+        pool.add(slots, window, window, window, window, usable)
+    # steps up to the second newest of the last window (119), the newest 50 of them
+    assert pool.count[0] == capacity
+    assert sorted(pool.data['v'][0].tolist()) == list(np.arange(70.0, 120.0))
+
+
+def follow(a_true: float, delta: float, v0: float, s0: float, b: float, steps: int = 1200
+           ) -> tuple[np.ndarray, ...]:
+    """Simulate one IDM driver (explicit Euler, 0.1 s) behind a leader of varying speed."""
+    dt = 0.1
+    t = np.arange(steps) * dt
+    v_lead = 14.0 + 6.0 * np.sin(2 * np.pi * t / 40.0) + 2.0 * np.sin(2 * np.pi * t / 9.0)
+    x_lead = 40.0 + np.cumsum(v_lead) * dt
+    v = np.empty(steps)
+    x = np.empty(steps)
+    v[0], x[0] = 14.0, 0.0
+    for k in range(steps - 1):
+        gap = x_lead[k] - x[k]
+        s_star = s0 + max(0.0, v[k] * 1.3 + v[k] * (v[k] - v_lead[k]) / (2 * np.sqrt(a_true * b)))
+        acc = a_true * (1 - (v[k] / v0) ** delta - (s_star / gap) ** 2)
+        v[k + 1] = max(v[k] + acc * dt, 0.0)
+        x[k + 1] = x[k] + v[k] * dt
+    gap = x_lead - x
+    return v[:, None], gap[:, None], v_lead[:, None]
+
+
+def test_pooled_a_recovers_a_driver_whose_v0_s0_b_delta_differ_from_the_fixed_set():
+    a_true = 1.6
+    v, gap, v_lead = follow(a_true, delta=2.0, v0=28.0, s0=3.0, b=2.5)
+    valid = np.ones_like(v, dtype=bool)
+    config = EstimatorConfig()
+    pooled = replay(OnlineIdmEstimator(config), v, None, gap, v_lead, valid)
+    old = replay(OnlineIdmEstimator(replace(config, pool_steps=0)), v, None, gap, v_lead,
+                 valid)
+    assert (pooled.validity[:, 0] == 0).sum() > 100  # the windows tell T
+    assert pooled.driver_std[-1, 0, 1] < 0.3 < PRIOR_SD[1]  # a published, with a small sd
+    assert abs(pooled.driver[-1, 0, 1] - a_true) < 0.1 * a_true
+    # T is the same path as before
+    assert np.array_equal(pooled.driver[:, 0, 0], old.driver[:, 0, 0])
+    # the window fits' a, with delta near 4 and the fixed set, is far off for this driver
+    assert abs(old.driver[-1, 0, 1] - a_true) > 0.2 * a_true
