@@ -193,6 +193,8 @@ def _record(config: ScenarioConfig, progress: Callable[[float, int], None] | Non
             n_departed += 1
         for vehicle, values in libsumo.vehicle.getAllSubscriptionResults().items():
             lane_id = values[tc.VAR_LANE_ID]
+            if lane_id not in geometry:  # '' while teleporting, or a junction's internal lane
+                continue
             x_start, d_centre, lane = geometry[lane_id]
             x = x_start + values[tc.VAR_LANEPOSITION]
             if x < x_lo or x > x_hi or lane_id.startswith(RAMP_EDGE):
