@@ -3,7 +3,8 @@
 from lc_predictor.estimation.driver_memory import DriverMemory, MemorySettings
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
 from lc_predictor.estimation.history import VehicleHistory
-from lc_predictor.estimation.identifiability import (VALIDITY_FREE_ROAD, VALIDITY_NAMES,
+from lc_predictor.estimation.identifiability import (row_nanmedian, VALIDITY_FREE_ROAD,
+                                                     VALIDITY_NAMES,
                                                      VALIDITY_NO_LEADER,
                                                      VALIDITY_NOT_IDENTIFIABLE, VALIDITY_OK,
                                                      VALIDITY_STANDSTILL, VALIDITY_TOO_SHORT)
@@ -98,3 +99,14 @@ def test_message_carries_the_reasons_and_uncertainties():
         assert getattr(msg, 'VALIDITY_' + name.upper().replace(' ', '_')) == code
     for field in ('validity', 'time_headway_std', 'max_acceleration_std', 'idm_valid'):
         assert hasattr(msg, field)
+
+
+def test_row_nanmedian_equals_numpy():
+    """The fast row median equals np.nanmedian bit for bit, with NaN and inf."""
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        x = rng.exponential(2.0, (int(rng.integers(1, 50)), 30))
+        x[rng.random(x.shape) < rng.random()] = np.nan
+        x[rng.random(x.shape) < 0.02] = np.inf
+        x[np.isnan(x).all(axis=1), 0] = 1.0
+        assert np.array_equal(row_nanmedian(x), np.nanmedian(x, axis=1))
