@@ -39,7 +39,7 @@ pipeline:
       max_pending_frames: 20      # (separate nodes only) frames waiting for characteristics
       predict_without_characteristics: false
       torch_threads: 1            # intra-op threads of the LSTM (more spin-wait on a busy CPU)
-      alarm_decision: true        # maneuver = the alarm decision of <model>.alarm.json (else argmax)
+      alarm_decision: false       # true: maneuver = the alarm decision of <model>.alarm.json (few false alarms, late)
 
 # The three-node graph (launch argument graph:=three_nodes), same settings.
 tracker_adapter:
@@ -73,6 +73,6 @@ predictor:
     max_pending_frames: 20
     predict_without_characteristics: false
     torch_threads: 1
-    alarm_decision: true
+    alarm_decision: false
     marker_rate_hz: 2.0
     lane_width_m: 3.66            # for marker positions, as the adapter's

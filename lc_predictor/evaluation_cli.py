@@ -23,10 +23,11 @@ one-vs-rest AUC per class, recall of changes (right side) by time to the crossin
 the time-to-change error on true changes when the model has that head. The rule baseline
 (:mod:`lc_predictor.model.baseline`) is scored beside the model on the same rows and input.
 
-The model's classes are the decision the nodes publish as ``maneuver``: the causal alarm
-decision stored beside the model (:mod:`lc_predictor.model.alarm`, ``<model>.alarm.json``),
-run over each vehicle's rows in frame order, or the argmax without one (``--decision argmax``
-forces it). The false-alarm onsets and recalls are those of that decision.
+The model's classes are the decision the nodes publish as ``maneuver``: by default the argmax;
+with ``--decision alarm`` the causal alarm decision stored beside the model
+(:mod:`lc_predictor.model.alarm`, ``<model>.alarm.json``; the nodes' ``alarm_decision:=true``),
+run over each vehicle's rows in frame order. The false-alarm onsets and recalls are those of
+that decision.
 
 ::
 
@@ -328,7 +329,7 @@ def report_markdown(results: dict) -> str:
 def evaluate_data(data_path: Path, out_dir: Path, *, model_path: Path = DEFAULT_MODEL,
                   input_mode: str = DEFAULT_INPUT_MODE, lane_count: int = 6,
                   location: str | None = None, min_steps: int = 10, bootstrap: int = 300,
-                  seed: int = 0, progress: bool = False, use_alarm: bool = True) -> dict:
+                  seed: int = 0, progress: bool = False, use_alarm: bool = False) -> dict:
     """
     Score the model and the rule on the data and write report.md, report.json, predictions.csv.
 
@@ -344,7 +345,7 @@ def evaluate_data(data_path: Path, out_dir: Path, *, model_path: Path = DEFAULT_
         predictor = Predictor.from_checkpoint(Path(model_path))
     except (ModelError, OSError) as err:
         raise EvaluationError(f'{model_path}: cannot load the model: {err}') from err
-    alarm, decision = None, 'argmax (--decision argmax)'
+    alarm, decision = None, 'argmax'
     if use_alarm:
         try:
             alarm, decision = load_alarm_settings(Path(model_path))
@@ -390,9 +391,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--min-steps', type=int, default=10,
                         help='frames of history before a vehicle is predicted (node default)')
     parser.add_argument('--bootstrap', type=int, default=300)
-    parser.add_argument('--decision', choices=('model', 'argmax'), default='model',
-                        help="model: the alarm decision stored beside the model (the nodes' "
-                             'maneuver; the argmax when it has none); argmax: the argmax')
+    parser.add_argument('--decision', choices=('argmax', 'alarm'), default='argmax',
+                        help="argmax: the nodes' default maneuver; alarm: the causal alarm "
+                             'decision stored beside the model (the nodes with '
+                             'alarm_decision:=true; the argmax when it has none)')
     parser.add_argument('--out', type=Path, default=Path('reports') / 'evaluate')
     args = parser.parse_args(argv)
     if args.min_steps < 1 or args.bootstrap < 0:
@@ -401,7 +403,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         evaluate_data(args.data, args.out, model_path=args.model, input_mode=args.input,
                       lane_count=args.lane_count, location=args.location,
                       min_steps=args.min_steps, bootstrap=args.bootstrap, progress=True,
-                      use_alarm=args.decision == 'model')
+                      use_alarm=args.decision == 'alarm')
     except (EvaluationError, ValueError) as err:
         print(f'evaluate: {" ".join(str(err).split())}', file=sys.stderr)
         return 1

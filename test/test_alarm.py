@@ -197,7 +197,7 @@ def test_evaluate_scores_the_models_alarm_decision(tmp_path, tiny_model_path):
     assert plain['decision'].startswith('argmax') and plain['alarm'] is None
     settings = AlarmSettings(0.99, 0.99)  # the untrained model's P(change) is about 2/3: never
     save_alarm_settings(model, settings)
-    alarmed = evaluate_data(bag, tmp_path / 'b', model_path=model, bootstrap=0)
+    alarmed = evaluate_data(bag, tmp_path / 'b', model_path=model, bootstrap=0, use_alarm=True)
     assert alarmed['alarm'] == settings.to_dict()
     base, tuned = plain['predictors']['model'], alarmed['predictors']['model']
     assert base['false_alarms']['onsets'] > 0 == tuned['false_alarms']['onsets']

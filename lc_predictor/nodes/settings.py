@@ -130,9 +130,10 @@ def declare_predictor(node: Node, prefix: str = '') -> tuple[Predictor, Predicto
         predict_without_characteristics=bool_param(
             node, f'{prefix}predict_without_characteristics', False,
             'predict frames whose characteristics never came (characteristics_valid=false)'))
-    use_alarm = bool_param(node, f'{prefix}alarm_decision', True,
+    use_alarm = bool_param(node, f'{prefix}alarm_decision', False,
                            'publish as maneuver the causal alarm decision stored beside the '
-                           'model (<model>.alarm.json); false or no file: the argmax')
+                           'model (<model>.alarm.json: few false alarms, late warnings); '
+                           'false or no file: the argmax')
     threads = int_param(node, f'{prefix}torch_threads', 1, 1, 64,
                         'threads of the LSTM inference (BLAS for the .npz, torch for the .pt)')
     path = Path(model_path) if model_path else defaults.DEFAULT_MODEL
