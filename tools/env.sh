@@ -12,6 +12,8 @@ case $- in *u*) _lc_nounset=1; set +u ;; *) _lc_nounset= ;; esac
 source "$_lc_root/install/setup.bash"
 [ -n "$_lc_nounset" ] && set -u
 unset _lc_nounset
+# the package's executables (what `ros2 run lc_predictor <name>` starts on a ROS system)
+export PATH=$_lc_root/install/lc_predictor/lib/lc_predictor:$PATH
 # Fast DDS discovery profile of the package: a restarted node is discovered at once
 export FASTRTPS_DEFAULT_PROFILES_FILE=${FASTRTPS_DEFAULT_PROFILES_FILE:-$_lc_root/config/fastdds_discovery.xml}
 unset _lc_root
