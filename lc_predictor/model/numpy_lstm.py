@@ -69,7 +69,9 @@ def blas_threads(threads: int) -> contextlib.AbstractContextManager:
     windows took a median 464 ms with numpy's default of two threads against 13 ms with one.
     """
     blas = _blas()
-    return contextlib.nullcontext() if blas is None else blas.limit(limits=int(threads))
+    if blas is None or all(lib['num_threads'] <= threads for lib in blas.info()):
+        return contextlib.nullcontext()  # nothing to change (the nodes start with one thread)
+    return blas.limit(limits=int(threads))
 
 
 class NumpyLSTM:
