@@ -38,7 +38,7 @@ pipeline:
       forget_after_s: 2.0
       max_pending_frames: 20      # (separate nodes only) frames waiting for characteristics
       predict_without_characteristics: false
-      torch_threads: 1            # intra-op threads of the LSTM (more spin-wait on a busy CPU)
+      torch_threads: 1            # threads of the LSTM (BLAS for the .npz, torch for a .pt alone)
       alarm_decision: false       # true: maneuver = the alarm decision of <model>.alarm.json (few false alarms, late)
 
 # The three-node graph (launch argument graph:=three_nodes), same settings.
