@@ -123,6 +123,34 @@ def test_the_speed_follows_the_accelerations_between_samples(has_a):
     assert worst <= SECOND_DERIVATIVE[2] * gap ** 2 / 8.0 + 1e-9
 
 
+@pytest.mark.parametrize('has_ad', [True, False])
+def test_the_lateral_speed_follows_its_rates_between_samples(has_ad):
+    """
+    With rates of vd (ad, from a tracker's acceleration vector), vd lies on their Hermite.
+
+    vd = A w cos(w t + phase), ad = -A w^2 sin(w t + phase): the Hermite errs by at most
+    A w^5 g^4 / 384; with ad unknown (NaN, as road-frame input) vd stays linear.
+    """
+    stamps = _stream(12.5, 20.0, seed=5)
+    resampler = GridResampler()
+    worst = 0.0
+    for t in stamps:
+        message = _message(float(t))
+        if has_ad:
+            message.ad = np.array([-AMPLITUDE * OMEGA ** 2 * np.sin(OMEGA * t + 0.7 * v)
+                                   for v in VEHICLES])
+        for k, frame in resampler.push(float(t), message):
+            if k * FRAME_PERIOD_S < stamps[0]:
+                continue  # the first frame, moved back from the first sample
+            truth = [_state(v, np.array([k * FRAME_PERIOD_S]))['vd'][0] for v in frame.ids]
+            worst = max(worst, float(np.abs(frame.vd - truth).max()))
+            assert (np.isfinite(frame.ad) if has_ad else np.isnan(frame.ad)).all()
+    gap = np.diff(stamps).max()
+    hermite_bound = AMPLITUDE * OMEGA ** 5 * gap ** 4 / 384.0
+    assert bool(worst <= hermite_bound + 1e-9) is has_ad, (worst, hermite_bound)
+    assert worst <= SECOND_DERIVATIVE[3] * gap ** 2 / 8.0 + 1e-9
+
+
 @pytest.mark.parametrize('phase_s', [0.011, 0.031])
 def test_a_track_missing_from_the_newest_message_is_carried_half_way_to_it(phase_s):
     """Vehicle 11 stops being reported: extrapolated from its last two, half-way to the next."""

@@ -216,3 +216,87 @@ def test_map_input_projects_and_resamples_a_jittered_20hz_stream(road):
     np.testing.assert_allclose([frame.v[0] for _, frame in grid], speed, atol=1e-3)
     assert adapter.conversion.dropped == {'off the road': len(stamps)}
     assert adapter.resampler.report.rate_ok
+
+
+def test_rate_of_lateral_speed_takes_the_turning_lane_into_account(road):
+    """
+    The rate of vd (ad): a car that follows the bend (centripetal acceleration) has ad = 0.
+
+    On the 300 m arc the lane's normal turns with the car; the acceleration to the right
+    alone would give ad = -v^2 / r (2 m/s^2 at 25 m/s). A lateral push of 0.6 m/s^2 outward
+    on top of the centripetal one is ad = 0.6 scaled to uniform lanes.
+    """
+    deg = np.array([20.0, 70.0])
+    radius = RADIUS_M + 1.5 * WIDTH_M
+    centre = _polar(np.full(2, radius), deg)
+    phi = np.radians(deg)
+    tangent = np.column_stack((-np.sin(phi), np.cos(phi)))
+    outward = np.column_stack((np.cos(phi), np.sin(phi)))
+    centripetal = -(25.0 ** 2 / radius) * outward
+    for push in (0.0, 0.6):
+        state = road.project_states(centre, phi + math.pi / 2, np.full(2, 4.0), 25.0 * tangent,
+                                    centripetal + push * outward)
+        np.testing.assert_allclose(state.ad, push * LANE_WIDTH_M / WIDTH_M, atol=0.02)
+    state = road.project_states(centre, phi + math.pi / 2, np.full(2, 4.0), 25.0 * tangent)
+    assert np.isnan(state.ad).all()  # no acceleration given: unknown
+
+
+def test_map_objects_carry_the_rate_of_lateral_speed_only_with_an_acceleration(road):
+    """to_object_frame gives ad where has_acceleration, NaN elsewhere; road frames NaN too."""
+    deg = np.array([20.0, 70.0])
+    radius = RADIUS_M + 1.5 * WIDTH_M
+    centre = _polar(np.full(2, radius), deg)
+    phi = np.radians(deg)
+    velocity = 25.0 * np.column_stack((-np.sin(phi), np.cos(phi)))
+    acceleration = -(25.0 ** 2 / radius) * np.column_stack((np.cos(phi), np.sin(phi)))
+    objects = MapObjects(ids=[1, 2], is_host=[False, False], x=centre[:, 0], y=centre[:, 1],
+                         yaw=phi + math.pi / 2, vx=velocity[:, 0], vy=velocity[:, 1],
+                         has_acceleration=[True, False], ax=acceleration[:, 0],
+                         ay=acceleration[:, 1], length=[4.0, 4.0], width=[1.8, 1.8])
+    frame, _ = to_object_frame(objects, road)
+    assert abs(frame.ad[0]) < 0.02 and np.isnan(frame.ad[1])
+    assert np.isnan(ObjectFrame(ids=[1], is_host=[False], s=[0.0], d=[1.0], v=[1.0], vd=[0.0],
+                                has_vd=[True], a=[0.0], has_a=[True], length=[4.0],
+                                width=[1.8], lane=[1]).ad).all()
+
+
+def test_lane_headings_are_smoothed_over_the_zig_zag_of_mapped_centre_lines():
+    """
+    Centimetre zig-zag of the mapped bounds does not reach the heading; a real bend does.
+
+    A straight road whose bounds zig-zag by +-2 cm every metre: raw headings from 1 m pieces
+    swing by about 0.02 rad (0.5 m/s of lateral speed at 25 m/s); smoothed over 40 m they
+    stay within 2 mrad. On the 300 m arc the smoothed heading is still exact.
+    """
+    x = np.arange(0.0, 301.0, 1.0)
+    wiggle = 0.02 * (-1.0) ** np.arange(x.size)
+
+    def lanes() -> dict:
+        return {'format': 'lc_predictor.lane_map', 'version': 1, 'frame_id': 'map', 'lanes': [
+            {'id': 1, 'left': np.column_stack((x, wiggle)).tolist(),
+             'right': np.column_stack((x, wiggle - WIDTH_M)).tolist()}]}
+
+    raw = RoadProjection(LaneMap.from_dict(lanes()), heading_window_m=0.0)
+    smooth = RoadProjection(LaneMap.from_dict(lanes()))
+    points = np.column_stack((np.linspace(30.0, 270.0, 500), np.full(500, -0.5 * WIDTH_M)))
+    assert np.abs(raw.project(points, points)[3]).max() > 0.01
+    assert np.abs(smooth.project(points, points)[3]).max() < 2e-3
+    curved = RoadProjection(LaneMap.from_dict(_curved_map()))
+    deg = np.linspace(5.0, 85.0, 200)
+    centre = _polar(np.full(200, RADIUS_M + 1.5 * WIDTH_M), deg)
+    heading = curved.project(centre, centre)[3]
+    expected = np.radians(deg) + math.pi / 2
+    np.testing.assert_allclose(np.angle(np.exp(1j * (heading - expected))), 0.0, atol=2e-3)
+
+
+@pytest.mark.parametrize('cubic', [True, False])
+def test_the_stream_accelerations_are_the_rates_of_its_velocities(cubic):
+    """map_stream's acceleration is the derivative of its own velocity path, ends included."""
+    from lc_predictor.road.map_stream import _interpolate, _rate
+    t = np.array([0.0, 0.1, 0.2, 0.3, 0.4])
+    f = np.array([1.0, 1.3, 1.2, 1.6, 2.5])
+    at = np.linspace(-0.04, 0.44, 97)
+    h = 1e-6
+    numeric = (_interpolate(t, f, at + h, cubic) - _interpolate(t, f, at - h, cubic)) / (2 * h)
+    inside = np.min(np.abs(at[:, None] - t[None, :]), axis=1) > 2 * h  # not on a kink
+    np.testing.assert_allclose(_rate(t, f, at, cubic)[inside], numeric[inside], atol=1e-5)

@@ -75,7 +75,8 @@ def to_object_frame(objects: MapObjects, road: RoadProjection, *,
     Dropped (and counted): non-finite position, yaw or velocity; a centre more than the
     road's ``off_road_margin_m`` outside every lane; a velocity against the driving direction
     faster than ``min_reverse_speed_mps`` (oncoming traffic). The lateral speed is the
-    tracker's (``has_vd``), the acceleration is given where ``has_acceleration``; each
+    tracker's (``has_vd``), the acceleration and the rate of the lateral speed (``ad``, NaN
+    elsewhere) are given where ``has_acceleration``; each
     object's ``lane_count`` is the number of lanes present at its position (lanes that begin
     and end), which decides whether a lane exists to its left or right.
 
@@ -105,7 +106,7 @@ def to_object_frame(objects: MapObjects, road: RoadProjection, *,
         ids=objects.ids, is_host=objects.is_host, s=state.s, d=state.d, v=state.v,
         vd=state.vd, has_vd=np.ones(len(objects), bool), a=np.where(has_a, state.a, 0.0),
         has_a=has_a, length=objects.length, width=objects.width, lane=state.lane,
-        lane_count=state.lane_count).select(keep)
+        lane_count=state.lane_count, ad=np.where(has_a, state.ad, np.nan)).select(keep)
     report.kept = len(frame)
     return frame, report
 

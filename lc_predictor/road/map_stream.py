@@ -6,7 +6,8 @@ table on a lane map (:func:`~lc_predictor.road.map_objects.from_road_frame`) and
 as a tracker at another rate would: messages every ``1 / rate_hz`` with uniform stamp jitter and
 randomly dropped messages, each vehicle reported over the same span of time as in the table
 (in every message within half an input period of one of its rows; states between rows
-interpolated on a C1 cubic through them or linearly, beyond them extrapolated linearly).
+interpolated on a C1 cubic through them or linearly, beyond them extrapolated linearly; the
+acceleration vector is the derivative of that velocity path, as a tracker estimates it).
 :func:`predict_map_stream` runs such a stream through projection, resampling and the
 pipeline; :func:`compare_predictions` measures it against the road-frame 10 Hz path
 (:func:`lc_predictor.offline_pipeline.predict_traffic`).
@@ -61,9 +62,26 @@ def _interpolate(t: np.ndarray, f: np.ndarray, at: np.ndarray, cubic: bool) -> n
                     np.where(after, f[-1] + (at - t[-1]) * slope[-1], hermite))
 
 
+def _rate(t: np.ndarray, f: np.ndarray, at: np.ndarray, cubic: bool) -> np.ndarray:
+    """Return the time derivative at ``at`` of the path that :func:`_interpolate` draws."""
+    if t.size < 2:
+        return np.zeros(at.size)
+    i = np.clip(np.searchsorted(t, at) - 1, 0, t.size - 2)
+    h = t[i + 1] - t[i]
+    linear = (f[i + 1] - f[i]) / h
+    if not cubic or t.size < 3:
+        return linear
+    slope = np.gradient(f, t)
+    u = (at - t[i]) / h
+    u2 = u * u
+    hermite = ((6 * u2 - 6 * u) * (f[i] - f[i + 1]) / h + (3 * u2 - 4 * u + 1) * slope[i]
+               + (3 * u2 - 2 * u) * slope[i + 1])
+    return np.where(u < 0.0, slope[0], np.where(u > 1.0, slope[-1], hermite))
+
+
 def map_stream(traj: Trajectories, road: RoadProjection, rate_hz: float, *,
-               jitter_s: float = 0.02, drop: float = 0.02, seed: int = 0, cubic: bool = True
-               ) -> Iterator[tuple[float, MapObjects]]:
+               jitter_s: float = 0.02, drop: float = 0.02, seed: int = 0, cubic: bool = True,
+               acceleration: str = 'path') -> Iterator[tuple[float, MapObjects]]:
     """
     Yield (stamp, map objects) of a tracker at rate_hz that observes the table's vehicles.
 
@@ -74,8 +92,13 @@ def map_stream(traj: Trajectories, road: RoadProjection, rate_hz: float, *,
     :param drop: probability that a message is lost
     :param seed: of the jitter and the drops
     :param cubic: states between rows on a C1 cubic through them (else linear, with kinks)
+    :param acceleration: ``'path'``: the time derivative of the reported velocity's own path
+        (as a tracker estimates it: consistent with the velocities, lateral part included);
+        ``'rows'``: the rows' acceleration along the lane, interpolated (no lateral part)
     :return: messages in arrival (nominal) order; lost ones are left out
     """
+    if acceleration not in ('path', 'rows'):
+        raise ValueError(f"acceleration must be 'path' or 'rows', got {acceleration!r}")
     rng = np.random.default_rng(seed)
     srt = traj.sorted_by_vehicle()
     rebuilt = from_road_frame(road, objects_of(srt, np.arange(len(srt))))
@@ -100,6 +123,9 @@ def map_stream(traj: Trajectories, road: RoadProjection, rate_hz: float, *,
             column = getattr(rebuilt, name)[rows]
             values[name] = _interpolate(t, np.unwrap(column) if name == 'yaw' else column, at,
                                         cubic)
+        if acceleration == 'path':
+            for name in ('x', 'y'):
+                values[f'a{name}'] = _rate(t, getattr(rebuilt, f'v{name}')[rows], at, cubic)
         for j, m in enumerate(seen):
             rows_of[m].append((int(rows[0]), {k: v[j] for k, v in values.items()}))
     for m, entries in enumerate(rows_of):

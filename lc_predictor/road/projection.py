@@ -17,7 +17,10 @@ the point's fraction of its lane's local width, ``d = (lane - 1 + f) * lane_widt
 any width map onto uniform lanes, d stays continuous at the markings and
 ``lane == floor(d / lane_width_m) + 1`` on the road. s is that of the front bumper.
 Velocities: ``v`` along the lane's heading, ``vd`` the rate of d (the component to the right,
-scaled by ``lane_width_m / width``), ``a`` the acceleration along the lane.
+scaled by ``lane_width_m / width``), ``a`` the acceleration along the lane and ``ad`` the rate
+of that ``vd``: the acceleration to the right plus ``v^2`` times the lane's curvature (the
+normal turns with the lane; a car that follows a bend has ``ad = 0``), scaled like ``vd``, less
+``vd`` times the relative rate of the lane width.
 """
 
 from __future__ import annotations
@@ -168,6 +171,15 @@ def smooth_reference(line: np.ndarray, spacing_m: float = 1.0,
     return savgol_filter(dense, window, 2, axis=0, mode='interp')
 
 
+def _smooth(values: np.ndarray, window: int) -> np.ndarray:
+    """Return values smoothed by a quadratic fit over window samples (fewer than 5: as is)."""
+    window = min(window + 1 - window % 2, values.size - 1 + values.size % 2)
+    if window < 5:
+        return values
+    from scipy.signal import savgol_filter  # only with a lane map (see smooth_reference)
+    return savgol_filter(values, window, 2, mode='interp')
+
+
 def _densify(line: np.ndarray, step_m: float) -> np.ndarray:
     """Drop repeated points and insert points so that no segment is longer than step_m."""
     line = line[np.concatenate(([True], np.hypot(*np.diff(line, axis=0).T) > 1e-9))]
@@ -188,6 +200,8 @@ class _PieceProfile:
     heading: np.ndarray  # unwrapped heading of the centre line (rad)
     column: int
     lane_ids: tuple[int, ...]
+    curvature: np.ndarray  # rate of the heading along the lane (1/m, positive turning left)
+    width_slope: np.ndarray  # rate of the width along s (m/m)
 
 
 @dataclass
@@ -202,6 +216,7 @@ class RoadState:
     vd: np.ndarray  # rate of d (m/s, positive right)
     a: np.ndarray  # acceleration along the lane (m/s^2); NaN where not given
     heading: np.ndarray  # lane heading (rad)
+    ad: np.ndarray | None = None  # rate of vd (m/s^2); NaN where no acceleration is given
 
 
 class RoadProjection:
@@ -209,7 +224,7 @@ class RoadProjection:
 
     def __init__(self, lane_map: LaneMap, lane_width_m: float = LANE_WIDTH_M, *,
                  step_m: float = 1.0, presence_margin_m: float = 0.5,
-                 off_road_margin_m: float = 1.0) -> None:
+                 off_road_margin_m: float = 1.0, heading_window_m: float = 40.0) -> None:
         """
         Build the profiles of all lane pieces along the reference line.
 
@@ -218,6 +233,10 @@ class RoadProjection:
         :param step_m: sampling step of the bounds along the road (m)
         :param presence_margin_m: a piece counts as present this far beyond its ends (m)
         :param off_road_margin_m: a point further than this outside every lane is off the road
+        :param heading_window_m: the lane headings are smoothed by a local quadratic fit over
+            this length (m; 0: raw): mapped centre lines zig-zag by centimetres, and a heading
+            taken from 1 m pieces of them turns by up to 0.01 rad from metre to metre, which
+            is 0.3 m/s of made-up lateral speed at 30 m/s
         :raises LaneMapError: if a piece folds back along the reference line or two pieces of
             one column overlap
         """
@@ -225,6 +244,7 @@ class RoadProjection:
         self.lane_width_m = float(lane_width_m)
         self.presence_margin_m = float(presence_margin_m)
         self.off_road_margin_m = float(off_road_margin_m)
+        self.heading_window_m = float(heading_window_m)
         self.frame_id = lane_map.frame_id
         leftmost = [p for p in pieces if p.column == 0]
         self.reference_piece = max(leftmost, key=lambda p: Polyline(p.centre).length)
@@ -250,12 +270,19 @@ class RoadProjection:
         segment = np.unwrap(np.arctan2(*np.diff(centre, axis=0)[:, ::-1].T))
         # at a vertex, the mean of the two segments beside it (no half-segment lag)
         heading = np.concatenate((segment[:1], 0.5 * (segment[:-1] + segment[1:]), segment[-1:]))
+        heading = _smooth(heading, int(round(self.heading_window_m / step_m)))
         offsets = []
         for bound in (piece.left, piece.right):
             s_b, o_b, _ = self.reference.project(_densify(bound, step_m))
             order = np.argsort(s_b, kind='stable')
             offsets.append(np.interp(s_c, s_b[order], o_b[order]))
-        return _PieceProfile(s_c, offsets[0], offsets[1], heading, piece.column, piece.lane_ids)
+        # the heading turns per metre driven along the lane (its own arc length, not the
+        # reference's: off a bend's reference line the two differ by offset / radius)
+        arc = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(centre, axis=0).T))))
+        slopes = [np.gradient(f, x) if s_c.size > 1 else np.zeros(s_c.size)
+                  for f, x in ((heading, arc), (offsets[1] - offsets[0], s_c))]
+        return _PieceProfile(s_c, offsets[0], offsets[1], heading, piece.column, piece.lane_ids,
+                             slopes[0], slopes[1])
 
     @property
     def lane_count(self) -> int:
@@ -350,18 +377,34 @@ class RoadProjection:
         tangent = np.column_stack((np.cos(where['heading']), np.sin(where['heading'])))
         normal = np.column_stack((tangent[:, 1], -tangent[:, 0]))
         velocity_xy = np.asarray(velocity_xy, dtype=np.float64).reshape(-1, 2)
+        v = np.einsum('nk,nk->n', velocity_xy, tangent)
+        scale = self.lane_width_m / where['width']
+        vd = np.einsum('nk,nk->n', velocity_xy, normal) * scale
         if acceleration_xy is None:
-            a = np.full(len(xy), np.nan)
+            a, ad = np.full(len(xy), np.nan), np.full(len(xy), np.nan)
         else:
-            a = np.einsum('nk,nk->n', np.asarray(acceleration_xy, np.float64).reshape(-1, 2),
-                          tangent)
+            acceleration_xy = np.asarray(acceleration_xy, np.float64).reshape(-1, 2)
+            a = np.einsum('nk,nk->n', acceleration_xy, tangent)
+            curvature, width_slope = self._slopes(where['piece'], s_c)
+            # d/dt of vd = (velocity . normal) * W / w: the normal turns at curvature * v
+            ad = ((np.einsum('nk,nk->n', acceleration_xy, normal) + curvature * v * v) * scale
+                  - vd * width_slope * v / where['width'])
         on_road = where['outside'] <= self.off_road_margin_m
         return RoadState(
             s=s_front, d=(where['rank'] + where['frac']) * self.lane_width_m,
             lane=np.where(on_road, where['rank'] + 1, 0), lane_count=where['count'],
-            v=np.einsum('nk,nk->n', velocity_xy, tangent),
-            vd=np.einsum('nk,nk->n', velocity_xy, normal) * self.lane_width_m / where['width'],
-            a=a, heading=where['heading'])
+            v=v, vd=vd, a=a, heading=where['heading'], ad=ad)
+
+    def _slopes(self, piece: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return the curvature (1/m) and width slope of each point's lane piece at s."""
+        curvature = np.zeros(s.size)
+        width_slope = np.zeros(s.size)
+        for i, p in enumerate(self.profiles):
+            mask = piece == i
+            if mask.any():
+                curvature[mask] = np.interp(s[mask], p.s, p.curvature)
+                width_slope[mask] = np.interp(s[mask], p.s, p.width_slope)
+        return curvature, width_slope
 
     def centre_offset(self, s_centre: np.ndarray, d: np.ndarray, lane: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

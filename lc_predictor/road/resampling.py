@@ -7,9 +7,10 @@ map objects) and emits grid frame k as soon as a message stamped at or after ``k
 has arrived, so it never uses a sample from the future of the newest message. Per track:
 
 - a sample before and one at/after the grid time, at most ``max_gap_s`` apart: linear
-  interpolation of s, d, vd and a, the speed v on the cubic Hermite whose end slopes are the
-  two samples' accelerations (when both have one; linear otherwise); the lane follows d when
-  the two samples' lanes differ;
+  interpolation of s, d, a and ad, the speed v on the cubic Hermite whose end slopes are the
+  two samples' accelerations (when both have one; linear otherwise), the lateral speed vd on
+  the one whose slopes are their rates of vd (``ad``, when both know it: a map-frame tracker
+  with accelerations); the lane follows d when the two samples' lanes differ;
 - only samples before it (the track is missing from the newest message): linear
   extrapolation from the last two samples, if the grid time is nearer to the track's last
   sample than to the next message (which lacks it);
@@ -45,8 +46,8 @@ from lc_predictor.traffic.tracked_objects import ObjectFrame
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M
 import numpy as np
 
-_CONTINUOUS = ('s', 'd', 'v', 'vd', 'a')
-_V, _A, _HAS_A = 2, 4, 5  # columns of _Message.values
+_CONTINUOUS = ('s', 'd', 'v', 'vd', 'a', 'ad')
+_V, _VD, _A, _AD, _HAS_A = 2, 3, 4, 5, 6  # columns of _Message.values
 _EPS_S = 1e-9
 
 
@@ -110,7 +111,7 @@ class _Message:
     stamp: float
     frame: ObjectFrame
     order: np.ndarray  # argsort of frame.ids
-    values: np.ndarray  # (n, 6) s, d, v, vd, a and has_a (1.0 or 0.0)
+    values: np.ndarray  # (n, 7) s, d, v, vd, a, ad (NaN: unknown) and has_a (1.0 or 0.0)
 
     @classmethod
     def of(cls, stamp: float, frame: ObjectFrame) -> _Message:
@@ -327,6 +328,9 @@ class GridResampler:
         hermite = interp & accelerations
         values[hermite, _V] = _hermite(v0[:, _V], va[:, _V], v0[:, _A], va[:, _A], t0, ta,
                                        tau)[hermite]
+        lateral = interp & np.isfinite(v0[:, _AD]) & np.isfinite(va[:, _AD])
+        values[lateral, _VD] = _hermite(v0[:, _VD], va[:, _VD], v0[:, _AD], va[:, _AD], t0, ta,
+                                        tau)[lateral]
         two = forward & ok1 & (t0 - t1 <= cfg.max_gap_s + _EPS_S) & (t0 > t1)
         slope = (v0 - v1) / np.where(two, t0 - t1, 1.0)[:, None]
         values[two] = (v0 + slope * (tau - t0)[:, None])[two]

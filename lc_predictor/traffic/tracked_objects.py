@@ -66,6 +66,10 @@ class ObjectFrame(ColumnTable):
     input knows it (a map-frame object projected on its lane map: lanes begin and end), 0 where
     it does not (the road-frame message has no such field): there the adapter's fixed
     ``LaneGeometry.lane_count`` applies. Left out, it is 0 for every object.
+
+    ``ad`` is the rate of ``vd`` (m/s^2) where the input knows it (a map-frame object whose
+    tracker reports an acceleration vector), NaN where it does not; left out, NaN for every
+    object. Only the resampler uses it, to interpolate ``vd`` between off-grid samples.
     """
 
     ids: np.ndarray
@@ -81,13 +85,17 @@ class ObjectFrame(ColumnTable):
     width: np.ndarray
     lane: np.ndarray
     lane_count: np.ndarray | None = None
+    ad: np.ndarray | None = None
     KINDS: ClassVar[dict[str, type]] = {'ids': np.int64, 'lane': np.int64, 'is_host': bool,
                                         'has_vd': bool, 'has_a': bool, 'lane_count': np.int64}
 
     def __post_init__(self) -> None:
-        """Give every object an unknown lane count (0) when none was given, then coerce."""
+        """Give every object an unknown lane count (0) and rate of vd (NaN) unless given."""
+        n = np.asarray(self.ids).reshape(-1).shape[0]
         if self.lane_count is None:
-            self.lane_count = np.zeros(np.asarray(self.ids).reshape(-1).shape[0], np.int64)
+            self.lane_count = np.zeros(n, np.int64)
+        if self.ad is None:
+            self.ad = np.full(n, np.nan)
         super().__post_init__()
 
 
