@@ -61,7 +61,7 @@ RECORDING_ID_FACTOR = 100_000
 REUSE_ID_FACTOR = 10_000
 MATCH_TOLERANCE_M = 1e-3  # two copies of a vehicle agree to the file's 4 decimals
 
-_CACHE_VERSION = 6  # 6: projection of lc_predictor.road on a smoothed reference line
+_CACHE_VERSION = 7  # 7: lane headings smoothed (speed along the lane); 6: smoothed reference
 _FILE_NAME = re.compile(
     r'^(?P<recording>.+-(?P<number>\d+))_(?P<variant>\d+)_(?P<kind>[A-Z])-\d+\.xml$')
 
