@@ -46,9 +46,12 @@ SMALL_CONFIG = EstimatorConfig(window_steps=10, population=6, generations=2, min
 
 
 def _all_finite(obj: object) -> bool:
-    """Return whether every float array field of a dataclass is finite."""
-    return all(np.isfinite(np.asarray(v, dtype=np.float64)).all()
-               for v in vars(obj).values() if isinstance(v, np.ndarray) and v.dtype.kind in 'fiub')
+    """Return whether every float array field of a dataclass is finite (``ad`` may be NaN)."""
+    def ok(name: str, v: np.ndarray) -> bool:
+        v = np.asarray(v, dtype=np.float64)
+        return bool(np.isfinite(v).all() if name != 'ad' else (~np.isinf(v)).all())
+    return all(ok(name, v) for name, v in vars(obj).items()
+               if isinstance(v, np.ndarray) and v.dtype.kind in 'fiub')
 
 
 @st.composite

@@ -180,7 +180,9 @@ def sanitize_objects(frame: ObjectFrame,
         a_ok = out.has_a & np.isfinite(out.a) & (np.abs(out.a) <= MAX_ACCELERATION_MPS2)
         length_ok = np.isfinite(out.length) & (out.length > 0.5) & (out.length < 30.0)
         width_ok = np.isfinite(out.width) & (out.width > 0.3) & (out.width < 5.0)
+        ad_ok = vd_ok & np.isfinite(out.ad) & (np.abs(out.ad) <= MAX_ACCELERATION_MPS2)
     out.has_vd, out.vd = vd_ok, np.where(vd_ok, out.vd, 0.0)
+    out.ad = np.where(ad_ok, out.ad, np.nan)  # NaN: unknown (the resampler then takes vd linear)
     out.has_a, out.a = a_ok, np.where(a_ok, out.a, 0.0)
     out.length = np.where(length_ok, out.length, 4.5)  # a typical car when the size is unknown
     out.width = np.where(width_ok, out.width, 1.8)
