@@ -12,6 +12,7 @@ data's own time (seconds since the start of the recording unless an offset is gi
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,6 +49,20 @@ def _header(ns: int, frame_id: str = FRAME_ID) -> object:
     return header(stamp=_stamp(ns), frame_id=frame_id)
 
 
+@contextmanager
+def _new_bag(path: Path) -> Iterator[Writer]:
+    """Open a new MCAP bag for writing; any failure but our own becomes one BagError."""
+    if path.exists():
+        raise BagError(f'{path}: already exists; choose a new bag folder')
+    try:
+        with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+            yield writer
+    except BagError:
+        raise
+    except Exception as err:  # rosbags raises several unrelated types here
+        raise BagError(f'{path}: cannot write bag: {err}') from err
+
+
 def frame_slices(traj: Trajectories) -> Iterator[tuple[int, np.ndarray]]:
     """Yield (frame, row indices) for every frame of a table, in frame order."""
     order = np.lexsort((traj.vehicle_id, traj.frame))
@@ -73,8 +88,6 @@ def write_traffic_bag(path: Path | str, traj: Trajectories, labels: RowLabelArra
     :raises BagError: when the bag cannot be written.
     """
     path = Path(path)
-    if path.exists():
-        raise BagError(f'{path}: already exists; choose a new bag folder')
     if labels is not None and labels.label.shape[0] != len(traj):
         raise BagError(f'{path}: {labels.label.shape[0]} labels for {len(traj)} rows')
     store = typestore()
@@ -83,43 +96,38 @@ def write_traffic_bag(path: Path | str, traj: Trajectories, labels: RowLabelArra
     label_msg = msgtype('LaneChangeLabel')
     label_array = msgtype('LaneChangeLabelArray')
     frames = 0
-    try:
-        with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-            objects_conn = writer.add_connection(objects_topic, tracked_array.__msgtype__,
-                                                 typestore=store)
-            labels_conn = None
-            if labels is not None:
-                labels_conn = writer.add_connection(labels_topic, label_array.__msgtype__,
-                                                    typestore=store)
-            for _, rows in frame_slices(traj):
-                ns = start_time_ns + int(round(float(traj.time_s[rows[0]]) * 1e9))
-                objects = [
-                    tracked_object(
-                        id=int(traj.vehicle_id[i]), is_host=bool(host_id == traj.vehicle_id[i]),
-                        s=float(traj.s[i]), d=float(traj.d[i]),
-                        longitudinal_velocity=float(traj.v[i]), has_lateral_velocity=True,
-                        lateral_velocity=float(traj.vd[i]), has_acceleration=True,
-                        longitudinal_acceleration=float(traj.a[i]),
-                        length=np.float32(traj.length[i]), width=np.float32(traj.width[i]),
-                        lane_index=np.uint8(traj.lane[i]))
-                    for i in rows]
-                message = tracked_array(header=_header(ns), objects=objects)
-                writer.write(objects_conn, ns, store.serialize_cdr(message,
-                                                                   tracked_array.__msgtype__))
-                if labels_conn is not None:
-                    items = [label_msg(vehicle_id=int(traj.vehicle_id[i]),
-                                       label=np.uint8(labels.label[i]),
-                                       time_to_lane_change=float(labels.time_to_change_s[i]))
-                             for i in rows]
-                    message = label_array(header=_header(ns), horizon_s=float(labels.horizon_s),
-                                          labels=items)
-                    writer.write(labels_conn, ns,
-                                 store.serialize_cdr(message, label_array.__msgtype__))
-                frames += 1
-    except BagError:
-        raise
-    except Exception as err:  # rosbags raises several unrelated types here
-        raise BagError(f'{path}: cannot write bag: {err}') from err
+    with _new_bag(path) as writer:
+        objects_conn = writer.add_connection(objects_topic, tracked_array.__msgtype__,
+                                             typestore=store)
+        labels_conn = None
+        if labels is not None:
+            labels_conn = writer.add_connection(labels_topic, label_array.__msgtype__,
+                                                typestore=store)
+        for _, rows in frame_slices(traj):
+            ns = start_time_ns + int(round(float(traj.time_s[rows[0]]) * 1e9))
+            objects = [
+                tracked_object(
+                    id=int(traj.vehicle_id[i]), is_host=bool(host_id == traj.vehicle_id[i]),
+                    s=float(traj.s[i]), d=float(traj.d[i]),
+                    longitudinal_velocity=float(traj.v[i]), has_lateral_velocity=True,
+                    lateral_velocity=float(traj.vd[i]), has_acceleration=True,
+                    longitudinal_acceleration=float(traj.a[i]),
+                    length=np.float32(traj.length[i]), width=np.float32(traj.width[i]),
+                    lane_index=np.uint8(traj.lane[i]))
+                for i in rows]
+            message = tracked_array(header=_header(ns), objects=objects)
+            writer.write(objects_conn, ns, store.serialize_cdr(message,
+                                                               tracked_array.__msgtype__))
+            if labels_conn is not None:
+                items = [label_msg(vehicle_id=int(traj.vehicle_id[i]),
+                                   label=np.uint8(labels.label[i]),
+                                   time_to_lane_change=float(labels.time_to_change_s[i]))
+                         for i in rows]
+                message = label_array(header=_header(ns), horizon_s=float(labels.horizon_s),
+                                      labels=items)
+                writer.write(labels_conn, ns,
+                             store.serialize_cdr(message, label_array.__msgtype__))
+            frames += 1
     return frames
 
 
@@ -216,33 +224,26 @@ def write_map_bag(path: Path | str, messages: Iterable[tuple[float, MapObjects]]
     :raises BagError: when the bag cannot be written.
     """
     path = Path(path)
-    if path.exists():
-        raise BagError(f'{path}: already exists; choose a new bag folder')
     store = typestore()
     map_object = msgtype('MapObject')
     map_array = msgtype('MapObjectArray')
     written = 0
-    try:
-        with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-            connection = writer.add_connection(topic, map_array.__msgtype__, typestore=store)
-            for stamp_s, objects in messages:
-                ns = start_time_ns + int(round(stamp_s * 1e9))
-                if ns < 0:
-                    raise BagError(f'{path}: stamp {stamp_s} s + start_time_ns is negative')
-                items = [map_object(
-                    id=int(objects.ids[i]), is_host=bool(objects.is_host[i]),
-                    x=float(objects.x[i]), y=float(objects.y[i]), yaw=float(objects.yaw[i]),
-                    vx=float(objects.vx[i]), vy=float(objects.vy[i]),
-                    has_acceleration=bool(objects.has_acceleration[i]), ax=float(objects.ax[i]),
-                    ay=float(objects.ay[i]), length=np.float32(objects.length[i]),
-                    width=np.float32(objects.width[i]), has_covariance=False,
-                    pose_covariance=np.zeros(9), velocity_covariance=np.zeros(4))
-                    for i in range(len(objects))]
-                message = map_array(header=_header(ns, frame_id), objects=items)
-                writer.write(connection, ns, store.serialize_cdr(message, map_array.__msgtype__))
-                written += 1
-    except BagError:
-        raise
-    except Exception as err:  # rosbags raises several unrelated types here
-        raise BagError(f'{path}: cannot write bag: {err}') from err
+    with _new_bag(path) as writer:
+        connection = writer.add_connection(topic, map_array.__msgtype__, typestore=store)
+        for stamp_s, objects in messages:
+            ns = start_time_ns + int(round(stamp_s * 1e9))
+            if ns < 0:
+                raise BagError(f'{path}: stamp {stamp_s} s + start_time_ns is negative')
+            items = [map_object(
+                id=int(objects.ids[i]), is_host=bool(objects.is_host[i]),
+                x=float(objects.x[i]), y=float(objects.y[i]), yaw=float(objects.yaw[i]),
+                vx=float(objects.vx[i]), vy=float(objects.vy[i]),
+                has_acceleration=bool(objects.has_acceleration[i]), ax=float(objects.ax[i]),
+                ay=float(objects.ay[i]), length=np.float32(objects.length[i]),
+                width=np.float32(objects.width[i]), has_covariance=False,
+                pose_covariance=np.zeros(9), velocity_covariance=np.zeros(4))
+                for i in range(len(objects))]
+            message = map_array(header=_header(ns, frame_id), objects=items)
+            writer.write(connection, ns, store.serialize_cdr(message, map_array.__msgtype__))
+            written += 1
     return written
