@@ -28,7 +28,8 @@ Everything is causal: only steps already seen enter.
 from __future__ import annotations
 
 from lc_predictor.estimation.cost import IdmWindows
-from lc_predictor.estimation.identifiability import DELTA_SD, NUISANCE_SD, PRIOR_SD
+from lc_predictor.estimation.identifiability import (DELTA_SD, NUISANCE_SD, posterior_sd,
+                                                     PRIOR_SD)
 from lc_predictor.estimation.idm import DEFAULT_PARAMETERS, IdmFixedParameters
 from lc_predictor.estimation.levenberg_marquardt import levenberg_marquardt
 from lc_predictor.estimation.slots import grow_rows
@@ -135,11 +136,8 @@ class DriverPool:
         fit = levenberg_marquardt(windows, self.fit[slots], iterations, self.prior_mean,
                                   POOL_PRIOR_SD, noise_mps2, robust_mps2, joint=True)
         residual, jac = windows.joint_residuals(fit)
-        dof = np.maximum(windows.count - fit.shape[1], 1)
-        sigma2 = np.maximum((residual * residual).sum(axis=1) / dof, noise_floor_mps2 ** 2)
-        information = jac.transpose(0, 2, 1) @ jac / sigma2[:, None, None]
-        information += np.diag(1.0 / POOL_PRIOR_SD ** 2)[None]
-        variance = np.linalg.inv(information)[:, 1, 1]
+        sd = posterior_sd(jac.transpose(0, 2, 1) @ jac, residual, windows.count, fit.shape[1],
+                          1.0 / POOL_PRIOR_SD ** 2, noise_floor_mps2)
         self.fit[slots] = fit
         self.pending[slots] = 0
-        self.sd[slots] = np.sqrt(np.maximum(variance, 0.0))
+        self.sd[slots] = sd[:, 1]

@@ -70,9 +70,9 @@ number of cycles the vehicle has been in), so a vehicle's estimate depends only 
 windows, its own past estimates, the seed and the frame: another vehicle that appears, leaves,
 gains or loses a usable window, or moves, leaves it bit for bit the same. (One shared generator,
 as before, re-dealt every vehicle's numbers whenever the set of vehicles with a usable window
-changed.) A seeded run is reproducible. A vehicle's own GA still amplifies changes of its own
-input: a near-tie in its ranking sends its search elsewhere (1 um on s of every vehicle moves
-up to 0.1 % of the predictions of a US-101 recording by more than 0.02).
+changed.) A seeded run is reproducible. A vehicle's own GA alone amplified changes of its own
+input (a near-tie in its ranking sent its search elsewhere); the polish above is what keeps
+its estimate close when the input moves a little.
 """
 
 from __future__ import annotations

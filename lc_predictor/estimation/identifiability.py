@@ -145,12 +145,29 @@ def parameter_sd(windows: IdmWindows, theta: np.ndarray, noise_floor_mps2: float
     """
     residual, jac = windows.residuals(theta)
     jac = np.concatenate([jac, windows.nuisance_jacobian(theta)], axis=2)
-    dof = np.maximum(windows.count - 3, 1)
+    return posterior_sd(np.einsum('nwi,nwj->nij', jac, jac), residual, windows.count, 3,
+                        _PRIOR_PRECISION, noise_floor_mps2)[:, :3]
+
+
+def posterior_sd(curvature: np.ndarray, residual: np.ndarray, count: np.ndarray, fitted: int,
+                 prior_precision: np.ndarray, noise_floor_mps2: float) -> np.ndarray:
+    """
+    Return the (N, P) standard deviations of a Gauss-Newton fit with a Gaussian prior.
+
+    :param curvature: (N, P, P) ``J^T J`` of the masked Jacobian.
+    :param residual: (N, W) masked residuals at the fit; their root mean square over the
+        ``count - fitted`` degrees of freedom (at least ``noise_floor_mps2``) is the noise.
+    :param count: (N,) steps in each fit.
+    :param fitted: parameters fitted to the data (for the degrees of freedom).
+    :param prior_precision: (P,) inverse prior variances.
+    :param noise_floor_mps2: smallest residual scale (m/s^2).
+    """
+    dof = np.maximum(count - fitted, 1)
     sigma2 = np.maximum((residual * residual).sum(axis=1) / dof, noise_floor_mps2 ** 2)
-    information = np.einsum('nwi,nwj->nij', jac, jac) / sigma2[:, None, None]
-    information += np.diag(_PRIOR_PRECISION)[None]
+    information = curvature / sigma2[:, None, None]
+    information += np.diag(prior_precision)[None]
     covariance = np.linalg.inv(information)
-    return np.sqrt(np.maximum(np.einsum('nii->ni', covariance)[:, :3], 0.0))
+    return np.sqrt(np.maximum(np.einsum('nii->ni', covariance), 0.0))
 
 
 def fit_reasons(reason: np.ndarray, fitting_error: np.ndarray, sd: np.ndarray,
