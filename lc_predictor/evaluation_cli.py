@@ -52,6 +52,7 @@ from lc_predictor.model.alarm import AlarmSettingsError, decide, load_alarm_sett
 from lc_predictor.model.dataset import WindowDataset
 from lc_predictor.model.evaluate import baseline_prediction
 from lc_predictor.model.inference import Predictor
+from lc_predictor.model.loaded import ModelError
 from lc_predictor.traffic.causal_kinematics import (apply_input_mode, check_input_mode,
                                                     DEFAULT_INPUT_MODE, INPUT_MODES)
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, Trajectories
@@ -338,13 +339,11 @@ def evaluate_data(data_path: Path, out_dir: Path, *, model_path: Path = DEFAULT_
 
     :return: the figures (what ``report.json`` holds).
     """
-    import torch
-    from lc_predictor.model.checkpoint import ModelError
-    torch.set_num_threads(1)
     try:
         predictor = Predictor.from_checkpoint(Path(model_path))
     except (ModelError, OSError) as err:
         raise EvaluationError(f'{model_path}: cannot load the model: {err}') from err
+    predictor.set_threads(1)
     alarm, decision = None, 'argmax'
     if use_alarm:
         try:

@@ -21,12 +21,12 @@ import pstats
 import sys
 import time
 
-import lc_predictor
 from lc_predictor.model.checkpoint import load_checkpoint
 from lc_predictor.model.inference import Predictor
+from lc_predictor.stages.defaults import DEFAULT_MODEL
 import numpy as np
 
-SHIPPED = Path(lc_predictor.__file__).parent / 'models' / 'lane_change_lstm.pt'
+SHIPPED = DEFAULT_MODEL
 
 
 def windows_for(n: int, predictor: Predictor, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -30,6 +30,7 @@ import time
 from bench_nodes import BenchClient, Traffic
 from lc_predictor.nodes.common import ns_to_stamp
 from lc_predictor.nodes.launcher import NodeProcess
+from lc_predictor.shared_data import cache_dir
 from lc_predictor.stages.defaults import DEFAULT_MODEL
 from lc_predictor_msgs.msg import LaneChangePredictionArray, TrackedObjectArray
 import numpy as np
@@ -38,7 +39,6 @@ import numpy as np
 GRAPHS = {'predictor': (['tracker_adapter', 'estimator'], 'neighbourhoods', 1),
           'pipeline': ([], 'tracked_objects', 0)}
 MODEL_PARAMETER = {'predictor': 'model_path', 'pipeline': 'predictor.model_path'}
-TORCH_ONLY = Path(__file__).resolve().parents[1] / '.cache' / 'bench_startup' / DEFAULT_MODEL.name
 
 
 def import_times(module: str) -> list[tuple[str, float]]:
@@ -127,10 +127,10 @@ def main(argv: list[str] | None = None) -> int:
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     cases: dict[str, Path | None] = {'shipped model': None}
     if args.compare_torch:
-        TORCH_ONLY.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(DEFAULT_MODEL, TORCH_ONLY)
-        TORCH_ONLY.with_suffix('.npz').unlink(missing_ok=True)
-        cases['.pt with torch'] = TORCH_ONLY
+        torch_only = cache_dir('bench_startup') / DEFAULT_MODEL.name  # a .pt without its .npz
+        shutil.copy2(DEFAULT_MODEL, torch_only)
+        torch_only.with_suffix('.npz').unlink(missing_ok=True)
+        cases['.pt with torch'] = torch_only
     runs: dict[str, list[dict[str, float]]] = {case: [] for case in cases}
     for _ in range(args.runs):
         for case, model in cases.items():

@@ -182,13 +182,10 @@ def _data_task(kind: str, input_mode: str, minutes: float = 0.0, seed: int = 0,
     started = _cpu_s()
     torch.set_num_threads(1)
     if kind == 'sumo':
-        from dataclasses import replace
-
         from lc_predictor.model.sources import dataset_from_sumo
-        from lc_predictor.traffic.sumo_scenario import ScenarioConfig
         result: Any = dataset_from_sumo(
             minutes, seed, 'P_C', progress=False, input_mode=input_mode,
-            scenario=replace(ScenarioConfig(), lateral_model=lateral_model))
+            scenario=ScenarioConfig(lateral_model=lateral_model))
     elif kind == 'dev':
         result = build_dev_data(input_mode)
     elif kind == 'urban':
@@ -499,8 +496,8 @@ def write_report(out: Path, args: argparse.Namespace, data: WindowDataset, split
         'over 0.5 s bins). ' + (
             f'Chosen by the highest macro-F1 of the {args.folds}-fold cross-validation over the '
             'US-101 dev recordings' + (
-                (f'; the previously shipped model ("old") is no bar there: {unfair}.' if unfair
-                 else '; it beats the previously shipped model there.') if beats_old else
+                f'; the previously shipped model ("old") is no bar there: {unfair}.' if unfair
+                else '; it beats the previously shipped model there.' if beats_old else
                 '; it does NOT beat the previously shipped model there (not shipped by --ship).')
             if dev_scores else 'Simulation only (`--no-real`).'), '']
     if acceptance:
@@ -911,8 +908,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if unfair and not beats_old:
         _log(f'the old model is no bar: {unfair}')
     report = write_report(out, args, data, split, results, sim_rule, dev_scores, dev_counts,
-                          cv_epochs, chosen_name, acceptance_scores, acc_counts,
-                          beats_old or bool(unfair), unfair,
+                          cv_epochs, chosen_name, acceptance_scores, acc_counts, beats_old,
+                          unfair,
                           str(urban.class_counts().tolist()) if urban is not None else '')
     print(report)
     if args.ship:

@@ -40,10 +40,11 @@ from lc_predictor.maneuvers import LANE_KEEP  # noqa: E402
 from lc_predictor.model import metrics  # noqa: E402
 from lc_predictor.model.alarm import AlarmSettings, decide, save_alarm_settings  # noqa: E402
 from lc_predictor.shared_data import PROJECT_ROOT  # noqa: E402
+from lc_predictor.stages.defaults import DEFAULT_MODEL  # noqa: E402
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S  # noqa: E402
 import numpy as np  # noqa: E402
 
-SHIPPED = PROJECT_ROOT / 'lc_predictor' / 'models' / 'lane_change_lstm.pt'
+SHIPPED = DEFAULT_MODEL
 SMOOTHING_S = (0.0, 0.1, 0.2, 0.3, 0.5, 0.8)
 ON_THRESHOLDS = tuple(np.round(np.arange(0.30, 0.951, 0.05), 2)) + (0.97, 0.98, 0.99)
 HYSTERESIS = (0.0, 0.05, 0.1, 0.2, 0.3)  # on - off

@@ -22,17 +22,17 @@ the model (:func:`alarm_settings_path`); a model without one keeps the argmax.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-import hashlib
 import json
 import math
 from pathlib import Path
 
 from lc_predictor.maneuvers import LANE_CHANGE_LEFT, LANE_CHANGE_RIGHT, LANE_KEEP
+from lc_predictor.model.loaded import file_sha256
 from lc_predictor.model.online import continues_history
+from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
 import numpy as np
 
 ALARM_SUFFIX = '.alarm.json'
-FRAME_PERIOD_S = 0.1
 
 
 class AlarmSettingsError(ValueError):
@@ -97,11 +97,6 @@ def alarm_settings_path(model_path: Path) -> Path:
     """Return where a model's alarm settings live: ``<model stem>.alarm.json`` beside it."""
     model_path = Path(model_path)
     return model_path.with_name(model_path.stem + ALARM_SUFFIX)
-
-
-def file_sha256(path: Path) -> str:
-    """Return the SHA-256 of a file (what ties alarm settings to one model)."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def load_alarm_settings(model_path: Path) -> tuple[AlarmSettings | None, str]:

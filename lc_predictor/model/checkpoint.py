@@ -25,10 +25,10 @@ import sys
 
 from lc_predictor.maneuvers import CLASS_NAMES
 from lc_predictor.model.features import Normalisation
-from lc_predictor.model.loaded import (check_metadata, FORMAT, LoadedModel, ModelError,
-                                       READABLE_VERSIONS, VERSION)
+from lc_predictor.model.loaded import (check_metadata, file_sha256, FORMAT, LoadedModel,
+                                       ModelError, READABLE_VERSIONS, VERSION)
 from lc_predictor.model.lstm import LaneChangeLSTM
-from lc_predictor.model.numpy_lstm import file_sha256, save_npz
+from lc_predictor.model.numpy_lstm import save_npz
 import torch
 
 __all__ = ['export_npz', 'FORMAT', 'load_checkpoint', 'LoadedModel', 'ModelError',

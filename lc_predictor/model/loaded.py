@@ -10,6 +10,7 @@ a file of another format version, feature layout or class list, whichever reader
 from __future__ import annotations
 
 from dataclasses import dataclass
+import hashlib
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -60,3 +61,8 @@ def check_metadata(path: Path, meta: Mapping[str, Any],
             f'{", different order" if not missing and not extra else ""})')
     if list(meta['class_names']) != list(CLASS_NAMES):
         raise ModelError(f'{path} predicts classes {meta["class_names"]}, not {CLASS_NAMES}')
+
+
+def file_sha256(path: Path) -> str:
+    """Return the hex SHA-256 of a file's bytes (what ties an export or settings to a model)."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()

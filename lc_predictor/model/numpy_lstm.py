@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import contextlib
 from functools import lru_cache
-import hashlib
 import json
 from pathlib import Path
 from typing import Any, Mapping
@@ -39,7 +38,8 @@ import zipfile
 
 from lc_predictor.maneuvers import CLASS_NAMES
 from lc_predictor.model.features import Normalisation
-from lc_predictor.model.loaded import (check_metadata, FORMAT, LoadedModel, ModelError, VERSION)
+from lc_predictor.model.loaded import (check_metadata, file_sha256, FORMAT, LoadedModel,
+                                       ModelError, VERSION)
 import numpy as np
 
 try:
@@ -224,11 +224,6 @@ class NumpyLSTM:
         c = np.array(state[1], dtype=np.float32)
         self._advance(gates, h, c)
         return h @ self._fc_w + self._fc_b, (h, c)
-
-
-def file_sha256(path: Path) -> str:
-    """Return the hex SHA-256 of a file's bytes."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def save_npz(path: Path, loaded: LoadedModel, pt_sha256: str) -> Path:
