@@ -306,8 +306,14 @@ class RoadProjection:
         """Return the number of lanes present at reference arc lengths s."""
         return self._ranks(self._present(np.asarray(s, dtype=np.float64).reshape(-1)))[1].copy()
 
-    def _locate(self, s: np.ndarray, o: np.ndarray) -> dict[str, np.ndarray]:
-        """Find the lane of points at (s, o): piece, rank, fraction, width, heading, distance."""
+    def _locate(self, s: np.ndarray, o: np.ndarray, extra: tuple[str, ...] = ()
+                ) -> dict[str, np.ndarray]:
+        """
+        Find the lane of points at (s, o): piece, rank, fraction, width, heading, distance.
+
+        :param extra: more profile fields (e.g. ``'curvature'``) to read at each point's piece,
+            in the same pass over the pieces as the heading.
+        """
         present = self._present(s)
         left = np.stack([np.interp(s, p.s, p.left) for p in self.profiles])
         right = np.stack([np.interp(s, p.s, p.right) for p in self.profiles])
@@ -323,13 +329,15 @@ class RoadProjection:
         # in a gap between two lanes' bounds, stay on the nearer lane's side of the marking
         frac = np.where(rank > 0, np.maximum(frac, 0.0), frac)
         frac = np.where(rank < count - 1, np.minimum(frac, _BELOW_ONE), frac)
-        heading = np.empty(s.size)
+        fields = ('heading',) + extra
+        along = {name: np.zeros(s.size) for name in fields}
         for i, p in enumerate(self.profiles):
             mask = piece == i
             if mask.any():
-                heading[mask] = np.interp(s[mask], p.s, p.heading)
+                for name in fields:
+                    along[name][mask] = np.interp(s[mask], p.s, getattr(p, name))
         return {'piece': piece, 'rank': rank, 'count': count.copy(), 'frac': frac,
-                'width': width, 'heading': heading, 'outside': outside[piece, cols]}
+                'width': width, 'outside': outside[piece, cols], **along}
 
     def _reference_coordinates(self, centre_xy: np.ndarray, front_xy: np.ndarray
                                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -373,7 +381,8 @@ class RoadProjection:
         front = xy + 0.5 * np.asarray(length, dtype=np.float64).reshape(-1, 1) * np.column_stack(
             (np.cos(yaw), np.sin(yaw)))
         s_front, s_c, o_c = self._reference_coordinates(xy, front)
-        where = self._locate(s_c, o_c)
+        where = self._locate(s_c, o_c, () if acceleration_xy is None
+                             else ('curvature', 'width_slope'))
         tangent = np.column_stack((np.cos(where['heading']), np.sin(where['heading'])))
         normal = np.column_stack((tangent[:, 1], -tangent[:, 0]))
         velocity_xy = np.asarray(velocity_xy, dtype=np.float64).reshape(-1, 2)
@@ -385,26 +394,15 @@ class RoadProjection:
         else:
             acceleration_xy = np.asarray(acceleration_xy, np.float64).reshape(-1, 2)
             a = np.einsum('nk,nk->n', acceleration_xy, tangent)
-            curvature, width_slope = self._slopes(where['piece'], s_c)
             # d/dt of vd = (velocity . normal) * W / w: the normal turns at curvature * v
-            ad = ((np.einsum('nk,nk->n', acceleration_xy, normal) + curvature * v * v) * scale
-                  - vd * width_slope * v / where['width'])
+            ad = ((np.einsum('nk,nk->n', acceleration_xy, normal)
+                   + where['curvature'] * v * v) * scale
+                  - vd * where['width_slope'] * v / where['width'])
         on_road = where['outside'] <= self.off_road_margin_m
         return RoadState(
             s=s_front, d=(where['rank'] + where['frac']) * self.lane_width_m,
             lane=np.where(on_road, where['rank'] + 1, 0), lane_count=where['count'],
             v=v, vd=vd, a=a, heading=where['heading'], ad=ad)
-
-    def _slopes(self, piece: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Return the curvature (1/m) and width slope of each point's lane piece at s."""
-        curvature = np.zeros(s.size)
-        width_slope = np.zeros(s.size)
-        for i, p in enumerate(self.profiles):
-            mask = piece == i
-            if mask.any():
-                curvature[mask] = np.interp(s[mask], p.s, p.curvature)
-                width_slope[mask] = np.interp(s[mask], p.s, p.width_slope)
-        return curvature, width_slope
 
     def centre_offset(self, s_centre: np.ndarray, d: np.ndarray, lane: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
