@@ -127,6 +127,19 @@ def test_host_range_selects_targets_near_the_host_only():
     assert everyone.neighbourhoods.target_id.tolist() == [1, 3, 4]
 
 
+def test_behind_a_resampler_two_messages_in_a_frame_are_not_noted():
+    """20 Hz is the normal case for a resampled stage: the gate notes nothing; without, it does."""
+    from lc_predictor.road.resampling import GridResampler
+    stage = AdapterStage(AdapterSettings(GEOMETRY), resampler=GridResampler())
+    noted = 0
+    for k in range(40):
+        noted += stage.step(_scene(k // 2), 10.0 + 0.05 * k + 0.001).events.noted[
+            time_gate.SAME_FRAME]
+    assert noted == 0 and not stage.gate.note_same_frame
+    stage.resampler = None
+    assert stage.gate.note_same_frame
+
+
 def test_20_hz_stamps_are_processed_or_counted(model):
     pipeline = _pipeline(model)
     answered, same_frame = 0, 0

@@ -27,7 +27,7 @@ from lc_predictor.road import ConversionReport, GridResampler, ResamplerConfig, 
 from lc_predictor.road import to_object_frame
 from lc_predictor.stages import AdapterStage, Events
 from lc_predictor.stages.defaults import FRAME_PERIOD_S
-from lc_predictor.stages.time_gate import frame_of, SAME_FRAME
+from lc_predictor.stages.time_gate import frame_of
 from lc_predictor.traffic.tracked_objects import ObjectFrame
 from lc_predictor_msgs.msg import MapObjectArray, NeighbourhoodArray, TrackedObjectArray
 from rclpy.node import Node
@@ -140,14 +140,10 @@ class TrackerInput:
         """
         Add what the resampler dropped and noted since the last call; warn on the rate.
 
-        Resampled, two messages in one 0.1 s frame are the normal case at 20 Hz: the time
-        gate's note about it is removed.
-
         :param events: of this cycle (gate and stage), updated in place and returned.
         """
         if self.resampler is None:
             return events
-        events.noted.pop(SAME_FRAME, None)
         report = self.resampler.report
         for reason, count in report.dropped.items():
             events.drop(f'input messages: {reason}', count - self._seen.dropped.get(reason, 0))

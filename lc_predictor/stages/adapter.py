@@ -114,6 +114,17 @@ class AdapterStage:
         self.filters = tuple(filters)
         self.resampler = resampler
 
+    @property
+    def resampler(self) -> Resampler | None:
+        """Return the resampler (None: one frame per message)."""
+        return self._resampler
+
+    @resampler.setter
+    def resampler(self, resampler: Resampler | None) -> None:
+        """Set the resampler; behind one, two messages in a frame are normal (no gate note)."""
+        self._resampler = resampler
+        self.gate.note_same_frame = resampler is None
+
     def step(self, objects: ObjectFrame, time_s: float, tag: Any = None) -> StageResult:
         """Gate one message by its stamp and process what the gate admits."""
         admitted, events = self.gate.admit(time_s, objects, tag)

@@ -107,18 +107,21 @@ class TimeGate(Generic[T]):
     """Admit messages in time order; drop late copies, hold jumps until the next message."""
 
     def __init__(self, loop_back_s: float = LOOP_BACK_S,
-                 jump_tolerance_s: float = JUMP_TOLERANCE_S) -> None:
+                 jump_tolerance_s: float = JUMP_TOLERANCE_S, note_same_frame: bool = True) -> None:
         """
         Create a gate that has seen nothing.
 
         :param loop_back_s: a stamp this far (or further) behind the last is a candidate restart.
         :param jump_tolerance_s: the largest step forward admitted without confirmation.
+        :param note_same_frame: note two messages in one 0.1 s frame (off behind a resampler,
+            where that is the normal case at 20 Hz).
         :raises ValueError: for non-positive settings.
         """
         if not (loop_back_s > 0.0 and jump_tolerance_s > 0.0):
             raise ValueError('loop_back_s and jump_tolerance_s must be > 0')
         self.loop_back_s = float(loop_back_s)
         self.jump_tolerance_s = float(jump_tolerance_s)
+        self.note_same_frame = note_same_frame
         self._last: float | None = None
         self._held: Admitted[T] | None = None
 
@@ -169,7 +172,7 @@ class TimeGate(Generic[T]):
             return out, events
         delta = time_s - self._last
         if 0.0 < delta <= self.jump_tolerance_s:
-            if frame_of(time_s) == frame_of(self._last):
+            if self.note_same_frame and frame_of(time_s) == frame_of(self._last):
                 events.note(SAME_FRAME)
             out.append(self._take(message))
         elif delta == 0.0:
