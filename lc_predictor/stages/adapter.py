@@ -116,7 +116,7 @@ class AdapterStage:
 
     @property
     def resampler(self) -> Resampler | None:
-        """Return the resampler (None: one frame per message)."""
+        """Return the resampler, or None for one frame per message."""
         return self._resampler
 
     @resampler.setter
