@@ -54,3 +54,10 @@ def test_arrow_per_target_points_to_the_likeliest_manoeuvre_from_its_position():
     assert math.isclose(keep.scale.x, 1.0 + 4.0 * 0.8)
     assert left.color.b > left.color.r and right.color.r > right.color.b
     assert keep.color.g > max(keep.color.r, keep.color.b)
+    # with a decided manoeuvre (the alarm decision) the arrows show it, as the predictions do
+    out.maneuver = np.array([2, 2, 0])
+    decided = marker_array(out, Header(frame_id='road'), lane_width_m=3.5).markers[1:]
+    assert [(m.pose.orientation.z, m.pose.orientation.w) for m in decided[:2]] == [(0.0, 1.0)] * 2
+    assert math.isclose(decided[0].scale.x, 1.0 + 4.0 * 0.1)
+    assert math.isclose(2 * math.atan2(decided[2].pose.orientation.z,
+                                       decided[2].pose.orientation.w), math.pi / 2)

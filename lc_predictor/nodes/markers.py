@@ -61,7 +61,7 @@ def marker_array(prediction: PredictorOutput, header: Header, lane_width_m: floa
     drawn = ~id_out_of_range(ids)
     # per-row values as Python floats and ints in one pass each, not per marker
     p = np.asarray(probabilities, dtype=np.float64).reshape(len(ids), 3)
-    maneuvers = p.argmax(axis=1)
+    maneuvers = prediction.decided  # what the predictions topic says (alarm or argmax)
     lengths = (1.0 + 4.0 * p[np.arange(len(ids)), maneuvers]).tolist()
     high = ids >= _INT32_SPAN
     marker_ids = np.where(high, ids - _INT32_SPAN, ids).tolist()

@@ -59,7 +59,7 @@ class TrackerInput:
 
     Map-frame messages are checked against the lane map's frame and projected onto the road
     (:func:`lc_predictor.road.to_object_frame`); the stage's resampler then treats them like
-    road-frame messages. :meth:`events` turns what the resampler counted since the last call
+    road-frame messages. :meth:`account` turns what the resampler counted since the last call
     into events for the log and ``/diagnostics`` and warns when the input rate leaves 5-30 Hz.
     """
 

@@ -33,7 +33,8 @@ from lc_predictor.traffic.trajectories import Trajectories
 import numpy as np
 import torch
 
-_STATE = ('x', 'y', 'yaw', 'vx', 'vy', 'ax', 'ay')
+_POSE_VELOCITY = ('x', 'y', 'yaw', 'vx', 'vy')
+_STATE = _POSE_VELOCITY + ('ax', 'ay')
 _TIE_S = 1e-6  # s: stamps closer than this are the same time
 
 
@@ -80,8 +81,8 @@ def _rate(t: np.ndarray, f: np.ndarray, at: np.ndarray, cubic: bool) -> np.ndarr
 
 
 def map_stream(traj: Trajectories, road: RoadProjection, rate_hz: float, *,
-               jitter_s: float = 0.02, drop: float = 0.02, seed: int = 0, cubic: bool = True,
-               acceleration: str = 'path') -> Iterator[tuple[float, MapObjects]]:
+               jitter_s: float = 0.02, drop: float = 0.02, seed: int = 0, cubic: bool = True
+               ) -> Iterator[tuple[float, MapObjects]]:
     """
     Yield (stamp, map objects) of a tracker at rate_hz that observes the table's vehicles.
 
@@ -92,13 +93,8 @@ def map_stream(traj: Trajectories, road: RoadProjection, rate_hz: float, *,
     :param drop: probability that a message is lost
     :param seed: of the jitter and the drops
     :param cubic: states between rows on a C1 cubic through them (else linear, with kinks)
-    :param acceleration: ``'path'``: the time derivative of the reported velocity's own path
-        (as a tracker estimates it: consistent with the velocities, lateral part included);
-        ``'rows'``: the rows' acceleration along the lane, interpolated (no lateral part)
     :return: messages in arrival (nominal) order; lost ones are left out
     """
-    if acceleration not in ('path', 'rows'):
-        raise ValueError(f"acceleration must be 'path' or 'rows', got {acceleration!r}")
     rng = np.random.default_rng(seed)
     srt = traj.sorted_by_vehicle()
     rebuilt = from_road_frame(road, objects_of(srt, np.arange(len(srt))))
@@ -119,13 +115,14 @@ def map_stream(traj: Trajectories, road: RoadProjection, rate_hz: float, *,
                               & (nominal <= t[-1] + half + _TIE_S))
         at = stamps[seen]
         values = {}
-        for name in _STATE:
+        for name in _POSE_VELOCITY:
             column = getattr(rebuilt, name)[rows]
             values[name] = _interpolate(t, np.unwrap(column) if name == 'yaw' else column, at,
                                         cubic)
-        if acceleration == 'path':
-            for name in ('x', 'y'):
-                values[f'a{name}'] = _rate(t, getattr(rebuilt, f'v{name}')[rows], at, cubic)
+        # the acceleration is the time derivative of the reported velocity's own path (as a
+        # tracker estimates it: consistent with the velocities, lateral part included)
+        for name in ('x', 'y'):
+            values[f'a{name}'] = _rate(t, getattr(rebuilt, f'v{name}')[rows], at, cubic)
         for j, m in enumerate(seen):
             rows_of[m].append((int(rows[0]), {k: v[j] for k, v in values.items()}))
     for m, entries in enumerate(rows_of):
