@@ -5,8 +5,10 @@ from types import SimpleNamespace
 from commonroad.scenario.lanelet import Lanelet, LaneletNetwork
 from lc_predictor.maneuvers import LANE_CHANGE_LEFT, LANE_KEEP
 from lc_predictor.model.sources import dataset_from_recordings
-from lc_predictor.traffic.commonroad_import import RoadFrame
-from lc_predictor.traffic.commonroad_urban import build_recordings, UrbanRoads
+from lc_predictor.traffic.commonroad_import import (check_unique_vehicle_ids,
+                                                    RECORDING_ID_FACTOR, RoadFrame,
+                                                    SITE_ID_FACTOR)
+from lc_predictor.traffic.commonroad_urban import build_recordings, urban_site, UrbanRoads
 from lc_predictor.traffic.labels import lane_change_events
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M
 import numpy as np
@@ -104,7 +106,7 @@ def test_sections_lanes_and_adjacency():
 
 def test_lane_change_is_a_move_to_the_adjacent_lanelet_not_a_successor():
     roads = UrbanRoads.from_lanelet_network(branching_network())
-    recordings = build_recordings('TEST-1', 1, _vehicles(), roads)
+    recordings = build_recordings('TEST-1', 1, _vehicles(), roads, site=1)
     assert len(recordings) == 1  # the turn and the oncoming lanelet have one lane: left out
     rec = recordings[0]
     traj = rec.trajectories
@@ -127,20 +129,49 @@ def test_lane_change_is_a_move_to_the_adjacent_lanelet_not_a_successor():
 
 def test_the_window_pipeline_runs_on_the_sections():
     roads = UrbanRoads.from_lanelet_network(branching_network())
-    data = dataset_from_recordings(build_recordings('TEST-1', 1, _vehicles(), roads), 'P_A',
-                                   lk_stride=1, min_steps=10, progress=False)
+    recordings = build_recordings('TEST-1', 1, _vehicles(), roads, site=1)
+    data = dataset_from_recordings(recordings, 'P_A', lk_stride=1, min_steps=10, progress=False)
     lcl = data.label == LANE_CHANGE_LEFT
     assert lcl.any() and np.unique(data.vehicle_id[lcl]).size == 1
     assert (data.label == LANE_KEEP).sum() > 100
     assert np.all(data.time_to_lane_change[lcl] <= 3.0 + 1e-9)
 
 
+def test_maps_with_the_same_recording_number_get_different_vehicle_ids():
+    roads = UrbanRoads.from_lanelet_network(branching_network())
+    lanker, peach = (build_recordings(name, 1, _vehicles(), roads, site=urban_site(name))
+                     for name in ('USA_Lanker-1', 'USA_Peach-1'))
+    ids = [np.unique(rec.trajectories.vehicle_id) for rec in lanker + peach]
+    assert all(i.size == 3 for i in ids) and np.intersect1d(ids[0], ids[1]).size == 0
+    assert ids[0][0] == (1 * SITE_ID_FACTOR + 1) * RECORDING_ID_FACTOR + 1
+    assert ids[1][0] == (2 * SITE_ID_FACTOR + 1) * RECORDING_ID_FACTOR + 1
+    check_unique_vehicle_ids(lanker + peach)
+    # the rows are the same, only the ids differ
+    np.testing.assert_array_equal(lanker[0].trajectories.d, peach[0].trajectories.d)
+
+
+def test_a_vehicle_id_in_two_recordings_is_refused():
+    roads = UrbanRoads.from_lanelet_network(branching_network())
+    first = build_recordings('TEST-1', 1, _vehicles(), roads, site=1)
+    other = build_recordings('OTHER-1', 1, _vehicles(), roads, site=1)  # same site and number
+    check_unique_vehicle_ids(first)
+    with pytest.raises(ValueError, match=r'vehicle id \d+ is in both TEST-1#0 and OTHER-1#0'):
+        check_unique_vehicle_ids(first + other)
+
+
+def test_every_map_needs_an_id_site():
+    assert urban_site('USA_Lanker-2') == 1 and urban_site('USA_Peach-12') == 2
+    with pytest.raises(ValueError, match='URBAN_SITES'):
+        urban_site('USA_Somewhere-1')
+
+
 def test_real_urban_sets(shared_path):
     """
-    Both NGSIM urban archives import with lane changes in both directions.
+    Both NGSIM urban archives import with lane changes in both directions and unique ids.
 
     Measured: 809 tracks (median 5.1 s), 84 left / 48 right moves to an adjacent lanelet, of
-    which 25 / 12 have the 1 s in both lanes that the labels need.
+    which 25 / 12 have the 1 s in both lanes that the labels need. Before the id sites, 25 of
+    the 809 track ids were also in a recording of the other map.
     """
     for parts in (('commonroad', 'commonroad_ngsim_lankershim_dev.tar.xz'),
                   ('commonroad', 'commonroad_ngsim_peachtree_dev.tar.xz')):
@@ -150,7 +181,13 @@ def test_real_urban_sets(shared_path):
     kinds = np.concatenate([lane_change_events(r.trajectories, lane_count=r.lane_count).kind
                             for r in recordings])
     assert (kinds == LANE_CHANGE_LEFT).sum() >= 20 and (kinds != LANE_CHANGE_LEFT).sum() >= 10
+    ids = np.concatenate([np.unique(r.trajectories.vehicle_id) for r in recordings])
+    assert ids.size == np.unique(ids).size == 809
+    sites = {urban_site(r.name.split('#')[0]) for r in recordings}
+    assert sites == {1, 2}
     for rec in recordings:
         traj = rec.trajectories
+        site = urban_site(rec.name.split('#')[0])
+        assert np.all(traj.vehicle_id // (SITE_ID_FACTOR * RECORDING_ID_FACTOR) == site)
         assert np.all((traj.lane >= 1) & (traj.lane <= rec.lane_count))
         assert np.all(np.floor(traj.d / LANE_WIDTH_M) + 1 == traj.lane)

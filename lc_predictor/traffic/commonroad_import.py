@@ -31,11 +31,14 @@ by obstacle id (variant 5 of recording 3 reuses ids for different trajectories),
 copy is kept, so every real vehicle appears once. Vehicle ids are
 ``recording * 100000 + reuse * 10000 + obstacle_id``, ``reuse`` counting earlier different
 trajectories with the same obstacle id in that recording (normally 0); they are unique across
-the dev and acceptance sets, whose recording numbers differ.
+the dev and acceptance sets, whose recording numbers differ. The recording's part of an id comes
+from :func:`vehicle_id_base` (site 0); other importers (the urban arterials, whose recording
+numbers repeat between maps) take their own sites there, so no two maps share an id.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 import json
 from pathlib import Path
@@ -59,6 +62,7 @@ ACCEPTANCE_TARBALL = ('acceptance', 'commonroad_us101_acceptance.tar.xz')
 
 RECORDING_ID_FACTOR = 100_000
 REUSE_ID_FACTOR = 10_000
+SITE_ID_FACTOR = 1_000  # recording numbers per site in the vehicle ids (see vehicle_id_base)
 MATCH_TOLERANCE_M = 1e-3  # two copies of a vehicle agree to the file's 4 decimals
 
 _CACHE_VERSION = 7  # 7: lane headings smoothed (speed along the lane); 6: smoothed reference
@@ -201,31 +205,90 @@ def _lateral_speed(vehicle_id: np.ndarray, time_s: np.ndarray, d: np.ndarray) ->
     return vd
 
 
-def _build(number: int, pairs: list[tuple[int, _Vehicle]], road: RoadFrame) -> Trajectories:
-    """Project the unique vehicles of one recording into a ``Trajectories`` table."""
-    columns: dict[str, list[np.ndarray]] = {name: [] for name in (
-        'vehicle_id', 'frame', 's', 'd', 'v', 'a', 'length', 'width', 'lane')}
-    for reuse, veh in pairs:
-        if veh.obstacle_id >= REUSE_ID_FACTOR:
-            raise ValueError(f'obstacle id {veh.obstacle_id} does not fit the id scheme')
-        n = veh.frame.size
-        heading = np.column_stack((np.cos(veh.orientation), np.sin(veh.orientation)))
-        s, d, lane, lane_heading = road.project(veh.xy, veh.xy + 0.5 * veh.length * heading)
-        cos_rel = np.cos(veh.orientation - lane_heading)
-        accel = veh.acceleration * cos_rel
-        speed = veh.velocity * cos_rel
-        if np.isnan(accel).any() and n >= 2:
-            accel = np.where(np.isnan(accel), np.gradient(speed, FRAME_PERIOD_S), accel)
-        vid = number * RECORDING_ID_FACTOR + reuse * REUSE_ID_FACTOR + veh.obstacle_id
-        for name, value in (('vehicle_id', np.full(n, vid)), ('frame', veh.frame), ('s', s),
-                            ('d', d), ('v', speed), ('a', accel),
-                            ('length', np.full(n, veh.length)),
-                            ('width', np.full(n, veh.width)), ('lane', lane)):
-            columns[name].append(value)
-    table = {name: np.concatenate(parts) for name, parts in columns.items()}
+def vehicle_id_base(number: int, site: int = 0) -> int:
+    """
+    Return the first vehicle id of recording ``number`` of ``site``: one id scheme for all maps.
+
+    Ids are ``(site * SITE_ID_FACTOR + number) * RECORDING_ID_FACTOR + k`` with
+    ``0 <= k < RECORDING_ID_FACTOR`` per vehicle (or track). Site 0 is US-101 (its ids are
+    ``number * RECORDING_ID_FACTOR + k``); maps whose recording numbers repeat (Lankershim-1,
+    Peachtree-1) take different sites, so their vehicles never share an id.
+
+    :raises ValueError: if the number or site does not fit the scheme
+    """
+    if not 0 <= number < SITE_ID_FACTOR or site < 0:
+        raise ValueError(f'recording {number} of site {site} does not fit the id scheme')
+    return (site * SITE_ID_FACTOR + number) * RECORDING_ID_FACTOR
+
+
+def check_unique_vehicle_ids(recordings: list[Recording]) -> None:
+    """
+    Raise if two recordings share a vehicle id (the pipeline would join their vehicles).
+
+    :raises ValueError: naming the first shared id and both recordings
+    """
+    owner: dict[int, str] = {}
+    for rec in recordings:
+        for vid in np.unique(rec.trajectories.vehicle_id).tolist():
+            if vid in owner:
+                raise ValueError(f'vehicle id {vid} is in both {owner[vid]} and {rec.name}: '
+                                 'vehicle ids would clash')
+            owner[vid] = rec.name
+
+
+def along_lane(velocity: np.ndarray, acceleration: np.ndarray, cos_rel: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return speed and acceleration along the lane (the reported ones times ``cos_rel``).
+
+    A missing acceleration (NaN) becomes the rate of that speed when there are two rows or more.
+
+    :param velocity: (n,) reported speeds (m/s)
+    :param acceleration: (n,) reported accelerations (m/s^2), NaN where missing
+    :param cos_rel: (n,) cosine of the heading relative to the lane
+    """
+    speed = velocity * cos_rel
+    accel = acceleration * cos_rel
+    if np.isnan(accel).any() and speed.size >= 2:
+        accel = np.where(np.isnan(accel), np.gradient(speed, FRAME_PERIOD_S), accel)
+    return speed, accel
+
+
+def vehicle_columns(vehicle_id: int, frame: np.ndarray, s: np.ndarray, d: np.ndarray,
+                    v: np.ndarray, a: np.ndarray, length: float, width: float,
+                    lane: np.ndarray) -> dict[str, np.ndarray]:
+    """Return the rows of one vehicle (or track) as the columns ``trajectories_from`` joins."""
+    n = frame.size
+    return {'vehicle_id': np.full(n, vehicle_id), 'frame': frame, 's': s, 'd': d, 'v': v,
+            'a': a, 'length': np.full(n, length), 'width': np.full(n, width), 'lane': lane}
+
+
+def trajectories_from(parts: list[dict[str, np.ndarray]]) -> Trajectories:
+    """
+    Join per-vehicle columns (:func:`vehicle_columns`) into a table sorted by vehicle.
+
+    The time is ``frame * FRAME_PERIOD_S`` and vd the central difference of d per vehicle.
+    """
+    table = {name: np.concatenate([part[name] for part in parts]) for name in parts[0]}
     time_s = table['frame'] * FRAME_PERIOD_S
     vd = _lateral_speed(table['vehicle_id'], time_s, table['d'])
     return Trajectories(time_s=time_s, vd=vd, **table).sorted_by_vehicle()
+
+
+def _build(number: int, pairs: list[tuple[int, _Vehicle]], road: RoadFrame) -> Trajectories:
+    """Project the unique vehicles of one recording into a ``Trajectories`` table."""
+    parts = []
+    for reuse, veh in pairs:
+        if veh.obstacle_id >= REUSE_ID_FACTOR:
+            raise ValueError(f'obstacle id {veh.obstacle_id} does not fit the id scheme')
+        heading = np.column_stack((np.cos(veh.orientation), np.sin(veh.orientation)))
+        s, d, lane, lane_heading = road.project(veh.xy, veh.xy + 0.5 * veh.length * heading)
+        speed, accel = along_lane(veh.velocity, veh.acceleration,
+                                  np.cos(veh.orientation - lane_heading))
+        vid = vehicle_id_base(number) + reuse * REUSE_ID_FACTOR + veh.obstacle_id
+        parts.append(vehicle_columns(vid, veh.frame, s, d, speed, accel, veh.length, veh.width,
+                                     lane))
+    return trajectories_from(parts)
 
 
 def _scenario_files(paths_or_folder: str | Path | list[str | Path]) -> list[Path]:
@@ -345,6 +408,20 @@ def _load(path: Path) -> list[Recording]:
             source_files=tuple(item['source_files'])) for i, item in enumerate(header)]
 
 
+def cached_import(path: Path, build: Callable[[], list[Recording]]) -> list[Recording]:
+    """
+    Return the recordings cached at ``path``, or build and cache them (the key is the caller's).
+
+    :param path: ``.npz`` cache file; its name must change whenever ``build`` would give others
+    :param build: the (slow) import, run only when the file is absent
+    """
+    if path.is_file():
+        return _load(path)
+    recordings = build()
+    _save(path, recordings)
+    return recordings
+
+
 def load_tarball(tarball: str | Path, *, smooth: bool = True,
                  input_mode: str | None = None) -> list[Recording]:
     """
@@ -357,11 +434,7 @@ def load_tarball(tarball: str | Path, *, smooth: bool = True,
     tarball = Path(tarball)
     stem = tarball.name.split('.')[0]
     cached = cache_dir('commonroad') / f'{stem}_{_stamp(tarball)}_v{_CACHE_VERSION}.npz'
-    if cached.is_file():
-        recordings = _load(cached)
-    else:
-        recordings = import_recordings(unpack(tarball), smooth=False)
-        _save(cached, recordings)
+    recordings = cached_import(cached, lambda: import_recordings(unpack(tarball), smooth=False))
     for rec in recordings:
         if input_mode is not None:
             rec.trajectories = apply_input_mode(rec.trajectories, input_mode)

@@ -27,35 +27,42 @@ road frame (s, d, lane from the left) holds:
   that lanelet's successor or predecessor): so a lane change of
   :func:`lc_predictor.traffic.labels.lane_change_events` is a move to an adjacent lanelet,
   never a move to a successor. Every track is a vehicle of
-  the pipeline (id ``recording * RECORDING_ID_FACTOR + track``, history restarting at a cut).
+  the pipeline (history restarting at a cut).
+- Vehicle ids: ``commonroad_import.vehicle_id_base(recording, site) + track`` (track = 1, 2, ...
+  in the recording), with the map's site from ``URBAN_SITES``: Lankershim and Peachtree both
+  have recordings 1 and 2, so without the site their tracks would share ids. Both imports check
+  that no id is in two recordings (``commonroad_import.check_unique_vehicle_ids``).
 
 v and a are the reported speed and acceleration times ``cos(orientation - lanelet heading)``,
 vd the central difference of d, as in the US-101 import; the input mode is applied on load.
 One :class:`lc_predictor.traffic.commonroad_import.Recording` per (recording, section), named
 ``<recording>#<section>``, so that the neighbourhood and label code run on each with its lane
-count. Variants of a recording are merged like the US-101 ones.
+count. Variants of a recording are merged like the US-101 ones. The import is cached with its
+own ``_CACHE_VERSION`` (bump it when this module or the ``commonroad_import`` readers it uses
+change what is imported).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+import re
 
 from lc_predictor.road.lane_map import _resample, LaneMap
 from lc_predictor.road.projection import Polyline
 from lc_predictor.shared_data import cache_dir, shared_file
 from lc_predictor.traffic import commonroad_import as cri
 from lc_predictor.traffic.causal_kinematics import apply_input_mode
-from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M, Trajectories
+from lc_predictor.traffic.trajectories import LANE_WIDTH_M
 import numpy as np
 
 URBAN_TARBALLS = (('commonroad', 'commonroad_ngsim_lankershim_dev.tar.xz'),
                   ('commonroad', 'commonroad_ngsim_peachtree_dev.tar.xz'))
-RECORDING_ID_FACTOR = 100_000
+URBAN_SITES = {'USA_Lanker': 1, 'USA_Peach': 2}  # id site of each map (US-101 is site 0)
 MAX_HEADING_DIFF_RAD = np.pi / 3  # a lanelet more than 60 deg off the car's heading is not its
 END_TOLERANCE_M = 0.5  # a lanelet holds points this far beyond its ends (joints between lanelets)
 _BELOW_ONE = 1.0 - 1e-9  # keeps a car on a marking inside its lane: floor(d / W) + 1 == lane
-_CACHE_VERSION = 1
+_CACHE_VERSION = 2  # 2: ids unique across the maps (site in the id); own key, not US-101's
 
 
 @dataclass(frozen=True)
@@ -254,8 +261,20 @@ def tracks(roads: UrbanRoads, frame: np.ndarray, centre_xy: np.ndarray,
     return out
 
 
+def urban_site(recording: str) -> int:
+    """
+    Return the id site of a recording's map (``URBAN_SITES``), e.g. 2 for ``'USA_Peach-1'``.
+
+    :raises ValueError: for a map without a site (its ids could clash with another map's)
+    """
+    site = URBAN_SITES.get(re.sub(r'-\d+$', '', recording))
+    if site is None:
+        raise ValueError(f'{recording}: map without a vehicle id site, add it to URBAN_SITES')
+    return site
+
+
 def build_recordings(name: str, number: int, vehicles: list, roads: UrbanRoads,
-                     source_files: tuple[str, ...] = ()) -> list[cri.Recording]:
+                     source_files: tuple[str, ...] = (), *, site: int) -> list[cri.Recording]:
     """
     Project the unique vehicles of one recording; return one recording per section.
 
@@ -265,39 +284,27 @@ def build_recordings(name: str, number: int, vehicles: list, roads: UrbanRoads,
         ``acceleration``, ``length``, ``width`` (``commonroad_import`` reads them)
     :param roads: the sections of the recording's lanelet network
     :param source_files: file names, recorded with each recording
+    :param site: id site of the recording's map (:func:`urban_site`)
     :return: recordings of the sections that hold at least one track, in section order
     """
-    columns: dict[int, dict[str, list[np.ndarray]]] = {}
+    base = cri.vehicle_id_base(number, site)
+    columns: dict[int, list[dict[str, np.ndarray]]] = {}
     count = 0
     for veh in vehicles:
         for track in tracks(roads, veh.frame, veh.xy, veh.orientation, veh.length):
             count += 1
-            if count >= RECORDING_ID_FACTOR:
-                raise ValueError(f'{name}: more than {RECORDING_ID_FACTOR - 1} tracks')
+            if count >= cri.RECORDING_ID_FACTOR:
+                raise ValueError(f'{name}: more than {cri.RECORDING_ID_FACTOR - 1} tracks')
             rows = track['rows']
-            cos_rel = np.cos(veh.orientation[rows] - track['lanelet_heading'])
-            speed = veh.velocity[rows] * cos_rel
-            accel = veh.acceleration[rows] * cos_rel
-            if np.isnan(accel).any() and rows.size >= 2:
-                accel = np.where(np.isnan(accel), np.gradient(speed, FRAME_PERIOD_S), accel)
-            n = rows.size
-            table = columns.setdefault(track['section'], {})
-            for key, value in (('vehicle_id', np.full(n, number * RECORDING_ID_FACTOR + count)),
-                               ('frame', veh.frame[rows]), ('s', track['s']),
-                               ('d', track['d']), ('v', speed), ('a', np.nan_to_num(accel)),
-                               ('length', np.full(n, veh.length)),
-                               ('width', np.full(n, veh.width)), ('lane', track['lane'])):
-                table.setdefault(key, []).append(value)
-    out = []
-    for k in sorted(columns):
-        table = {key: np.concatenate(parts) for key, parts in columns[k].items()}
-        time_s = table['frame'] * FRAME_PERIOD_S
-        vd = cri._lateral_speed(table['vehicle_id'], time_s, table['d'])
-        out.append(cri.Recording(
-            name=f'{name}#{k}', lane_count=roads.sections[k].lane_count,
-            trajectories=Trajectories(time_s=time_s, vd=vd, **table).sorted_by_vehicle(),
-            source_files=source_files))
-    return out
+            speed, accel = cri.along_lane(
+                veh.velocity[rows], veh.acceleration[rows],
+                np.cos(veh.orientation[rows] - track['lanelet_heading']))
+            columns.setdefault(track['section'], []).append(cri.vehicle_columns(
+                base + count, veh.frame[rows], track['s'], track['d'], speed,
+                np.nan_to_num(accel), veh.length, veh.width, track['lane']))
+    return [cri.Recording(name=f'{name}#{k}', lane_count=roads.sections[k].lane_count,
+                          trajectories=cri.trajectories_from(columns[k]),
+                          source_files=source_files) for k in sorted(columns)]
 
 
 def import_urban(paths_or_folder: str | Path | list[str | Path]) -> list[cri.Recording]:
@@ -307,7 +314,8 @@ def import_urban(paths_or_folder: str | Path | list[str | Path]) -> list[cri.Rec
     Unsmoothed (v and a as reported, vd the central difference of d); see :func:`load_urban`.
 
     :param paths_or_folder: a folder of scenario files, one file, or a list of files/folders
-    :raises ValueError: on an unexpected file name or time step
+    :raises ValueError: on an unexpected file name or time step, a map without an id site or
+        a vehicle id in two recordings
     """
     groups: dict[tuple[str, int], list[Path]] = {}
     for path in cri._scenario_files(paths_or_folder):
@@ -325,7 +333,9 @@ def import_urban(paths_or_folder: str | Path | list[str | Path]) -> list[cri.Rec
             if roads is None:  # the variants of a recording share their lanelet network
                 roads = UrbanRoads.from_lanelet_network(network)
         unique = [veh for _, veh in cri._merge_variants(variants)]
-        out += build_recordings(name, number, unique, roads, tuple(p.name for p in files))
+        out += build_recordings(name, number, unique, roads, tuple(p.name for p in files),
+                                site=urban_site(name))
+    cri.check_unique_vehicle_ids(out)
     return out
 
 
@@ -334,9 +344,11 @@ def load_urban(*, input_mode: str = 'tracker') -> list[cri.Recording]:
     Return the recordings (per section) of both urban archives of ``../shared/commonroad``.
 
     The unsmoothed import is cached in ``cache_dir('commonroad')`` keyed by the archives' sizes
-    and modification times; the input mode is applied on every load.
+    and modification times and this module's ``_CACHE_VERSION``; the input mode is applied on
+    every load.
 
     :raises FileNotFoundError: if an archive is missing
+    :raises ValueError: if two recordings (of either archive) share a vehicle id
     """
     recordings = []
     for parts in URBAN_TARBALLS:
@@ -344,14 +356,10 @@ def load_urban(*, input_mode: str = 'tracker') -> list[cri.Recording]:
         if not tarball.is_file():
             raise FileNotFoundError(f'urban CommonRoad archive not found: {tarball}')
         stem = tarball.name.split('.')[0]
-        cached = cache_dir('commonroad') / (f'{stem}_{cri._stamp(tarball)}_urban'
-                                            f'v{_CACHE_VERSION}_{cri._CACHE_VERSION}.npz')
-        if cached.is_file():
-            part = cri._load(cached)
-        else:
-            part = import_urban(cri.unpack(tarball))
-            cri._save(cached, part)
-        recordings += part
+        cached = cache_dir('commonroad') / (f'{stem}_{cri._stamp(tarball)}'
+                                            f'_urban_v{_CACHE_VERSION}.npz')
+        recordings += cri.cached_import(cached, lambda: import_urban(cri.unpack(tarball)))
+    cri.check_unique_vehicle_ids(recordings)
     for rec in recordings:
         rec.trajectories = apply_input_mode(rec.trajectories, input_mode)
     return recordings
