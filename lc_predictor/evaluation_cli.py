@@ -126,11 +126,13 @@ def load_sources(path: Path, input_mode: str, *, lane_count: int = 6,
 
 
 def build_dataset(sources: list[Source], layout: str, min_steps: int,
-                  progress: bool = False) -> tuple[WindowDataset, np.ndarray]:
+                  progress: bool = False, restart_steps: int = 1
+                  ) -> tuple[WindowDataset, np.ndarray]:
     """
     Return every labelled row's window (lk_stride 1) and each window's source index.
 
-    Vehicle ids of source k are offset by ``k * SOURCE_ID_STRIDE`` (the bootstrap clusters).
+    Vehicle ids of source k are offset by ``k * SOURCE_ID_STRIDE`` (the bootstrap clusters);
+    the windows follow the model's window rule (``restart_steps``).
     """
     from lc_predictor.model.sources import dataset_from_trajectories
     from tqdm import tqdm
@@ -140,7 +142,7 @@ def build_dataset(sources: list[Source], layout: str, min_steps: int,
         data = dataset_from_trajectories(
             source.trajectories, source.lane_count, layout, lk_stride=1, min_steps=min_steps,
             labels=source.labels, progress=progress and len(sources) == 1,
-            description={'source': source.name})
+            description={'source': source.name}, restart_steps=restart_steps)
         if len(data):
             data.vehicle_id = data.vehicle_id + k * SOURCE_ID_STRIDE
             parts.append(data)
@@ -352,7 +354,8 @@ def evaluate_data(data_path: Path, out_dir: Path, *, model_path: Path = DEFAULT_
             raise EvaluationError(str(err)) from err
     sources = load_sources(Path(data_path), input_mode, lane_count=lane_count,
                            location=location)
-    data, owner = build_dataset(sources, predictor.loaded.layout, min_steps, progress)
+    data, owner = build_dataset(sources, predictor.loaded.layout, min_steps, progress,
+                                predictor.restart_steps)
     data = data.project(predictor.feature_names)
     probabilities, predicted_ttc = predict_rows(predictor, data)
     rule_class, rule_p = baseline_prediction(data)

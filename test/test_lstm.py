@@ -1,9 +1,9 @@
-"""Tests of the LSTM: normalised softmax output, padding, streaming, a tiny training run."""
+"""Tests of the LSTM: normalised softmax output, padding, a tiny training run."""
 
 from lc_predictor.model.checkpoint import LoadedModel, ModelError
 from lc_predictor.model.dataset import split_vehicles
 from lc_predictor.model.features import layout_features, Normalisation
-from lc_predictor.model.inference import pad_histories, Predictor, StreamingPredictor
+from lc_predictor.model.inference import pad_histories, Predictor
 from lc_predictor.model.lstm import LaneChangeLSTM, set_deterministic
 from lc_predictor.model.train import synthetic_dataset, train_model, TrainConfig
 import numpy as np
@@ -56,31 +56,6 @@ def test_padding_is_ignored_and_equals_the_short_window():
     np.testing.assert_allclose(predictor.predict(history[None]), p_pad[:1], atol=1e-6)
     with pytest.raises(ValueError):
         predictor.predict(windows, np.array([0, 30]))
-
-
-def test_streaming_equals_batch_up_to_30_steps_then_differs():
-    predictor = _predictor()
-    hidden = predictor.model.hidden_size
-    with torch.no_grad():  # a long memory (forget gate near 1) makes the difference visible
-        predictor.model.lstm.bias_hh_l0[hidden:2 * hidden] = 4.0
-    stream = StreamingPredictor(predictor)
-    rng = np.random.default_rng(2)
-    histories = {11: rng.normal(size=(45, 5)), 12: rng.normal(size=(45, 5))}
-    for t in range(45):
-        ids = [11, 12] if t >= 3 else [11]  # vehicle 12 appears three steps late
-        features = np.stack([histories[i][t - (3 if i == 12 else 0)] for i in ids])
-        p_stream, length = stream.step(ids, features)
-        windows, batch_length = pad_histories(
-            [histories[i][:t + 1 - (3 if i == 12 else 0)] for i in ids], 30)
-        np.testing.assert_array_equal(np.minimum(length, 30), batch_length)
-        p_batch = predictor.predict(windows, batch_length)
-        for k, vid in enumerate(ids):
-            if length[k] <= 30:
-                np.testing.assert_allclose(p_stream[k], p_batch[k], atol=1e-6)
-    # beyond 30 steps the stream remembers more than the 30-step window
-    assert np.abs(p_stream - p_batch).max() > 1e-6
-    stream.forget([11])
-    assert stream.vehicles() == [12]
 
 
 def test_seeded_training_is_deterministic_and_beats_chance():

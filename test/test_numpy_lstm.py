@@ -9,9 +9,10 @@ import lc_predictor
 from lc_predictor.model.checkpoint import export_npz, load_checkpoint, LoadedModel, ModelError
 from lc_predictor.model.checkpoint import save_checkpoint
 from lc_predictor.model.features import layout_features, Normalisation
-from lc_predictor.model.inference import pad_histories, Predictor, StreamingPredictor
+from lc_predictor.model.inference import pad_histories, Predictor
 from lc_predictor.model.lstm import LaneChangeLSTM, set_deterministic
 from lc_predictor.model.numpy_lstm import load_npz, NumpyLSTM
+from lc_predictor.model.streaming import WindowStreams
 from lc_predictor.model.train import synthetic_dataset
 from lc_predictor.model.ttlc import bin_edges
 import numpy as np
@@ -120,12 +121,17 @@ def test_model_without_ttlc_head_and_streaming(tmp_path):
                                torch_side.predict(x, [30, 1, 7, 30, 16]), atol=TOLERANCE)
     with pytest.raises(ModelError, match='head'):
         numpy_side.predict_with_ttlc(x)
-    streams = StreamingPredictor(torch_side), StreamingPredictor(numpy_side)
+    streams = WindowStreams(torch_side), WindowStreams(numpy_side)
     for t in range(35):
-        ids = [3, 1, 2] if t % 5 else [1, 2]
-        step = [s.step(ids, x[:len(ids), t % 30] + t) for s in streams]
-        np.testing.assert_allclose(step[1][0], step[0][0], atol=TOLERANCE)
-        np.testing.assert_array_equal(step[1][1], step[0][1])
+        ids = np.array([3, 1, 2] if t % 5 else [1, 2])
+        rows = numpy_side.normalise(x[:len(ids), t % 30] + t)
+        for stream in streams:
+            stream.push(t, ids, rows)
+        (h_torch, l_torch), (h_numpy, l_numpy) = (s.hidden(ids) for s in streams)
+        np.testing.assert_allclose(numpy_side.outputs(*streams[1].model.heads(h_numpy))[0],
+                                   torch_side.outputs(*streams[0].model.heads(h_torch))[0],
+                                   atol=TOLERANCE)
+        np.testing.assert_array_equal(l_numpy, l_torch)
 
 
 def test_numpy_model_saves_back_to_the_same_checkpoint(tmp_path, pair):

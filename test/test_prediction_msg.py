@@ -28,6 +28,7 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Header
+import torch
 
 GEOMETRY = LaneGeometry(lane_count=3, ramp_lanes=0)
 
@@ -158,11 +159,14 @@ def test_stage_output_has_lanes_horizon_and_the_models_time_to_lane_change(ttlc)
     if not ttlc:
         assert pred.ttlc_s is None and pred.ttlc_spread_s is None
         return
-    windows, length = stage.predictor.history.windows(pred.vehicle_ids)
-    p, mean, spread = model.predict_with_ttlc(windows, length)
-    np.testing.assert_array_equal(pred.probabilities, p)
-    np.testing.assert_array_equal(pred.ttlc_s, mean)
-    np.testing.assert_array_equal(pred.ttlc_spread_s, spread)
+    hidden, length = stage.predictor.history.hidden(pred.vehicle_ids)
+    np.testing.assert_array_equal(length, pred.history_length)
+    with torch.no_grad():  # the torch model's own heads on the streamed state
+        h = torch.from_numpy(hidden)
+        p, mean, spread = model.outputs(model.model.fc(h).numpy(), model.model.ttlc(h).numpy())
+    np.testing.assert_allclose(pred.probabilities, p, atol=1e-6)
+    np.testing.assert_allclose(pred.ttlc_s, mean, atol=1e-5)
+    np.testing.assert_allclose(pred.ttlc_spread_s, spread, atol=1e-5)
     assert np.all((mean > 0) & (mean < 3)) and np.all(spread > 0)
 
 

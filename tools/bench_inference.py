@@ -1,13 +1,15 @@
 """
-LSTM inference cost per cycle: the shipped model on N windows of 30 steps, torch against numpy.
+LSTM inference cost per cycle: the shipped model for N vehicles, re-run windows against streams.
 
-Times ``Predictor.predict_with_ttlc`` (what the predictor runs every cycle) for N vehicles, 80 %
-of them with a full 30-step history and the rest shorter (as in traffic where vehicles come and
-go), once with the ``.pt`` run by torch and once with its ``.npz`` export run by numpy (what the
-nodes load), both on one thread. The two are called alternately, ``--repeat`` times each, so
-that both see the same load; min and median per backend, and the largest difference of their
-outputs. ``--profile`` prints where the time goes (cProfile, top entries). The machine is shared:
-the minimum is the figure to compare between runs.
+Times ``Predictor.predict_with_ttlc`` on N windows (the batch form that evaluation runs), 80 %
+of them with a full history and the rest shorter (as in traffic where vehicles come and go),
+once with the ``.pt`` run by torch and once with its ``.npz`` export run by numpy, both on one
+thread; and the streaming form the nodes run (``model.streaming.WindowStreams``: push one row
+per vehicle, read the hidden states, both heads), in steady state. The three are called
+alternately, ``--repeat`` times each, so that they see the same load; min and median each, and
+the largest difference of the batch outputs. ``--profile`` prints where the time goes
+(cProfile, top entries). The machine is shared: the minimum is the figure to compare between
+runs.
 
     source tools/env.sh && python tools/bench_inference.py [--vehicles 100 400] [--repeat 20]
 """
@@ -23,6 +25,7 @@ import time
 
 from lc_predictor.model.checkpoint import load_checkpoint
 from lc_predictor.model.inference import Predictor
+from lc_predictor.model.streaming import WindowStreams
 from lc_predictor.stages.defaults import DEFAULT_MODEL
 import numpy as np
 
@@ -55,22 +58,37 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     for predictor in backends.values():
         predictor.set_threads(1)
+    numpy_side = backends['numpy']
+    print(f'model: windows of {numpy_side.steps} steps restarting every '
+          f'{numpy_side.restart_steps} (longest {numpy_side.window_capacity})')
     print(f'{"vehicles":>8} {"torch min":>10} {"median":>8} {"numpy min":>10} {"median":>8} '
-          f'{"numpy/torch":>11} {"max |diff|":>11}  (ms, predict_with_ttlc)')
+          f'{"numpy/torch":>11} {"max |diff|":>11} {"stream min":>11} {"median":>8}  '
+          f'(ms: predict_with_ttlc; stream: one frame of the node)')
     for n in args.vehicles:
         windows, lengths = windows_for(n, backends['torch'])
         outputs = {name: p.predict_with_ttlc(windows, lengths) for name, p in backends.items()}
         diff = max(float(np.abs(a - b).max()) for a, b in zip(*outputs.values()))
-        times: dict[str, list[float]] = {name: [] for name in backends}
+        times: dict[str, list[float]] = {name: [] for name in (*backends, 'stream')}
+        streams, ids = WindowStreams(numpy_side), np.arange(n)
+        rows = numpy_side.normalise(windows[:, -1])
+        frame = 0
+        for frame in range(numpy_side.window_capacity + 1):  # steady state: every window open
+            streams.push(frame, ids, rows)
         for _ in range(args.repeat):
             for name, predictor in backends.items():
                 start = time.perf_counter()
                 predictor.predict_with_ttlc(windows, lengths)
                 times[name].append((time.perf_counter() - start) * 1e3)
+            frame += 1
+            start = time.perf_counter()
+            streams.push(frame, ids, rows)
+            numpy_side.outputs(*streams.model.heads(streams.hidden(ids)[0]))
+            times['stream'].append((time.perf_counter() - start) * 1e3)
         best = {name: min(t) for name, t in times.items()}
         print(f'{n:8d} {best["torch"]:10.1f} {np.median(times["torch"]):8.1f} '
               f'{best["numpy"]:10.1f} {np.median(times["numpy"]):8.1f} '
-              f'{best["numpy"] / best["torch"]:11.2f} {diff:11.1e}')
+              f'{best["numpy"] / best["torch"]:11.2f} {diff:11.1e} {best["stream"]:11.2f} '
+              f'{np.median(times["stream"]):8.2f}')
         if args.profile:
             for name, predictor in backends.items():
                 profile = cProfile.Profile()

@@ -94,6 +94,7 @@ from lc_predictor.maneuvers import LANE_KEEP, NUM_CLASSES  # noqa: E402
 from lc_predictor.model.checkpoint import load_checkpoint, LoadedModel  # noqa: E402
 from lc_predictor.model.checkpoint import ModelError, save_checkpoint  # noqa: E402
 from lc_predictor.model.dataset import cached_dataset, split_vehicles  # noqa: E402
+from lc_predictor.model.dataset import WINDOW_RESTART_STEPS  # noqa: E402
 from lc_predictor.model.dataset import WindowDataset  # noqa: E402
 from lc_predictor.model.evaluate import baseline_prediction, plot_roc_reliability  # noqa: E402
 from lc_predictor.model.evaluate import predict_dataset, score  # noqa: E402
@@ -262,7 +263,7 @@ def build_dev_data(input_mode: str) -> tuple[WindowDataset, list[str]]:
                 'importer': importer_version, 'estimator': estimator_key(None),
                 'code': data_code_version(),
                 'layout': 'P_C', 'features': list(layout_features('P_C')), 'lk_stride': 1,
-                'min_steps': 10, 'recordings': names}
+                'min_steps': 10, 'restart_steps': WINDOW_RESTART_STEPS, 'recordings': names}
     data = cached_dataset(None, settings, lambda: dataset_from_recordings(
         recordings, 'P_C', lk_stride=1, min_steps=10, progress=False))
     return data, names
@@ -288,6 +289,7 @@ def build_urban_data(input_mode: str) -> WindowDataset:
     settings = {'kind': 'commonroad_urban', 'stamps': stamps, 'input_mode': input_mode,
                 'estimator': estimator_key(None), 'code': data_code_version(), 'layout': 'P_C',
                 'features': list(layout_features('P_C')), 'lk_stride': 1, 'min_steps': 10,
+                'restart_steps': WINDOW_RESTART_STEPS,
                 'recordings': [rec.name for rec in recordings]}
     data = cached_dataset(None, settings, lambda: dataset_from_recordings(
         recordings, 'P_C', lk_stride=1, min_steps=10, progress=False))
@@ -377,7 +379,7 @@ def predict_windows(loaded: LoadedModel, data: WindowDataset, batch: int = 4096
                     ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
     """Return probabilities (N, 3) and, with a TTLC head, expected TTLC and spread (N,)."""
     predictor = Predictor(loaded)
-    data = data.project(loaded.feature_names)
+    data = data.project(loaded.feature_names).for_rule(predictor.steps, predictor.restart_steps)
     if not predictor.has_ttlc:
         return predict_dataset(predictor, data), None, None
     lengths = data.lengths()

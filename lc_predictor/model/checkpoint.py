@@ -59,6 +59,7 @@ def save_checkpoint(path: Path, loaded: LoadedModel) -> Path:
         'norm_std': torch.as_tensor(loaded.normalisation.std, dtype=torch.float32),
         'horizon_s': float(loaded.horizon_s),
         'steps': int(loaded.steps),
+        'restart_steps': int(loaded.restart_steps),
         'training_json': json.dumps(loaded.training, sort_keys=True, default=str),
         'metrics_json': json.dumps(loaded.metrics, sort_keys=True, default=str),
     }
@@ -121,6 +122,7 @@ def load_checkpoint(path: Path,
         training=json.loads(payload['training_json']),
         metrics=json.loads(payload['metrics_json']),
         ttlc_edges=tuple(float(e) for e in edges) if edges else None,
+        restart_steps=int(payload.get('restart_steps', 1)),
     )
 
 

@@ -1,8 +1,11 @@
 """
-Labelled 30-step windows of per-step features, the vehicle split and the on-disk cache.
+Labelled windows of per-step features, the vehicle split and the on-disk cache.
 
-A window is the run of ``steps`` consecutive frames (0.1 s apart, ``FRAME_PERIOD_S``) of one
-target vehicle that ends at one neighbourhood row; its label and time-to-lane-change are those of
+A window is a run of consecutive frames (0.1 s apart, ``FRAME_PERIOD_S``) of one target vehicle
+that ends at one neighbourhood row, as long as the node's window rule says
+(:func:`lc_predictor.model.online.window_length`: ``steps`` = 30 rows once the history is full,
+growing to ``steps + restart_steps - 1`` and starting again; ``restart_steps = 1`` gives the
+plain 30-step windows); its label and time-to-lane-change are those of
 its last row (from ``labels.label_rows`` with horizon H). Windows labelled ``UNDEFINED`` are
 dropped. Lane keeping dominates, so LK windows are subsampled with a stride (every
 ``lk_stride``-th end frame of a vehicle) while every LCL/LCR window is kept; the remaining
@@ -16,14 +19,15 @@ CommonRoad recordings and in the node's first 3 s of a vehicle) are *padded wind
 row, and ``history_length`` says how many trailing rows are real (what the node feeds the model
 once a vehicle has ``min_history_steps`` rows).
 
-Windows are stored as row indices into one feature matrix, so a 15-min section costs the feature
-matrix plus ``steps`` integers per window. Datasets built from a file are cached in
+Windows are stored as row indices into one feature matrix (``steps + restart_steps - 1``
+columns, right-aligned, ``history_length`` real rows), so a 15-min section costs the feature
+matrix plus that many integers per window. Datasets built from a file are cached in
 ``cache_dir('model', 'datasets')`` under a hash of the file bytes and the build settings.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 import hashlib
 import json
 import os
@@ -33,12 +37,15 @@ from typing import Any, Callable, Mapping
 from lc_predictor.maneuvers import LANE_CHANGE_LEFT, LANE_CHANGE_RIGHT, LANE_KEEP, NUM_CLASSES
 from lc_predictor.maneuvers import UNDEFINED
 from lc_predictor.model.features import row_features
-from lc_predictor.model.online import continues_history
+from lc_predictor.model.online import continues_history, window_capacity, window_length
 from lc_predictor.shared_data import cache_dir
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
 import numpy as np
 
 WINDOW_STEPS = 30  # 3 s at FRAME_PERIOD_S
+# frames between the starts of a full history's windows (online.window_length): the node carries
+# a vehicle's windows forward one LSTM step per frame instead of re-running 30 (issue 14)
+WINDOW_RESTART_STEPS = 10
 
 
 @dataclass
@@ -60,6 +67,7 @@ class WindowDataset:
     lk_stride: int = 1
     description: dict = field(default_factory=dict)
     history_length: np.ndarray | None = None  # (N,) real trailing steps; None: all ``steps``
+    restart_steps: int = 1  # the window rule's restart period the windows were cut with
 
     _WINDOW_COLUMNS = ('window_rows', 'label', 'time_to_lane_change', 'vehicle_id', 'end_frame',
                        'history_length')
@@ -70,8 +78,31 @@ class WindowDataset:
 
     @property
     def steps(self) -> int:
-        """Return the window length in steps."""
+        """Return the width of the window array: the longest window, in steps."""
         return int(self.window_rows.shape[1])
+
+    @property
+    def window_steps(self) -> int:
+        """Return the window rule's full window (30): the width less the restart period."""
+        return self.steps - int(self.restart_steps) + 1
+
+    def for_rule(self, steps: int, restart_steps: int) -> WindowDataset:
+        """
+        Return the windows as a model of another window rule sees them (same rows and labels).
+
+        Sliding windows (``restart_steps`` 1) are the last ``steps`` rows of any longer window;
+        other rules must be the dataset's own.
+
+        :raises ValueError: when the windows cannot be re-cut for that rule.
+        """
+        if (steps, restart_steps) == (self.window_steps, self.restart_steps):
+            return self
+        if restart_steps != 1 or steps > self.window_steps:
+            raise ValueError(f'windows cut for {self.window_steps} steps restarting every '
+                             f'{self.restart_steps} cannot be re-cut for {steps} restarting '
+                             f'every {restart_steps}')
+        return replace(self, window_rows=self.window_rows[:, -steps:],
+                       history_length=np.minimum(self.lengths(), steps), restart_steps=1)
 
     def windows(self, index: np.ndarray | slice | None = None) -> np.ndarray:
         """Return the raw features of the picked windows as (n, steps, F), oldest step first."""
@@ -113,10 +144,12 @@ class WindowDataset:
     def save(self, path: Path) -> None:
         """Write the dataset to an ``.npz`` file."""
         arrays = {f.name: getattr(self, f.name) for f in fields(self)
-                  if f.name not in ('feature_names', 'horizon_s', 'lk_stride', 'description')
+                  if f.name not in ('feature_names', 'horizon_s', 'lk_stride', 'description',
+                                    'restart_steps')
                   and getattr(self, f.name) is not None}
         meta = {'feature_names': list(self.feature_names), 'horizon_s': self.horizon_s,
-                'lk_stride': self.lk_stride, 'description': self.description}
+                'lk_stride': self.lk_stride, 'description': self.description,
+                'restart_steps': int(self.restart_steps)}
         np.savez_compressed(path, meta=np.array(json.dumps(meta)), **arrays)
 
     @classmethod
@@ -126,7 +159,8 @@ class WindowDataset:
             meta = json.loads(str(data['meta']))
             arrays = {name: data[name] for name in data.files if name != 'meta'}
         return cls(feature_names=tuple(meta['feature_names']), horizon_s=meta['horizon_s'],
-                   lk_stride=meta['lk_stride'], description=meta['description'], **arrays)
+                   lk_stride=meta['lk_stride'], description=meta['description'],
+                   restart_steps=int(meta.get('restart_steps', 1)), **arrays)
 
     @staticmethod
     def concatenate(parts: list[WindowDataset]) -> WindowDataset:
@@ -136,6 +170,8 @@ class WindowDataset:
         names = parts[0].feature_names
         if any(p.feature_names != names for p in parts):
             raise ValueError('cannot concatenate datasets of different feature layouts')
+        if len({(p.steps, p.restart_steps) for p in parts}) > 1:
+            raise ValueError('cannot concatenate datasets cut with different window rules')
         offsets = np.cumsum([0] + [p.features.shape[0] for p in parts[:-1]])
         merged = {f.name: getattr(parts[0], f.name) for f in fields(WindowDataset)}
         for name in ('features', 'row_lateral_offset', 'row_vd', 'row_left_lane_exists',
@@ -190,24 +226,28 @@ def contiguous_windows(vehicle_id: np.ndarray, frame: np.ndarray,
 
 
 def padded_windows(vehicle_id: np.ndarray, frame: np.ndarray, steps: int = WINDOW_STEPS,
-                   min_steps: int = 10) -> tuple[np.ndarray, np.ndarray]:
+                   min_steps: int = 10, restart_steps: int = 1
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """
     Return right-aligned windows of every row with at least ``min_steps`` frames of history.
 
     :param vehicle_id: (R,) vehicle of each row.
     :param frame: (R,) frame of each row; (vehicle, frame) pairs must be unique.
-    :param steps: window length.
+    :param steps: the window rule's full window (:func:`~lc_predictor.model.online.
+        window_length`).
     :param min_steps: fewest consecutive frames (ending at the row) for a window.
-    :return: row indices (N, steps), oldest first, the rows before the history start repeating
-        its first row; and the history length (N,) (at most ``steps``). Windows are ordered by
-        (vehicle, end frame).
+    :param restart_steps: the window rule's restart period (1: windows of at most ``steps``).
+    :return: row indices (N, steps + restart_steps - 1), oldest first, the rows before the
+        window's start repeating its first row; and the window length (N,). Windows are
+        ordered by (vehicle, end frame).
     """
+    width = window_capacity(steps, restart_steps)
     order, run_length = _consecutive_runs(vehicle_id, frame)
     ends = np.flatnonzero(run_length >= max(int(min_steps), 1))
     if ends.size == 0:
-        return np.zeros((0, steps), dtype=np.int64), np.zeros(0, dtype=np.int64)
-    length = np.minimum(run_length[ends], steps)
-    offsets = np.arange(-steps + 1, 1)[None, :]
+        return np.zeros((0, width), dtype=np.int64), np.zeros(0, dtype=np.int64)
+    length = window_length(run_length[ends], steps, restart_steps)
+    offsets = np.arange(-width + 1, 1)[None, :]
     sorted_rows = np.maximum(ends[:, None] + offsets, (ends - length + 1)[:, None])
     return order[sorted_rows], length.astype(np.int64)
 
@@ -217,7 +257,8 @@ def build_windows(nbh: Any, characteristics: Any,
                   feature_names: tuple[str, ...] | list[str], *, steps: int = WINDOW_STEPS,
                   lk_stride: int = 10, horizon_s: float = 3.0,
                   description: dict | None = None,
-                  min_steps: int | None = None) -> WindowDataset:
+                  min_steps: int | None = None,
+                  restart_steps: int = 1) -> WindowDataset:
     """
     Cut labelled windows out of a neighbourhood table.
 
@@ -226,20 +267,22 @@ def build_windows(nbh: Any, characteristics: Any,
     :param label: (N,) per-row label (LCL / LCR / LK / UNDEFINED) from ``labels.label_rows``.
     :param time_to_lane_change: (N,) per-row seconds to the change, -1 when none follows.
     :param feature_names: the layout's feature names.
-    :param steps: window length.
+    :param steps: the window rule's full window.
     :param lk_stride: keep the LK windows whose end frame is a multiple of this stride.
     :param horizon_s: label horizon, recorded with the data.
     :param description: free-form provenance, recorded with the data.
     :param min_steps: ``None``: full windows only; else also padded windows of at least this
         many steps of history (:func:`padded_windows`).
+    :param restart_steps: the window rule's restart period (the model's; 1: plain windows).
     :return: the windows (UNDEFINED ones dropped).
     """
     vehicle = np.asarray(nbh.ids[:, 0], dtype=np.int64)
     frame = np.asarray(nbh.frame, dtype=np.int64)
-    if min_steps is None:
+    if min_steps is None and restart_steps == 1:
         rows, length = contiguous_windows(vehicle, frame, steps), None
     else:
-        rows, length = padded_windows(vehicle, frame, steps, min_steps)
+        rows, length = padded_windows(vehicle, frame, steps,
+                                      steps if min_steps is None else min_steps, restart_steps)
     end = rows[:, -1] if len(rows) else np.zeros(0, dtype=np.int64)
     lab = np.asarray(label, dtype=np.int64)[end]
     keep = (lab != UNDEFINED) & (
@@ -263,6 +306,7 @@ def build_windows(nbh: Any, characteristics: Any,
         lk_stride=int(lk_stride),
         description=dict(description or {}, frame_period_s=FRAME_PERIOD_S),
         history_length=length,
+        restart_steps=int(restart_steps),
     )
 
 

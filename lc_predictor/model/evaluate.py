@@ -95,6 +95,7 @@ def predict_dataset(predictor: Predictor, data: WindowDataset,
     :param batch: windows per forward pass.
     :return: probabilities.
     """
+    data = data.for_rule(predictor.steps, predictor.restart_steps)
     lengths = data.lengths()
     out = np.zeros((len(data), NUM_CLASSES))
     for start in range(0, len(data), batch):

@@ -1,19 +1,15 @@
 """
-Inference for the node: N windows -> N x 3 probabilities, batched or streaming per vehicle.
+Inference: N windows -> N x 3 probabilities (and the time to the change), in one batch.
 
-Batch form (:class:`Predictor`): raw feature windows (N, T, F) with T <= the model's 30 steps,
-right-aligned (newest step last); ``history_length[i]`` says how many of the last rows of window
-``i`` are real, the rows before them are padding and ignored (:func:`pad_histories` builds such
-an array from per-vehicle histories). Features are normalised with the checkpoint's
-normalisation, invalid (NaN) characteristics become the training mean.
-
-Streaming form (:class:`StreamingPredictor`): keeps each vehicle's LSTM state and advances it by
-one step per cycle. From the start of a vehicle's history up to 30 steps it gives the same result
-as the batch form on that history. Beyond 30 steps it does not: its state keeps (decaying)
-memory of all steps since the start, whereas the model was trained on, and the node runs,
-30-step sliding windows from a zero state. The node therefore re-runs the batch form on each
-vehicle's last 30 steps every cycle; the streaming form is for the start-up phase and for
-cheap approximations.
+:class:`Predictor` takes raw feature windows (N, T, F), T at most the model's longest window
+(``window_capacity``: 30 steps, plus ``restart_steps - 1`` for the window rule of
+:func:`lc_predictor.model.online.window_length`), right-aligned (newest step last);
+``history_length[i]`` says how many of the last rows of window ``i`` are real, the rows before
+them are padding and ignored (:func:`pad_histories` builds such an array from per-vehicle
+histories). Features are normalised with the checkpoint's normalisation, invalid (NaN)
+characteristics become the training mean. The node carries the same windows forward one step
+per cycle instead (:mod:`lc_predictor.model.streaming`) and turns their hidden states into the
+same outputs with :meth:`Predictor.outputs`.
 
 Backends: :meth:`Predictor.from_checkpoint` loads the torch-free ``.npz`` export beside the
 ``.pt`` when there is one (:mod:`lc_predictor.model.numpy_lstm`, what the nodes run: no torch
@@ -30,6 +26,7 @@ from typing import Sequence
 from lc_predictor.maneuvers import NUM_CLASSES
 from lc_predictor.model.loaded import LoadedModel, ModelError
 from lc_predictor.model.numpy_lstm import load_npz, NumpyLSTM
+from lc_predictor.model.online import window_capacity
 import numpy as np
 
 
@@ -98,8 +95,24 @@ class Predictor:
 
     @property
     def steps(self) -> int:
-        """Return the window length the model was trained on."""
+        """Return the window rule's full window the model was trained on (30)."""
         return self.loaded.steps
+
+    @property
+    def restart_steps(self) -> int:
+        """Return the window rule's restart period (1: sliding windows)."""
+        return self.loaded.restart_steps
+
+    @property
+    def window_capacity(self) -> int:
+        """Return the longest window the model sees (``steps + restart_steps - 1``)."""
+        return window_capacity(self.steps, self.restart_steps)
+
+    def numpy_model(self) -> NumpyLSTM:
+        """Return the model as a :class:`NumpyLSTM` (the torch weights converted if need be)."""
+        if isinstance(self.model, NumpyLSTM):
+            return self.model
+        return NumpyLSTM({k: v.detach().cpu().numpy() for k, v in self.model.state_dict().items()})
 
     @property
     def feature_names(self) -> tuple[str, ...]:
@@ -155,8 +168,9 @@ class Predictor:
         if windows.ndim != 3:
             raise ValueError(f'windows must be (N, T, F), got shape {windows.shape}')
         self._check(windows.shape[2])
-        if windows.shape[1] > self.steps:
-            raise ValueError(f'windows have {windows.shape[1]} steps, at most {self.steps}')
+        if windows.shape[1] > self.window_capacity:
+            raise ValueError(f'windows have {windows.shape[1]} steps, at most '
+                             f'{self.window_capacity}')
         if history_length is None:
             return windows, None
         lengths = np.asarray(history_length, dtype=np.int64).reshape(-1)
@@ -174,17 +188,6 @@ class Predictor:
         if isinstance(self.model, NumpyLSTM):
             return self.model.forward_heads(x, lengths)
         return _torch_logits(self.model, x, lengths)
-
-    def _step(self, x: np.ndarray, state: tuple[np.ndarray, np.ndarray]
-              ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
-        """Advance the LSTM by one step from (h, c), each (N, H): logits and the new state."""
-        if isinstance(self.model, NumpyLSTM):
-            return self.model.step(x, state)
-        import torch
-        with torch.no_grad():
-            logits, (h, c) = self.model.step(
-                torch.from_numpy(x), tuple(torch.from_numpy(s)[None] for s in state))
-        return logits.numpy(), (h[0].numpy(), c[0].numpy())
 
     @staticmethod
     def _probabilities(logits: np.ndarray) -> np.ndarray:
@@ -211,64 +214,28 @@ class Predictor:
             (the time if a change happens within the horizon, see :mod:`.ttlc`).
         :raises ModelError: when the checkpoint has no time-to-lane-change head.
         """
-        from lc_predictor.model.ttlc import expected_time
         if not self.has_ttlc:
             raise ModelError(f'model {self.loaded.layout} has no time-to-lane-change head')
         windows, lengths = self._validated(windows, history_length)
-        logits, ttlc_logits = self._logits(self.normalise(windows), lengths)
+        return self.outputs(*self._logits(self.normalise(windows), lengths))
+
+    def outputs(self, logits: np.ndarray, ttlc_logits: np.ndarray | None
+                ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """
+        Return probabilities (N, 3) and, with a TTLC head, the expected time and its spread.
+
+        :param logits: (N, 3) class logits.
+        :param ttlc_logits: (N, bins) TTLC logits; ignored (may be ``None``) without a TTLC head,
+            where time and spread are ``None``.
+        """
+        from lc_predictor.model.ttlc import expected_time
         p = self._probabilities(logits)
+        if not self.has_ttlc:
+            return p, None, None
         if len(p) == 0:
             return p, np.zeros(0), np.zeros(0)
-        bins = self._probabilities(ttlc_logits)
-        mean, spread = expected_time(bins, np.asarray(self.loaded.ttlc_edges))
-        return p, mean, spread
-
-
-class StreamingPredictor:
-    """Per-vehicle LSTM state advanced by one step per cycle (see the module docstring)."""
-
-    def __init__(self, predictor: Predictor) -> None:
-        """Start with no vehicles."""
-        self.predictor = predictor
-        self._state: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        self._length: dict[int, int] = {}
-
-    def step(self, vehicle_ids: Sequence[int],
-             features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """
-        Advance the given vehicles by one step.
-
-        :param vehicle_ids: (M,) distinct vehicle ids; unknown ids start from the zero state.
-        :param features: (M, F) raw features of this step.
-        :return: probabilities (M, 3) and the history length (M,) of each vehicle.
-        """
-        features = np.asarray(features, dtype=np.float32)
-        self.predictor._check(features.shape[1])
-        ids = [int(i) for i in vehicle_ids]
-        if len(set(ids)) != len(ids):
-            raise ValueError('vehicle ids of one step must be distinct')
-        if not ids:
-            return np.zeros((0, NUM_CLASSES)), np.zeros(0, dtype=np.int64)
-        zero = np.zeros(self.predictor.model.hidden_size, dtype=np.float32)
-        h = np.stack([self._state.get(i, (zero, zero))[0] for i in ids])
-        c = np.stack([self._state.get(i, (zero, zero))[1] for i in ids])
-        x = self.predictor.loaded.normalisation.apply(features)
-        logits, (h, c) = self.predictor._step(x, (h, c))
-        for k, i in enumerate(ids):
-            self._state[i] = (h[k].copy(), c[k].copy())
-            self._length[i] = self._length.get(i, 0) + 1
-        length = np.array([self._length[i] for i in ids], dtype=np.int64)
-        return self.predictor._probabilities(logits), length
-
-    def forget(self, vehicle_ids: Sequence[int]) -> None:
-        """Drop the state of vehicles that left the scene."""
-        for i in vehicle_ids:
-            self._state.pop(int(i), None)
-            self._length.pop(int(i), None)
-
-    def vehicles(self) -> list[int]:
-        """Return the ids of the vehicles with a state."""
-        return sorted(self._state)
+        return (p, *expected_time(self._probabilities(ttlc_logits),
+                                  np.asarray(self.loaded.ttlc_edges)))
 
 
 def _torch_logits(model, x: np.ndarray, lengths: np.ndarray | None

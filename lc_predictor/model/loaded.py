@@ -35,10 +35,11 @@ class LoadedModel:
     feature_names: tuple[str, ...]
     layout: str
     horizon_s: float
-    steps: int
+    steps: int  # the window rule's full window (30, see model.online.window_length)
     training: dict
     metrics: dict
     ttlc_edges: tuple[float, ...] | None = None  # bin edges (s) of the TTLC head, if any
+    restart_steps: int = 1  # the window rule's restart period (1: sliding windows, older models)
 
 
 def check_metadata(path: Path, meta: Mapping[str, Any],

@@ -200,30 +200,29 @@ class NumpyLSTM:
         """
         with blas_threads(self.threads):
             hidden = self.last_hidden(x, history_length)
+        return self.heads(hidden)
+
+    def heads(self, hidden: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Return the class logits (N, 3) and TTLC logits (N, bins) or ``None`` of (N, H)."""
         ttlc = None if self._ttlc_w is None else hidden @ self._ttlc_w + self._ttlc_b
         return hidden @ self._fc_w + self._fc_b, ttlc
 
-    def step(self, x_t: np.ndarray, state: tuple[np.ndarray, np.ndarray] | None = None
-             ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+    def advance(self, x_t: np.ndarray, h: np.ndarray, c: np.ndarray) -> None:
         """
-        Advance the LSTM by one time step, for streaming inference.
+        Advance N states by one step each, in place: the streaming form of the windows.
 
-        :param x_t: (N, F) normalised feature vectors of one step.
-        :param state: (h, c), each (N, H), or ``None`` for the zero state.
-        :return: the class logits (N, 3) after this step and the new state.
+        :param x_t: (N, F) normalised feature rows, one per state.
+        :param h: (N, H) float32 hidden states, overwritten with the next ones.
+        :param c: (N, H) float32 cell states, overwritten with the next ones.
         """
-        x_t = np.asarray(x_t, dtype=np.float32)
-        if state is None:
-            zero = np.zeros((x_t.shape[0], self.hidden_size), dtype=np.float32)
-            state = (zero, zero)
-        ones = np.ones((x_t.shape[0], 1), dtype=np.float32)
-        inputs = np.hstack([x_t, ones, np.asarray(state[0], dtype=np.float32)])
+        n = x_t.shape[0]
+        inputs = np.empty((n, self.n_features + 1 + self.hidden_size), dtype=np.float32)
+        inputs[:, :self.n_features] = x_t
+        inputs[:, self.n_features] = 1.0
+        inputs[:, self.n_features + 1:] = h
         with blas_threads(self.threads):
             gates = inputs @ self._weights
-        h = np.empty((x_t.shape[0], self.hidden_size), dtype=np.float32)
-        c = np.array(state[1], dtype=np.float32)
         self._advance(gates, h, c)
-        return h @ self._fc_w + self._fc_b, (h, c)
 
 
 def save_npz(path: Path, loaded: LoadedModel, pt_sha256: str) -> Path:
@@ -240,7 +239,8 @@ def save_npz(path: Path, loaded: LoadedModel, pt_sha256: str) -> Path:
     meta = {'format': NPZ_FORMAT, 'version': NPZ_VERSION, 'checkpoint_version': VERSION,
             'pt_sha256': str(pt_sha256), 'feature_names': list(loaded.feature_names),
             'layout': loaded.layout, 'horizon_s': float(loaded.horizon_s),
-            'steps': int(loaded.steps), 'class_names': list(CLASS_NAMES),
+            'steps': int(loaded.steps), 'restart_steps': int(loaded.restart_steps),
+            'class_names': list(CLASS_NAMES),
             'ttlc_edges': None if loaded.ttlc_edges is None else list(loaded.ttlc_edges),
             'training': loaded.training, 'metrics': loaded.metrics}
     arrays = {f'weight/{k}': v for k, v in state.items()}
@@ -310,4 +310,5 @@ def load_npz(path: Path, checkpoint: Path | None = None,
         training=meta['training'],
         metrics=meta['metrics'],
         ttlc_edges=tuple(float(e) for e in edges) if edges else None,
+        restart_steps=int(meta.get('restart_steps', 1)),
     )

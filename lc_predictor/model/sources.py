@@ -26,7 +26,8 @@ import hashlib
 from pathlib import Path
 from typing import Any
 
-from lc_predictor.model.dataset import build_windows, cached_dataset, WindowDataset
+from lc_predictor.model.dataset import (build_windows, cached_dataset, WINDOW_RESTART_STEPS,
+                                        WindowDataset)
 from lc_predictor.model.features import CHARACTERISTICS, layout_features
 from lc_predictor.traffic.causal_kinematics import check_input_mode, DEFAULT_INPUT_MODE
 from lc_predictor.traffic.trajectories import Trajectories
@@ -91,7 +92,8 @@ def dataset_from_trajectories(traj: Trajectories, lane_count: int, layout: str, 
                               estimator_config: object | None = None,
                               description: dict | None = None, progress: bool = True,
                               min_steps: int | None = None,
-                              labels: object | None = None) -> WindowDataset:
+                              labels: object | None = None,
+                              restart_steps: int = WINDOW_RESTART_STEPS) -> WindowDataset:
     """
     Run the pipeline on a trajectory table and cut the labelled windows.
 
@@ -103,10 +105,11 @@ def dataset_from_trajectories(traj: Trajectories, lane_count: int, layout: str, 
     :param estimator_config: ``EstimatorConfig`` (default settings when ``None``).
     :param description: provenance recorded with the data.
     :param progress: show the pipeline stages with tqdm.
-    :param min_steps: ``None``: full 30-step windows only; else also padded windows with at
-        least this many steps of history (what the node predicts on).
+    :param min_steps: ``None``: full windows only (30 rows or more); else also padded windows
+        with at least this many steps of history (what the node predicts on).
     :param labels: per-row ``label``/``time_to_change_s`` aligned with ``traj`` (e.g. a bag's
         ground truth); ``None``: from the lanes (``labels.label_rows``).
+    :param restart_steps: the window rule's restart period (that of the model to train or run).
     :return: the dataset.
     """
     from lc_predictor.traffic.labels import label_rows, lane_change_events
@@ -137,7 +140,8 @@ def dataset_from_trajectories(traj: Trajectories, lane_count: int, layout: str, 
     stages.set_postfix_str('windows')
     data = build_windows(nbh, characteristics, labels.label[rows],
                          labels.time_to_change_s[rows], features, lk_stride=lk_stride,
-                         horizon_s=horizon_s, min_steps=min_steps, description=dict(
+                         horizon_s=horizon_s, min_steps=min_steps,
+                         restart_steps=restart_steps, description=dict(
                              description or {}, layout=layout, lane_count=lane_count,
                              events=int(len(events.frame))))
     stages.update()
@@ -166,6 +170,7 @@ def dataset_from_ngsim_txt(path: Path, lane_count: int, layout: str, *,
     from lc_predictor.traffic.ngsim import read_txt
     settings = {'kind': 'ngsim_txt', 'lane_count': lane_count, 'layout': layout,
                 'horizon_s': horizon_s, 'lk_stride': lk_stride,
+                'restart_steps': WINDOW_RESTART_STEPS,
                 'estimator': estimator_key(estimator_config),
                 'features': list(layout_features(layout)),
                 'input_mode': check_input_mode(input_mode), 'code': data_code_version()}
@@ -209,8 +214,9 @@ def sumo_dataset_settings(minutes: float, seed: int, layout: str, *, horizon_s: 
     return {'kind': 'sumo', 'minutes': float(minutes), 'seed': int(seed),
             'scenario': asdict(sumo_scenario(minutes, seed, scenario)),
             'lane_count': I80_LANE_COUNT, 'layout': layout, 'horizon_s': horizon_s,
-            'lk_stride': lk_stride, 'estimator': estimator_key(estimator_config),
-            'id_stride': SUMO_VEHICLE_ID_STRIDE, 'features': list(layout_features(layout)),
+            'lk_stride': lk_stride, 'restart_steps': WINDOW_RESTART_STEPS,
+            'estimator': estimator_key(estimator_config), 'id_stride': SUMO_VEHICLE_ID_STRIDE,
+            'features': list(layout_features(layout)),
             'input_mode': check_input_mode(input_mode), 'sumo': sumo_version,
             'code': data_code_version()}
 
@@ -282,7 +288,8 @@ RECORDING_VEHICLE_ID_STRIDE = 1_000_000  # vehicle ids of recording k are offset
 
 def dataset_from_recordings(recordings: list, layout: str, *, horizon_s: float = 3.0,
                             lk_stride: int = 1, min_steps: int = 10,
-                            progress: bool = True) -> WindowDataset:
+                            progress: bool = True,
+                            restart_steps: int = WINDOW_RESTART_STEPS) -> WindowDataset:
     """
     Build one dataset of short recordings (CommonRoad), with padded windows like the node.
 
@@ -306,7 +313,8 @@ def dataset_from_recordings(recordings: list, layout: str, *, horizon_s: float =
                                  leave=False)):
         data = dataset_from_trajectories(
             rec.trajectories, rec.lane_count, layout, horizon_s=horizon_s, lk_stride=lk_stride,
-            progress=False, min_steps=min_steps, description={'recording': rec.name})
+            progress=False, min_steps=min_steps, description={'recording': rec.name},
+            restart_steps=restart_steps)
         data.vehicle_id = data.vehicle_id + k * RECORDING_VEHICLE_ID_STRIDE
         if len(data):
             parts.append(data)

@@ -303,9 +303,10 @@ def train_model(data: WindowDataset, layout: str, config: TrainConfig | None = N
     if initial is not None:
         training['initial'] = {'layout': initial.layout, 'training': initial.training}
     loaded = LoadedModel(model=model, normalisation=norm, feature_names=data.feature_names,
-                         layout=layout, horizon_s=data.horizon_s, steps=data.steps,
+                         layout=layout, horizon_s=data.horizon_s, steps=data.window_steps,
                          training=training, metrics={},
-                         ttlc_edges=tuple(edges.tolist()) if edges is not None else None)
+                         ttlc_edges=tuple(edges.tolist()) if edges is not None else None,
+                         restart_steps=data.restart_steps)
     return loaded, log
 
 

@@ -1,14 +1,16 @@
 """
 PredictorStage: neighbourhoods + characteristics of one frame -> P(LCL), P(LCR), P(LK) per target.
 
-Appends one feature row per target to its history (:class:`~lc_predictor.model.online.
-FeatureHistory`, consecutive frames only, as the training windows), forgets vehicles unseen for
-``forget_after_s`` and runs the LSTM on the last 30 rows of every target with at least
-``min_history_steps`` rows, in one batch. Each output also says how far ahead the model looks
-(its label horizon), the current and target lane of every target and, when the model has a
-time-to-lane-change head, the expected time to the change and its spread. The manoeuvre is
-the causal alarm decision (:mod:`lc_predictor.model.alarm`, per track, dropped with the track)
-when ``PredictorSettings.alarm`` is set, else the argmax; the probabilities stay the model's.
+Advances the LSTM windows of every target by the target's feature row of the frame
+(:class:`~lc_predictor.model.streaming.WindowStreams`: the model's window rule, 30 to 39 rows,
+carried forward one step per frame; consecutive frames only, as the training windows), forgets
+vehicles unseen for ``forget_after_s`` and predicts every target with at least
+``min_history_steps`` rows of history, in one batch. Each output also says how far ahead the
+model looks (its label horizon), the current and target lane of every target and, when the
+model has a time-to-lane-change head, the expected time to the change and its spread. The
+manoeuvre is the causal alarm decision (:mod:`lc_predictor.model.alarm`, per track, dropped
+with the track) when ``PredictorSettings.alarm`` is set, else the argmax; the probabilities
+stay the model's.
 
 Fused (:meth:`PredictorStage.step`): both inputs of a frame arrive together. Separate nodes
 (:meth:`receive_neighbourhoods`, :meth:`receive_characteristics`): the two halves of a frame are
@@ -28,7 +30,7 @@ from lc_predictor.estimation.characteristics import Characteristics
 from lc_predictor.maneuvers import target_lanes
 from lc_predictor.model.alarm import AlarmSettings, AlarmTracker, argmax_maneuver
 from lc_predictor.model.features import CHARACTERISTICS, row_features
-from lc_predictor.model.online import FeatureHistory
+from lc_predictor.model.streaming import WindowStreams
 from lc_predictor.stages.characteristics import align_characteristics, as_arrays
 from lc_predictor.stages.defaults import (FRAME_PERIOD_S, MAX_PENDING_FRAMES, MIN_HISTORY_STEPS,
                                           PREDICTOR_FORGET_S)
@@ -133,7 +135,7 @@ class PredictorStage:
         self.gate = TimeGate() if gate is None else gate
         names = predictor.feature_names
         self.needs_characteristics = any(n in CHARACTERISTICS for n in names)
-        self.history = FeatureHistory(len(names), predictor.steps)
+        self.history = WindowStreams(predictor)
         self._forget_frames = int(round(settings.forget_after_s / FRAME_PERIOD_S))
         self._pending: OrderedDict[int, _Pending] = OrderedDict()
         self.alarm = None if settings.alarm is None else AlarmTracker(settings.alarm)
@@ -233,16 +235,12 @@ class PredictorStage:
         rows = row_features(nbh, chars, self.predictor.feature_names)
         had = self.history.last_frames(ids)
         events.note(SAME_FRAME_ROWS, int(np.count_nonzero(had == frame)))
-        self.history.push(frame, ids, rows)
+        self.history.push(frame, ids, self.predictor.normalise(rows))
         self.history.drop_stale(frame, self._forget_frames)
-        windows, length = self.history.windows(ids)
+        hidden, length = self.history.hidden(ids)
         ready = length >= self.settings.min_history_steps
-        ttlc = spread = None
-        if self.predictor.has_ttlc:
-            probabilities, ttlc, spread = self.predictor.predict_with_ttlc(windows[ready],
-                                                                           length[ready])
-        else:
-            probabilities = self.predictor.predict(windows[ready], length[ready])
+        probabilities, ttlc, spread = self.predictor.outputs(
+            *self.history.model.heads(hidden[ready]))
         valid = np.zeros(len(ids), dtype=bool) if chars is None else \
             np.asarray(chars['found'], dtype=bool)
         maneuver = None
