@@ -50,7 +50,7 @@ from lc_predictor.maneuvers import CLASS_NAMES, LANE_KEEP
 from lc_predictor.model import metrics
 from lc_predictor.model.alarm import AlarmSettingsError, decide, load_alarm_settings
 from lc_predictor.model.dataset import WindowDataset
-from lc_predictor.model.evaluate import baseline_prediction
+from lc_predictor.model.evaluate import baseline_prediction, predict_dataset_with_ttlc
 from lc_predictor.model.inference import Predictor
 from lc_predictor.model.loaded import ModelError
 from lc_predictor.traffic.causal_kinematics import (apply_input_mode, check_input_mode,
@@ -150,27 +150,6 @@ def build_dataset(sources: list[Source], layout: str, min_steps: int,
     if not parts:
         raise EvaluationError(f'no vehicle has {min_steps} frames of history and a label')
     return WindowDataset.concatenate(parts), np.concatenate(owner)
-
-
-def predict_rows(predictor: Predictor, data: WindowDataset, batch: int = 4096
-                 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """
-    Return the probabilities (N, 3) and, with the model's head, the expected time to change.
-
-    Windows are materialised ``batch`` at a time (15 min of NGSIM are a million windows).
-    """
-    lengths = data.lengths()
-    probabilities = np.zeros((len(data), 3))
-    ttc = np.zeros(len(data)) if predictor.has_ttlc else None
-    for start in range(0, len(data), batch):
-        part = slice(start, start + batch)
-        windows = data.windows(part)
-        if ttc is None:
-            probabilities[part] = predictor.predict(windows, lengths[part])
-        else:
-            p, t, _ = predictor.predict_with_ttlc(windows, lengths[part])
-            probabilities[part], ttc[part] = p, t
-    return probabilities, ttc
 
 
 def _interval(metric, cluster: np.ndarray, bootstrap: int, seed: int) -> list[float] | None:
@@ -357,7 +336,7 @@ def evaluate_data(data_path: Path, out_dir: Path, *, model_path: Path = DEFAULT_
     data, owner = build_dataset(sources, predictor.loaded.layout, min_steps, progress,
                                 predictor.restart_steps)
     data = data.project(predictor.feature_names)
-    probabilities, predicted_ttc = predict_rows(predictor, data)
+    probabilities, predicted_ttc, _ = predict_dataset_with_ttlc(predictor, data)
     rule_class, rule_p = baseline_prediction(data)
     model_class = decide(data.vehicle_id, data.end_frame, probabilities, alarm)
     results = {'data': str(data_path), 'model': str(model_path), 'input_mode': input_mode,

@@ -138,8 +138,8 @@ class _Scripted(Predictor):
     def has_ttlc(self) -> bool:
         return False
 
-    def predict(self, windows, lengths=None):
-        return self._rng.dirichlet([1.0, 1.0, 1.5], len(windows))
+    def outputs(self, logits, ttlc_logits):
+        return self._rng.dirichlet([1.0, 1.0, 1.5], len(logits)), None, None
 
 
 def _frame(k: int) -> ObjectFrame:

@@ -97,7 +97,7 @@ from lc_predictor.model.dataset import cached_dataset, split_vehicles  # noqa: E
 from lc_predictor.model.dataset import WINDOW_RESTART_STEPS  # noqa: E402
 from lc_predictor.model.dataset import WindowDataset  # noqa: E402
 from lc_predictor.model.evaluate import baseline_prediction, plot_roc_reliability  # noqa: E402
-from lc_predictor.model.evaluate import predict_dataset, score  # noqa: E402
+from lc_predictor.model.evaluate import predict_dataset_with_ttlc, score  # noqa: E402
 from lc_predictor.model.features import layout_features  # noqa: E402
 from lc_predictor.model.inference import Predictor  # noqa: E402
 from lc_predictor.model.prior import prior_corrected  # noqa: E402
@@ -378,18 +378,8 @@ def plot_ttlc(path: Path, results: dict, baseline: dict | None) -> None:
 def predict_windows(loaded: LoadedModel, data: WindowDataset, batch: int = 4096
                     ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
     """Return probabilities (N, 3) and, with a TTLC head, expected TTLC and spread (N,)."""
-    predictor = Predictor(loaded)
-    data = data.project(loaded.feature_names).for_rule(predictor.steps, predictor.restart_steps)
-    if not predictor.has_ttlc:
-        return predict_dataset(predictor, data), None, None
-    lengths = data.lengths()
-    p, mean, spread = np.zeros((len(data), NUM_CLASSES)), np.zeros(len(data)), np.zeros(len(data))
-    for start in range(0, len(data), batch):
-        part = slice(start, start + batch)
-        full = bool((lengths[part] == data.steps).all())
-        p[part], mean[part], spread[part] = predictor.predict_with_ttlc(
-            data.windows(part), None if full else lengths[part])
-    return p, mean, spread
+    return predict_dataset_with_ttlc(Predictor(loaded), data.project(loaded.feature_names),
+                                     batch)
 
 
 def score_real(p: np.ndarray, ttlc: tuple | None, data: WindowDataset, bootstrap: int,

@@ -95,14 +95,33 @@ def predict_dataset(predictor: Predictor, data: WindowDataset,
     :param batch: windows per forward pass.
     :return: probabilities.
     """
+    return predict_dataset_with_ttlc(predictor, data, batch)[0]
+
+
+def predict_dataset_with_ttlc(predictor: Predictor, data: WindowDataset, batch: int = 4096
+                              ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """
+    Return the probabilities (N, 3) and, with a TTLC head, expected time and spread (N,).
+
+    Windows are re-cut for the model's window rule (:meth:`WindowDataset.for_rule`) and
+    materialised ``batch`` at a time (15 min of NGSIM are a million windows).
+    """
     data = data.for_rule(predictor.steps, predictor.restart_steps)
     lengths = data.lengths()
-    out = np.zeros((len(data), NUM_CLASSES))
+    p = np.zeros((len(data), NUM_CLASSES))
+    mean = spread = None
+    if predictor.has_ttlc:
+        mean, spread = np.zeros(len(data)), np.zeros(len(data))
     for start in range(0, len(data), batch):
         part = slice(start, start + batch)
         full = bool((lengths[part] == data.steps).all())
-        out[part] = predictor.predict(data.windows(part), None if full else lengths[part])
-    return out
+        length = None if full else lengths[part]
+        if mean is None:
+            p[part] = predictor.predict(data.windows(part), length)
+        else:
+            p[part], mean[part], spread[part] = predictor.predict_with_ttlc(
+                data.windows(part), length)
+    return p, mean, spread
 
 
 def baseline_prediction(data: WindowDataset) -> tuple[np.ndarray, np.ndarray]:
