@@ -28,6 +28,7 @@ pipeline:
       generations: 3              # GA generations per 0.1 s cycle (warm-started, then polished)
       seed: 0
       use_clustering: true        # eTS-guided bounds (the paper's method)
+      refit_period: 2             # cycles between a vehicle's fits (its estimate held between)
       politeness: 0.35            # MOBIL p
       b_safe_mps2: 4.0            # MOBIL safety: new follower's deceleration limit
       forget_after_s: 1.0         # drop a vehicle unseen for this long
@@ -60,6 +61,7 @@ estimator:
     generations: 3
     seed: 0
     use_clustering: true
+    refit_period: 2
     politeness: 0.35
     b_safe_mps2: 4.0
     forget_after_s: 1.0

@@ -89,7 +89,9 @@ def test_recovers_constant_parameters(constant_run, estimator_class, clustering)
 
 def test_bad_windows_keep_the_last_estimate_and_stay_finite(constant_run):
     """Keep the last estimate on NaN, overlap and standstill windows; defaults for new vehicles."""
-    est = OnlineIdmEstimator(EstimatorConfig())
+    # every cycle judges its window (with a longer period a held vehicle repeats its last
+    # due cycle, test_estimator_refit.py)
+    est = OnlineIdmEstimator(EstimatorConfig(refit_period=1))
     r = constant_run
     h = VehicleHistory(30)
     for k in range(60):

@@ -4,9 +4,10 @@ Benchmark one online estimation cycle (history push + windows + estimator) on on
 Synthetic IDM car-following (:mod:`lc_predictor.estimation.synthetic`) is replayed through the
 estimators; after the windows have filled, each cycle's wall time is recorded. Printed: median
 and p99 per cycle for 100 vehicles with the default GA settings, as a ratio to the 100 ms
-real-time budget (target: median <= 25 ms, p99 < 100 ms), then the cost against the number of
-vehicles and against GA population and generations, settling (``settle_steps``) and the
-least-squares estimator. ``--profile`` prints a cProfile summary of the default 100-vehicle
+real-time budget (target: median <= 25 ms, p99 < 100 ms), the same against ``refit_period``
+(each vehicle fitted every k-th cycle; ``--refit-only`` stops there), then the cost against the
+number of vehicles and against GA population and generations, settling (``settle_steps``) and
+the least-squares estimator. ``--profile`` prints a cProfile summary of the default 100-vehicle
 run instead. The process is pinned to one CPU. Nothing here reads the real data.
 """
 
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+from dataclasses import replace
 import os
 import pstats
 
@@ -44,6 +46,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--cycles', type=int, default=300)
     parser.add_argument('--cpu', type=int, default=None, help='CPU to pin to (default: first)')
     parser.add_argument('--profile', action='store_true', help='cProfile the default run')
+    parser.add_argument('--refit-only', action='store_true',
+                        help='only the default and the refit_period rows')
     args = parser.parse_args(argv)
     if hasattr(os, 'sched_setaffinity'):
         cpu = args.cpu if args.cpu is not None else min(os.sched_getaffinity(0))
@@ -64,6 +68,14 @@ def main(argv: list[str] | None = None) -> int:
           f'p99 {p99:.2f} ms ({p99 / BUDGET_MS:.3f} of budget), mean E {error:.4f} m/s^2')
     print(f'  target median <= 25 ms: {"met" if median <= 25 else "MISSED"}; '
           f'p99 < 100 ms: {"met" if p99 < 100 else "MISSED"}')
+    print(f'\n100 vehicles: refit_period -> median ms, p99 ms, mean E (m/s^2); default '
+          f'{base.refit_period}')
+    for period in (1, 2, 3, 4):
+        config = replace(base, refit_period=period)
+        median, p99, error = time_cycles(OnlineIdmEstimator(config), 100, args.cycles)
+        print(f'  {period:3d}: {median:7.2f} {p99:7.2f} {error:8.4f}')
+    if args.refit_only:
+        return 0
     no_clustering = EstimatorConfig(use_clustering=False)
     median, p99, error = time_cycles(OnlineIdmEstimator(no_clustering), 100, args.cycles)
     print(f'100 vehicles, no clustering: median {median:.2f} ms, p99 {p99:.2f} ms, '

@@ -18,7 +18,9 @@ leader closer than ``--follow-gap-m`` for at least ``--follow-s`` that get a val
 drivers whose a was updated at least once (its std below the prior's).
 
 Variants: the default (GA + eTS, Kalman memory), GA without clustering, GA + eTS with the EWMA
-memory, and the median of the OK window fits (no memory). ``--nuisance`` repeats the default
+memory, and the median of the OK window fits (no memory). ``--refit-periods 2,3`` repeats the
+default with those ``refit_period`` values (``--refit-period`` sets the default's own).
+``--nuisance`` repeats the default
 with other fixed v0 / s0 (the effect of the nuisance defaults on T); ``--true-fixed`` replays
 every vehicle alone with its own true v0, s0 and b (what the fixed set costs; slow).
 
@@ -232,14 +234,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--noise', action='store_true', help='AR(1) noise on s and v')
     parser.add_argument('--variants', action='store_true',
                         help='also no clustering, EWMA memory and window medians')
+    parser.add_argument('--refit-period', type=int, default=EstimatorConfig.refit_period,
+                        help='refit_period of the default variant')
+    parser.add_argument('--refit-periods', default='',
+                        help='comma-separated refit_period values to repeat the default with')
     parser.add_argument('--nuisance', action='store_true', help='other fixed v0 / s0')
     parser.add_argument('--true-fixed', action='store_true',
                         help='each vehicle alone with its true v0, s0, b (slow)')
     parser.add_argument('--out', type=Path, default=Path('reports/estimator'))
     parser.add_argument('--no-plots', action='store_true')
     args = parser.parse_args(argv)
-    base = EstimatorConfig()
+    base = EstimatorConfig(refit_period=args.refit_period)
     variants = {'GA + eTS, Kalman (default)': base}
+    for period in (int(k) for k in args.refit_periods.split(',') if k):
+        variants[f'default, refit_period {period}'] = replace(base, refit_period=period)
     if args.variants:
         variants.update({'GA, no clustering': replace(base, use_clustering=False),
                          'GA + eTS, EWMA memory': replace(base, memory_kind='ewma')})
@@ -285,7 +293,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f'\nPer driver: estimate at its last frame, drivers with >= {args.min_windows} OK '
           f'windows; followers: >= {args.follow_s:g} s behind a leader < '
           f'{args.follow_gap_m:g} m, share with any / enough OK windows; '
-          f'input {"with AR(1) noise" if args.noise else "exact SUMO speeds and positions"}')
+          f'input {"with AR(1) noise" if args.noise else "exact SUMO speeds and positions"}; '
+          f'default refit_period {base.refit_period}')
     everything: dict[str, list[Drivers]] = {}
     for scenario, runs in results.items():
         print(f'\n{scenario} (seeds {args.seeds}, {args.minutes:g} min each)\n{HEADER}')

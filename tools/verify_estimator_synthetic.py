@@ -9,7 +9,8 @@ recovery error (mean absolute error against the truth of the window's last step)
 cycles. The paper reports a fitting MAE of 0.0015 with and 0.0032 without clustering.
 Also printed: the share of scored cycles whose window straddles a parameter switch and their
 mean E (no single parameter set fits them: they set "E all"), and the mean |dT| of the
-per-driver memory on clean cycles.
+per-driver memory on clean cycles. ``--refit-period k`` fits each vehicle every k-th cycle
+(``EstimatorConfig.refit_period``; held cycles report the last fit's error and parameters).
 """
 
 from __future__ import annotations
@@ -103,13 +104,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--out', type=Path, default=Path('reports/estimator'))
     parser.add_argument('--no-plots', action='store_true')
+    parser.add_argument('--refit-period', type=int, default=EstimatorConfig.refit_period,
+                        help='cycles between fits of a vehicle (EstimatorConfig.refit_period)')
     args = parser.parse_args(argv)
-    config = EstimatorConfig(seed=args.seed)
+    config = EstimatorConfig(seed=args.seed, refit_period=args.refit_period)
     steps = int(round(args.duration_s / 0.1))
     truth = square_wave_parameters(steps, args.followers, seed=args.seed)
     clean_run = simulate(truth, config.fixed, seed=args.seed)
     warmup = 2 * config.window_steps
-    print('paper (Fig. 3 case): fitting MAE 0.0015 with clustering, 0.0032 without')
+    print('paper (Fig. 3 case): fitting MAE 0.0015 with clustering, 0.0032 without; '
+          f'refit_period {config.refit_period}')
     noiseless = run_case('noiseless', clean_run, config, warmup)
     noisy = run_case('NGSIM-like noise (AR(1), sd gap 0.3 m, v 0.1 m/s, a 0.15 m/s^2)',
                      add_measurement_noise(clean_run, seed=args.seed), config, warmup)

@@ -14,9 +14,14 @@ fit but a running combination of the identifiable ones (reason ``OK``,
   (another driver behind the same id, a new mood) shows as innovations
   ``|x - m| > change_sigma sqrt(P + sd^2)``; after ``change_steps`` of them in a row the state
   restarts from the new window.
+- A driver fitted only every ``refit_period`` = k cycles (the estimator's ``refit_period``)
+  gets successive windows that share ``W - k`` steps: the overlap factor is ``W / k`` (at
+  least 1), the drift stays per cycle (every cycle ages the state, fitted or not) and a restart
+  takes ``ceil(change_steps / k)`` outlying fits, the same time as at k = 1.
 - ``'ewma'``: exponentially weighted mean with rate ``ewma_rate`` per identifiable window, the
   standard deviation from the same weighting of the squared deviations (a comparison; measured
-  worse, see ``tools/verify_estimator_sumo.py``).
+  worse, see ``tools/verify_estimator_sumo.py``); with ``refit_period`` k a fit weighs
+  ``1 - (1 - ewma_rate)^k``, the weight of k cycles' windows.
 
 The published standard deviation is ``sqrt(P)`` (Kalman) or the weighted spread (EWMA); it
 covers the noise of the windows, not the bias from the fixed v0, s0, b. With the estimator's
@@ -45,6 +50,7 @@ class MemorySettings:
     :param change_sigma: innovation (in standard deviations) that counts as a regime change.
     :param change_steps: consecutive regime-change innovations before the state restarts.
     :param ewma_rate: weight of a new window in the EWMA.
+    :param refit_period: cycles between a driver's window fits (see the module docstring).
     """
 
     kind: str = 'kalman'
@@ -53,15 +59,32 @@ class MemorySettings:
     change_sigma: float = 4.0
     change_steps: int = 10
     ewma_rate: float = 0.03
+    refit_period: int = 1
 
     def validate(self) -> None:
         """Raise ValueError naming the valid range of the first bad setting."""
         if self.kind not in MEMORY_KINDS:
             raise ValueError(f'memory kind must be one of {MEMORY_KINDS}, got {self.kind!r}')
         if not (min(self.drift) >= 0.0 and self.change_sigma > 0.0 and self.change_steps >= 1
-                and 0.0 < self.ewma_rate <= 1.0):
-            raise ValueError('memory: drift >= 0, change_sigma > 0, change_steps >= 1 and '
-                             f'ewma_rate in (0, 1] required, got {self}')
+                and 0.0 < self.ewma_rate <= 1.0 and self.refit_period >= 1):
+            raise ValueError('memory: drift >= 0, change_sigma > 0, change_steps >= 1, '
+                             f'ewma_rate in (0, 1] and refit_period >= 1 required, got {self}')
+
+    def overlap(self) -> float:
+        """Return the factor of a window's variance: windows that share one's steps (>= 1)."""
+        if self.refit_period == 1:
+            return float(self.window_steps)
+        return max(self.window_steps / self.refit_period, 1.0)
+
+    def change_fits(self) -> int:
+        """Return the outlying fits in a row that restart the state."""
+        return -(-self.change_steps // self.refit_period)
+
+    def fit_rate(self) -> float:
+        """Return the EWMA weight of one fit."""
+        if self.refit_period == 1:
+            return self.ewma_rate
+        return 1.0 - (1.0 - self.ewma_rate) ** self.refit_period
 
 
 class DriverMemory:
@@ -103,6 +126,9 @@ class DriverMemory:
         """
         Feed one cycle: every slot ages, the ``ok`` ones take their window estimate.
 
+        Call it every cycle for every vehicle of the cycle, fitted or held, so the drift is
+        per cycle.
+
         :param slots: (N,) distinct slots of this cycle.
         :param estimate: (N, 2) window [T, a].
         :param sd: (N, 2) window standard deviations (> 0).
@@ -118,16 +144,16 @@ class DriverMemory:
             first = self.windows[take, j] == 0
             mean, var = self.mean[take, j], self.variance[take, j]
             if cfg.kind == 'kalman':
-                r = s2 * cfg.window_steps
+                r = s2 * cfg.overlap()
                 change = np.abs(x - mean) > cfg.change_sigma * np.sqrt(var + s2)
                 outliers = np.where(change, self._outliers[take, j] + 1, 0)
-                restart = first | (outliers >= cfg.change_steps)
+                restart = first | (outliers >= cfg.change_fits())
                 gain = var / (var + r)
                 mean = np.where(restart, x, mean + np.where(change, 0.0, gain) * (x - mean))
                 var = np.where(restart, r, np.where(change, var, (1.0 - gain) * var))
                 self._outliers[take, j] = np.where(restart, 0, outliers)
             else:
-                lam = cfg.ewma_rate
+                lam = cfg.fit_rate()
                 delta = x - mean
                 mean = np.where(first, x, mean + lam * delta)
                 var = np.where(first, s2, (1.0 - lam) * (var + lam * delta * delta))

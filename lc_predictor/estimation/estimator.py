@@ -73,14 +73,44 @@ as before, re-dealt every vehicle's numbers whenever the set of vehicles with a 
 changed.) A seeded run is reproducible. A vehicle's own GA alone amplified changes of its own
 input (a near-tie in its ranking sent its search elsewhere); the polish above is what keeps
 its estimate close when the input moves a little.
+
+Refit period (issue 14). With ``refit_period`` k a vehicle is fitted (GA, polish, window sd and
+reason, driver memory update, eTS, pool) only in the cycles where it is due,
+``(cycle + phase(id)) % k == 0`` with the phase a hash of its id (:func:`refit_due`; the cycle
+is the ``frame`` as above), and in every cycle while it has no fit yet. In the other cycles it
+repeats its last due cycle's estimate: parameters, error, ``valid``, reason, window sd and
+cluster index, so the published characteristics do not flicker; its driver memory only ages
+(the drift is per cycle) and its pool ages, so the next add takes each step since the last one
+once. The due vehicles spread over the k cycles (the per-cycle cost stays flat; only at
+start-up do all fit together), and a vehicle's results still depend only on its own data, the
+seed and the frame. Successive fits share ``W - k`` steps: the memory's overlap factor is
+``W / k`` and a restart takes ``ceil(change_steps / k)`` outlying fits
+(:mod:`lc_predictor.estimation.driver_memory`). Measured at 100 vehicles on one core
+(``tools/bench_estimator.py``, median / p99 ms per cycle, median of 4 interleaved runs), on
+the SUMO drivers (``tools/verify_estimator_sumo.py --refit-periods 2,3,4``, seeds 11 and 12,
+exact input, all scenarios: T median absolute error, Pearson r, share of the followers valid;
+ranges over GA seeds 0-2, for period 2 over 0-1) and on the square waves
+(``tools/verify_estimator_synthetic.py --refit-period k``: mean E with / without clustering)::
+
+    period  ms/cycle      T medAE      r            valid      E noiseless    E noisy
+    1       11.4 / 17.7   0.097-0.099  0.811-0.815  0.54       0.0372/0.0370  0.3506/0.3504
+    2       8.07 / 11.7   0.097-0.098  0.819-0.823  0.54       0.0374/0.0372  0.3508/0.3507
+    3       6.20 / 9.22   0.092-0.097  0.802-0.808  0.52-0.53  0.0375/0.0375  0.3508/0.3507
+    4       5.85 / 8.77   0.091-0.092  0.837-0.845  0.53       0.0378/0.0375  0.3510/0.3510
+
+The default 2 is the largest period whose figures stay within the GA-seed spread of period 1:
+from 3 on, drivers whose windows are OK for only a cycle or two are missed (fewer valid
+followers). What remains per cycle is mostly the fixed cost of the batched numpy calls (GA and
+polish for the due share, pooled refits, which come every ``pool_refit_steps`` steps whatever
+the period), so the cost does not fall as 1 / k.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from lc_predictor.estimation.cost import IdmWindows
-from lc_predictor.estimation.counter_rng import CounterRandom, problem_keys
+from lc_predictor.estimation.counter_rng import CounterRandom, mix64, problem_keys
 from lc_predictor.estimation.driver_memory import DriverMemory, MemorySettings
 from lc_predictor.estimation.driver_pool import DriverPool
 from lc_predictor.estimation.ets_clustering import EtsClusters
@@ -151,6 +181,11 @@ class EstimatorConfig:
     :param pool_min_steps: fewest pooled steps before the pooled a is published.
     :param pool_iterations: Levenberg-Marquardt iterations of a refit of the pooled fit.
     :param pool_refit_steps: new pooled steps before a driver's pooled fit is refitted.
+    :param refit_period: cycles between a vehicle's fits (GA, polish, window sd, driver memory,
+        eTS, pool); in the cycles between, it repeats its last estimate. 1 = every cycle.
+        The GA estimator's; the least-squares one fits every cycle.
+        A vehicle is due where ``(cycle + phase(id)) % refit_period == 0`` or while it has no
+        fit yet (see :func:`refit_due`); must be below ``window_steps``.
     :param fixed: fixed IDM parameters.
     """
 
@@ -194,6 +229,7 @@ class EstimatorConfig:
     pool_min_steps: int = 30
     pool_iterations: int = 4
     pool_refit_steps: int = 20
+    refit_period: int = 2
     fixed: IdmFixedParameters = field(default_factory=IdmFixedParameters)
 
     def validate(self) -> None:
@@ -248,6 +284,8 @@ class EstimatorConfig:
              f'pool_iterations must be >= 1, got {self.pool_iterations}'),
             (self.pool_refit_steps >= 1,
              f'pool_refit_steps must be >= 1, got {self.pool_refit_steps}'),
+            (1 <= self.refit_period < self.window_steps,
+             f'refit_period must be in [1, window_steps - 1], got {self.refit_period}'),
         )
         for ok, message in checks:
             if not ok:
@@ -270,7 +308,7 @@ class EstimatorConfig:
                               drift=tuple(self.memory_drift),
                               change_sigma=self.memory_change_sigma,
                               change_steps=self.memory_change_steps,
-                              ewma_rate=self.memory_ewma_rate)
+                              ewma_rate=self.memory_ewma_rate, refit_period=self.refit_period)
 
     def ga_settings(self) -> GaSettings:
         """Return the GA part of the configuration."""
@@ -287,7 +325,9 @@ class IdmEstimate:
 
     ``time_headway``, ``max_acceleration``, ``exponent`` are the fit of this cycle's window (the
     last fit where ``valid`` is False); ``driver`` and ``driver_std`` the per-driver memory
-    (:mod:`lc_predictor.estimation.driver_memory`), usable where ``driver_valid``.
+    (:mod:`lc_predictor.estimation.driver_memory`), usable where ``driver_valid``. A vehicle
+    not due for a fit this cycle (``refit_period``) repeats its last due cycle's parameters,
+    error, ``valid``, ``validity``, ``window_sd`` and ``cluster_index``.
     """
 
     vehicle_id: np.ndarray  # (N,) int64
@@ -296,7 +336,7 @@ class IdmEstimate:
     exponent: np.ndarray  # (N,) delta
     fitting_error: np.ndarray  # (N,) MAE over the window, m/s^2 (last one if not valid)
     window_length: np.ndarray  # (N,) int64, usable steps in this cycle's window
-    valid: np.ndarray  # (N,) bool, estimated in this cycle from a usable window
+    valid: np.ndarray  # (N,) bool, estimated from a usable window (this cycle or the held fit)
     cluster_index: np.ndarray  # (N,) int64, eTS centre that set this cycle's bounds, -1 none
     cluster_count: np.ndarray  # (N,) int64, eTS centres of the vehicle
     validity: np.ndarray  # (N,) int64 reason code of this window (identifiability.VALIDITY_*)
@@ -335,8 +375,29 @@ def usable_steps(v: np.ndarray, a: np.ndarray, gap: np.ndarray, v_lead: np.ndarr
                 & (np.abs(a) <= MAX_ABS_ACCELERATION_MPS2))
 
 
+def refit_due(vehicle_ids: np.ndarray, cycle: np.ndarray, period: int) -> np.ndarray:
+    """
+    Return which vehicles are due for a fit in this cycle: ``(cycle + phase(id)) % period == 0``.
+
+    The phase is a hash of the id (:func:`~lc_predictor.estimation.counter_rng.mix64`), so the
+    due vehicles spread over the cycles whatever the ids' pattern, and whether a vehicle is due
+    depends on its id and cycle only. Vehicles without a fit yet are due regardless (caller).
+
+    :param vehicle_ids: (N,) ids.
+    :param cycle: (N,) frame (or the vehicle's own cycle count) of this cycle.
+    :param period: ``refit_period``, >= 1.
+    """
+    if period == 1:
+        return np.ones(np.shape(vehicle_ids), dtype=bool)
+    phase = mix64(np.asarray(vehicle_ids, dtype=np.int64).astype(np.uint64)) % np.uint64(period)
+    return (np.asarray(cycle, dtype=np.int64) + phase.astype(np.int64)) % period == 0
+
+
 class EstimatorBase:
     """Per-vehicle state shared by the online estimators: last estimate and its flags."""
+
+    # whether update() fits a vehicle only every refit_period cycles (else every cycle)
+    refits_periodically = False
 
     def __init__(self, config: EstimatorConfig) -> None:
         """Validate the configuration and allocate empty state."""
@@ -348,7 +409,14 @@ class EstimatorBase:
         self._known = np.zeros(cap, dtype=bool)
         self._error = np.zeros(cap)
         self._window_sd = np.tile(PRIOR_SD[:2], (cap, 1))
-        self._memory = DriverMemory(cap, config.memory_settings())
+        # the last due cycle's outputs, repeated while a vehicle is held (refit_period)
+        self._held_valid = np.zeros(cap, dtype=bool)
+        self._held_reason = np.full(cap, VALIDITY_NO_DATA, dtype=np.int64)
+        self._held_cluster = np.full(cap, -1, dtype=np.int64)
+        memory = config.memory_settings()
+        if not self.refits_periodically:
+            memory = replace(memory, refit_period=1)
+        self._memory = DriverMemory(cap, memory)
         self._pool = DriverPool(cap, max(config.pool_steps, 1), config.fixed)
         self._quality = config.identifiability_settings()
 
@@ -369,6 +437,9 @@ class EstimatorBase:
         if capacity > self._window_sd.shape[0]:
             extra = capacity - self._window_sd.shape[0]
             self._window_sd = np.concatenate([self._window_sd, np.tile(PRIOR_SD[:2], (extra, 1))])
+        self._held_valid = grow_rows(self._held_valid, capacity, False)
+        self._held_reason = grow_rows(self._held_reason, capacity, VALIDITY_NO_DATA)
+        self._held_cluster = grow_rows(self._held_cluster, capacity, -1)
         self._memory.resize(capacity)
         self._pool.resize(capacity)
 
@@ -377,6 +448,9 @@ class EstimatorBase:
         self._known[slots] = False
         self._error[slots] = 0.0
         self._window_sd[slots] = PRIOR_SD[:2]
+        self._held_valid[slots] = False
+        self._held_reason[slots] = VALIDITY_NO_DATA
+        self._held_cluster[slots] = -1
         self._memory.reset(slots)
         self._pool.reset(slots)
 
@@ -426,16 +500,30 @@ class EstimatorBase:
 
     def _finish(self, ids: np.ndarray, slots: np.ndarray, count: np.ndarray,
                 usable: np.ndarray, reason: np.ndarray, windows: IdmWindows | None,
-                cluster_index: np.ndarray, cluster_count: np.ndarray) -> IdmEstimate:
-        """Judge the fitted windows, feed the driver memory and assemble the estimate."""
-        run = slots[usable]
+                cluster_index: np.ndarray, cluster_count: np.ndarray,
+                due: np.ndarray | None = None) -> IdmEstimate:
+        """
+        Judge the fitted windows, feed the driver memory and assemble the estimate.
+
+        ``windows`` are the rows ``usable & due`` (``due`` None: every row is due); the rows
+        not due repeat their last due cycle's validity, reason and cluster index, and their
+        memory and pool only age.
+        """
+        due = np.ones(ids.shape, dtype=bool) if due is None else due
+        fit = usable & due
+        run = slots[fit]
         reason = reason.copy()
         if windows is not None and run.size:
             sd = parameter_sd(windows, self._params[run], self._quality.noise_floor_mps2)
             self._window_sd[run] = sd[:, :2]
-            reason[usable] = fit_reasons(reason[usable], self._error[run], sd, self._quality)
+            reason[fit] = fit_reasons(reason[fit], self._error[run], sd, self._quality)
         reason[~usable & (reason == VALIDITY_OK)] = VALIDITY_NO_DATA
-        ok = usable & (reason == VALIDITY_OK)
+        ok = fit & (reason == VALIDITY_OK)
+        held = ~due
+        if held.any():
+            reason[held] = self._held_reason[slots[held]]
+            usable = np.where(held, self._held_valid[slots], usable)
+            cluster_index = np.where(held, self._held_cluster[slots], cluster_index)
         cfg = self.config
         pooled = cfg.pool_steps > 0
         ok_a = ok & (self._window_sd[slots, 1] <= cfg.max_acceleration_sd) & (not pooled)
@@ -444,7 +532,7 @@ class EstimatorBase:
         if pooled:
             self._pool.age(slots)
             if windows is not None and ok.any():
-                self._pool.add(slots[ok], *windows.subset(ok[usable]).steps())
+                self._pool.add(slots[ok], *windows.subset(ok[fit]).steps())
                 refit = self._pool.due(slots[ok], cfg.pool_min_steps, cfg.pool_refit_steps)
                 self._pool.refit(refit, cfg.pool_iterations, cfg.polish_noise_mps2,
                                  cfg.polish_robust_mps2 or None, cfg.noise_floor_mps2)
@@ -456,6 +544,9 @@ class EstimatorBase:
         driver = np.where(remembered, self._memory.mean[slots], params[:, :2])
         driver_std = np.where(remembered, self._memory.std(slots), PRIOR_SD[:2])
         window_sd = np.where(usable[:, None], self._window_sd[slots], PRIOR_SD[:2])
+        self._held_valid[slots[due]] = usable[due]
+        self._held_reason[slots[due]] = reason[due]
+        self._held_cluster[slots[due]] = cluster_index[due]
         return IdmEstimate(
             vehicle_id=ids, time_headway=params[:, 0].copy(),
             max_acceleration=params[:, 1].copy(), exponent=params[:, 2].copy(),
@@ -467,6 +558,8 @@ class EstimatorBase:
 
 class OnlineIdmEstimator(EstimatorBase):
     """Batched online GA estimation of [T, a, delta] with eTS-clustering-guided bounds."""
+
+    refits_periodically = True
 
     def __init__(self, config: EstimatorConfig) -> None:
         """
@@ -594,12 +687,13 @@ class OnlineIdmEstimator(EstimatorBase):
         cycle = self._cycles[slots] if frame is None else np.broadcast_to(
             np.asarray(frame, dtype=np.int64), ids.shape)
         self._cycles[slots] += 1
-        run = slots[usable]
+        due = refit_due(ids, cycle, cfg.refit_period) | ~self._known[slots]
+        fit = usable & due
+        run = slots[fit]
         windows = None
         if run.size:
-            windows = IdmWindows(v[usable], a[usable], gap[usable], v_lead[usable],
-                                 mask[usable], cfg.fixed)
-            rng = CounterRandom(problem_keys(cfg.seed, ids[usable], cycle[usable]))
+            windows = IdmWindows(v[fit], a[fit], gap[fit], v_lead[fit], mask[fit], cfg.fixed)
+            rng = CounterRandom(problem_keys(cfg.seed, ids[fit], cycle[fit]))
             population = self._initial_population(run, rng)
             lower, upper = self._lower[run], self._upper[run]
             probe = cfg.use_clustering and cfg.ets_probe
@@ -636,4 +730,5 @@ class OnlineIdmEstimator(EstimatorBase):
                 self._upper[run] = np.clip(high * centre, LOWER_BOUNDS, UPPER_BOUNDS)
                 self._cluster[run] = chosen
         return self._finish(ids, slots, count, usable, reason, windows,
-                            np.where(usable, cluster_used, -1), self._ets.n_centres[slots].copy())
+                            np.where(usable, cluster_used, -1), self._ets.n_centres[slots].copy(),
+                            due)

@@ -95,7 +95,10 @@ def declare_estimator(node: Node, prefix: str = '') -> EstimatorSettings:
         seed=int_param(node, f'{prefix}seed', defaults.SEED, 0, 2**31 - 1,
                        'random seed of the GA'),
         use_clustering=bool_param(node, f'{prefix}use_clustering', True,
-                                  'eTS-guided GA bounds (the paper)'))
+                                  'eTS-guided GA bounds (the paper)'),
+        refit_period=int_param(node, f'{prefix}refit_period', base.refit_period, 1, 10,
+                               'cycles between fits of a vehicle (it holds its estimate in '
+                               'between; 1 = every cycle; below window_steps)'))
     return EstimatorSettings(
         config,
         politeness=float_param(node, f'{prefix}politeness', defaults.POLITENESS, 0.0, 1.0,
