@@ -3,7 +3,7 @@
 from pathlib import Path
 
 from lc_predictor.model.checkpoint import ModelError
-from lc_predictor.model.dataset import WINDOW_STEPS
+from lc_predictor.model.dataset import WINDOW_RESTART_STEPS, WINDOW_STEPS
 from lc_predictor.model.features import layout_features, LAYOUTS
 from lc_predictor.model.inference import pad_histories, Predictor
 from lc_predictor.model.prior import lk_logit_offset
@@ -62,8 +62,10 @@ def test_shipped_model_was_trained_with_the_node_settings(predictor, node_params
     assert estimator['politeness'] == node['politeness']
     assert estimator['b_safe'] == node['b_safe_mps2']
     assert estimator['stale_after_s'] == node['forget_after_s']
-    for key in ('population', 'generations', 'use_clustering'):
+    for key in ('population', 'generations', 'use_clustering', 'refit_period'):
         assert f'{key} {node[key]}' in estimator['config'], key
+    # the nodes carry the windows of the model's rule (restarting every 10 frames)
+    assert predictor.loaded.restart_steps == WINDOW_RESTART_STEPS
     # the node predicts from min_history_steps on; training saw histories that short
     assert training['config']['min_history'] <= node_params['predictor']['min_history_steps']
     assert training['split']['shared_vehicles'] == 0

@@ -120,7 +120,8 @@ NODE_ESTIMATOR = {'config': f'EstimatorConfig() defaults (population {_ESTIMATOR
                             f'generations {_ESTIMATOR.generations}, use_clustering '
                             f'{_ESTIMATOR.use_clustering}, polish_iterations '
                             f'{_ESTIMATOR.polish_iterations}, pool_steps '
-                            f'{_ESTIMATOR.pool_steps})',
+                            f'{_ESTIMATOR.pool_steps}, refit_period '
+                            f'{_ESTIMATOR.refit_period})',
                   'politeness': POLITENESS, 'b_safe': B_SAFE_MPS2,
                   'stale_after_s': ESTIMATOR_FORGET_S}
 DEV_PREDICTIONS = 'dev_predictions.npz'  # dev rows + CV predictions, for tools/tune_alarm.py

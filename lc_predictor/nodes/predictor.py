@@ -5,7 +5,8 @@ Pairs ``neighbourhoods`` and ``driving_characteristics`` by header stamp and han
 frames to :class:`lc_predictor.stages.PredictorStage` (each target's LSTM windows carried
 forward by one step per frame, all targets in one batch). Publishes
 ``lane_change_predictions``, and ``lane_change_markers`` (MarkerArray for RViz and Foxglove)
-when subscribed, at most ``marker_rate_hz``. ``/diagnostics`` says WARN when frames went unpredicted.
+when subscribed, at most ``marker_rate_hz``. ``/diagnostics`` says WARN when frames went
+unpredicted.
 
 When the model uses characteristics and none arrive for a frame (the estimator is not running
 or is late), that frame is not predicted (counted) unless ``predict_without_characteristics``
