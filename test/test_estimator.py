@@ -1,6 +1,7 @@
 """Tests of the history, the online estimators, the offline path and the I-80 pairs reader."""
 
-from lc_predictor.estimation.characteristics import (CharacteristicsTracker,
+from lc_predictor.estimation.characteristics import (car_following_step,
+                                                     CharacteristicsTracker,
                                                      estimate_characteristics)
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
 from lc_predictor.estimation.history import VehicleHistory
@@ -197,8 +198,47 @@ def test_tracker_step_takes_one_frame(constant_run):
     with pytest.raises(ValueError, match='one frame'):
         tracker.step(nbh)
     first = tracker.step(nbh.select(nbh.frame == 0))
+    assert len(tracker) == 0  # the frame's fit is pending until fit_pending or the next step
+    tracker.fit_pending()
     assert len(tracker) == 2 and not first.idm_valid.any()
     assert not first.left_valid.any() and not first.right_valid.any()
+
+
+def test_fit_after_output_gives_the_same_characteristics_called_or_not(constant_run):
+    """fit_pending after each step (the nodes) or never (training data): same rows; T lags."""
+    r, steps = constant_run, 80
+    k = np.repeat(np.arange(steps), 3)
+    j = np.tile(np.arange(3), steps)  # follower j behind leader 10 + j in lane j + 1
+    lead = {'vehicle_id': 10 + j, 's': r.s_lead_rear[k, j] + 4.5, 'v': r.v_lead[k, j]}
+    own = {'vehicle_id': j, 's': r.s[k, j], 'v': r.v[k, j]}
+    columns = {name: np.r_[lead[name], own[name]] for name in lead}
+    columns.update(frame=np.r_[k, k], time_s=np.r_[k, k] * 0.1, d=np.r_[j, j] * 3.5 + 1.75,
+                   lane=np.r_[j, j] + 1, a=0.0, length=4.5, width=1.8)
+    traj = Trajectories(**{n: np.broadcast_to(v, (6 * steps,)) for n, v in columns.items()})
+    nbh = build_neighbourhoods(traj, lane_count=3)
+    frames = np.unique(nbh.frame)
+    called, skipped = CharacteristicsTracker(), CharacteristicsTracker()
+    direct = OnlineIdmEstimator(EstimatorConfig())
+    history = VehicleHistory(EstimatorConfig().window_steps)
+    fits = {}
+    for f in frames:
+        rows = nbh.select(nbh.frame == f)
+        a, b = called.step(rows), skipped.step(rows)
+        called.fit_pending()
+        for name in a.__dataclass_fields__:
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+        ids = rows.ids[:, 0]
+        gap, v_lead, valid = car_following_step(rows)
+        history.push(int(f), ids, rows.v[:, 0], None, gap, v_lead, valid)
+        previous = fits.get(int(f) - 1)
+        if previous is not None:  # published T is the memory after the previous frame's fit
+            expected = dict(zip(previous.vehicle_id.tolist(), previous.driver[:, 0]))
+            got = [expected.get(i) for i in ids.tolist()]
+            keep = [g is not None for g in got]
+            np.testing.assert_array_equal(a.time_headway[keep], np.array(got)[keep])
+        fits[int(f)] = direct.update(ids, *history.windows(ids, int(f)),
+                                     history.observed(ids, int(f)))
+    assert any(e.driver_valid.any() for e in fits.values())
 
 
 def test_clustering_follows_a_regime_change_beyond_the_bounds():

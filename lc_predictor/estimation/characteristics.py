@@ -7,18 +7,30 @@ publishes. Per frame, every target's car-following step (own speed, gap
 ``s[p] - length[p] - s[target]`` and speed of the old-lane preceding vehicle ``p``) is pushed into
 a :class:`~lc_predictor.estimation.history.VehicleHistory`; the measured acceleration is the
 forward difference of the target's speed (the history derives it, so the newest step of a window
-has none yet). Then :class:`~lc_predictor.estimation.estimator.OnlineIdmEstimator` runs one cycle
-for all targets of the frame and :func:`~lc_predictor.estimation.mobil.mobil_incentives` uses each
-slot vehicle's current estimate (defaults for vehicles that are not targets or have none yet).
-Vehicles unseen for ``stale_after_s`` are forgotten, which bounds memory.
+has none yet). :func:`~lc_predictor.estimation.mobil.mobil_incentives` uses each slot vehicle's
+current estimate (defaults for vehicles that are not targets or have none yet), and
+:class:`~lc_predictor.estimation.estimator.OnlineIdmEstimator` runs one cycle for all targets of
+the frame. Vehicles unseen for ``stale_after_s`` are forgotten, which bounds memory.
+
+The fit comes after the output (issue 14). The IDM fit of a frame's windows is what costs (GA,
+polish, memory: 6 of the fused node's 11 ms per frame at 100 vehicles), and a planner waits for
+the frame's predictions, not for its fit. So :meth:`CharacteristicsTracker.step` returns the
+frame's characteristics from the estimator as it stands, T, a and their validity from the
+windows up to the previous frame, the MOBIL incentives from this frame's neighbourhood, and
+leaves this frame's fit pending; :meth:`CharacteristicsTracker.fit_pending` runs it (the nodes
+call it after publishing), and the next :meth:`~CharacteristicsTracker.step` runs it first if
+nobody did, so the results are the same either way (training data never calls it). The
+published T and a are therefore 0.1 s older than the frame, next to a window of 3 s (and a fit
+every ``refit_period`` frames).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
+from lc_predictor.estimation.estimator import EstimatorConfig, IdmEstimate, OnlineIdmEstimator
 from lc_predictor.estimation.history import VehicleHistory
+from lc_predictor.estimation.identifiability import PRIOR_SD, VALIDITY_NO_DATA
 from lc_predictor.estimation.mobil import mobil_incentives
 from lc_predictor.traffic.neighbourhood import (gap_to_preceding, Neighbourhoods, OLD_PRECEDING,
                                                 TARGET)
@@ -87,17 +99,26 @@ class CharacteristicsTracker:
         self._estimator = OnlineIdmEstimator(config)
         self._stale_check = max(1, int(round(stale_after_s / FRAME_PERIOD_S)))
         self._cycles = 0
+        self._pending: tuple | None = None  # the last frame's fit, not run yet
+        self._last: IdmEstimate | None = None  # the newest fit's estimates
 
     def __len__(self) -> int:
         """Return the number of vehicles with estimator state."""
         return len(self._estimator)
 
+    def fit_pending(self) -> None:
+        """Run the fit of the last frame's windows if it has not run (cheap when it has)."""
+        if self._pending is not None:
+            ids, windows, observed = self._pending
+            self._pending = None
+            self._last = self._estimator.update(ids, *windows, observed)
+
     def step(self, nbh: Neighbourhoods) -> Characteristics:
         """
-        Run one cycle for the rows of one frame (distinct targets).
+        Run one cycle for the rows of one frame (distinct targets); its fit stays pending.
 
         :param nbh: the neighbourhoods of one frame.
-        :return: characteristics aligned with the rows.
+        :return: characteristics aligned with the rows (T and a of the fits so far).
         :raises ValueError: if the rows span several frames or repeat a target.
         """
         frames = np.unique(np.asarray(nbh.frame))
@@ -106,12 +127,14 @@ class CharacteristicsTracker:
         n = len(nbh)
         if n == 0:
             return _empty(0)
+        self.fit_pending()
         frame = int(frames[0])
         gap, v_lead, step_valid = car_following_step(nbh)
         ids = nbh.ids[:, TARGET]
         self._history.push(frame, ids, nbh.v[:, TARGET], None, gap, v_lead, step_valid)
-        estimate = self._estimator.update(ids, *self._history.windows(ids, frame),
-                                          self._history.observed(ids, frame))
+        estimate = self._current(ids)
+        self._pending = (ids.copy(), self._history.windows(ids, frame),
+                         self._history.observed(ids, frame))
         params, _ = self._estimator.parameters(nbh.ids)
         mobil = mobil_incentives(nbh.s, nbh.v, nbh.length, nbh.present, nbh.left_lane_exists,
                                  nbh.right_lane_exists, params, politeness=self.politeness,
@@ -129,6 +152,35 @@ class CharacteristicsTracker:
             safe_left=mobil.safe_left, safe_right=mobil.safe_right,
             time_headway_std=estimate.driver_std[:, 0],
             max_acceleration_std=estimate.driver_std[:, 1], validity=estimate.validity)
+
+    def _current(self, ids: np.ndarray) -> IdmEstimate:
+        """
+        Return the newest fit's estimates of the given vehicles.
+
+        A vehicle the newest fit did not cover (its first frame, or back after a gap) gets the
+        estimator's current parameters with validity ``no data`` and the prior's sd.
+        """
+        n = ids.shape[0]
+        params, _ = self._estimator.parameters(ids)
+        out = IdmEstimate(
+            vehicle_id=ids.copy(), time_headway=params[:, 0].copy(),
+            max_acceleration=params[:, 1].copy(), exponent=params[:, 2].copy(),
+            fitting_error=np.zeros(n), window_length=np.zeros(n, dtype=np.int64),
+            valid=np.zeros(n, dtype=bool), cluster_index=np.full(n, -1, dtype=np.int64),
+            cluster_count=np.zeros(n, dtype=np.int64),
+            validity=np.full(n, VALIDITY_NO_DATA, dtype=np.int64),
+            window_sd=np.tile(PRIOR_SD[:2], (n, 1)), driver=params[:, :2].copy(),
+            driver_std=np.tile(PRIOR_SD[:2], (n, 1)), driver_valid=np.zeros(n, dtype=bool))
+        last = self._last
+        if last is None or last.vehicle_id.size == 0:
+            return out
+        order = np.argsort(last.vehicle_id, kind='stable')
+        pos = np.minimum(np.searchsorted(last.vehicle_id, ids, sorter=order), order.size - 1)
+        found = last.vehicle_id[order[pos]] == ids
+        rows = order[pos[found]]
+        for name in IdmEstimate.__dataclass_fields__:
+            getattr(out, name)[found] = getattr(last, name)[rows]
+        return out
 
 
 def _empty(n: int) -> Characteristics:

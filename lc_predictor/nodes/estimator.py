@@ -2,10 +2,11 @@
 estimator: neighbourhoods -> per-vehicle IDM and MOBIL driving characteristics.
 
 Subscribes ``neighbourhoods`` and, for every admitted frame, runs one cycle of
-:class:`lc_predictor.stages.EstimatorStage` (GA with eTS-guided bounds over each vehicle's last
-3 s, then MOBIL incentives, duplicate targets dropped, resets on confirmed time jumps),
-publishing ``driving_characteristics`` with the input's header. ``/diagnostics`` says WARN when
-a cycle takes longer than a frame period.
+:class:`lc_predictor.stages.EstimatorStage` (MOBIL incentives with the IDM estimates so far,
+duplicate targets dropped, resets on confirmed time jumps), publishes
+``driving_characteristics`` with the input's header, and then runs the frame's fit (GA with
+eTS-guided bounds over each vehicle's last 3 s), off the latency path. ``/diagnostics`` says
+WARN when a cycle takes longer than a frame period.
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ class Estimator(Node):
         for out in result.outputs:
             self._publisher.publish(characteristics_to_msg(out.vehicle_ids,
                                                            out.message_values(), out.tag))
+        self.stage.finish()  # the fit of this frame's windows, after its output is out
         warn_events(self, 'estimator', result.events)
         self.diagnostics.values.update(vehicles_tracked=len(self.stage),
                                        resets=self.stage.resets)

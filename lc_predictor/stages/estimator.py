@@ -104,6 +104,10 @@ class EstimatorStage:
         result.outputs = [self.process(message, events) for message in admitted]
         return result
 
+    def finish(self) -> None:
+        """Run the pending fit of the last frame (after its output is published; optional)."""
+        self._tracker.fit_pending()
+
     def process(self, message: Admitted[Neighbourhoods], events: Events) -> EstimatorOutput:
         """Run one estimation cycle for an admitted frame."""
         s = self.settings

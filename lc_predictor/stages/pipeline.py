@@ -79,6 +79,14 @@ class PipelineStage:
                 result.outputs.append(self._estimate_and_predict(adapted, frame, events))
         return result
 
+    def finish(self) -> None:
+        """
+        Do the frame's work that its outputs do not wait for: the estimator's pending fit.
+
+        A node calls it after publishing; skipped, the next step does it first (same results).
+        """
+        self.estimator.finish()
+
     def _estimate_and_predict(self, adapted: AdapterOutput, frame: Admitted,
                               events: Events) -> PipelineOutput:
         """Run estimator (if needed or wanted) and predictor on one adapted frame."""
