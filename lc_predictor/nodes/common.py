@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Callable
+import signal
 import sys
+import threading
 from typing import Any, TypeVar
 
 from builtin_interfaces.msg import Time
@@ -14,13 +16,15 @@ from lc_predictor.stages.defaults import FRAME_PERIOD_S
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
-from rclpy.exceptions import ParameterException
+from rclpy.exceptions import InvalidHandle, ParameterException
 from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
                              SingleThreadedExecutor)
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSPolicyKind, QoSProfile,
                        ReliabilityPolicy)
 from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.signals import uninstall_signal_handlers
 
 # Tracker input: the newest frame matters most, so best effort like qos_profile_sensor_data, but
 # with a deeper queue so a short CPU stall does not lose frames. Matches any publisher.
@@ -43,6 +47,7 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 WARN_THROTTLE_S = 5.0
 MALFORMED_MESSAGE = 'malformed message'
 T = TypeVar('T')
+RCLError = rclpy_implementation.RCLError
 
 
 def overridable() -> QoSOverridingOptions:
@@ -206,6 +211,25 @@ class NodeDiagnostics:
         self.publisher.publish(out)
 
 
+def _stop_signal_handling() -> Any:
+    """
+    Uninstall rclpy's signal handlers and make a further SIGINT a no-op; return the old handler.
+
+    On SIGINT/SIGTERM rclpy's own signal thread triggers every executor's signal guard condition
+    (raw pointers) and shuts the contexts down, while the main thread, woken by the same signal,
+    runs the clean-up: destroying the executor frees the guard conditions that thread may still
+    be triggering (a node process then dies with SIGSEGV at shutdown). Uninstalling joins that
+    thread, so the clean-up starts only once it is done; a repeated SIGINT during the clean-up
+    does not raise KeyboardInterrupt in the middle of it.
+    """
+    uninstall_signal_handlers()
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    previous = signal.getsignal(signal.SIGINT)
+    signal.signal(signal.SIGINT, lambda signum, frame: None)
+    return previous
+
+
 def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None,
               threads: int | None = None) -> int:
     """
@@ -213,7 +237,11 @@ def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None
 
     One node spins on a single-threaded executor, several on a multi-threaded one. A ValueError
     or ParameterException from a constructor (a parameter outside its valid range) is reported
-    as one line on stderr and exit code 2, without a traceback.
+    as one line on stderr and exit code 2, without a traceback. SIGINT and SIGTERM exit 0 (no
+    traceback) whether they arrive while waiting, in a callback (rclpy's signal thread can shut
+    the context down under it: the RCLError or InvalidHandle that follows is part of the
+    shutdown) or during start-up; the clean-up waits for rclpy's signal thread first
+    (:func:`_stop_signal_handling`).
     """
     rclpy.init(args=args)
     nodes: list[Node] = []
@@ -221,20 +249,27 @@ def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None
     executor = (SingleThreadedExecutor() if threads == 1
                 else MultiThreadedExecutor(num_threads=threads))
     try:
-        for factory in factories:
-            nodes.append(factory())
-            executor.add_node(nodes[-1])
-        executor.spin()
+        try:
+            for factory in factories:
+                nodes.append(factory())
+                executor.add_node(nodes[-1])
+            executor.spin()
+        except (RCLError, InvalidHandle):
+            if rclpy.ok():
+                raise
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException) as err:
         print(f'error: {err}', file=sys.stderr)
         return 2
     finally:
+        previous_sigint = _stop_signal_handling()
         executor.shutdown()
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
+        if previous_sigint is not None:
+            signal.signal(signal.SIGINT, previous_sigint)
     return 0
 
 
