@@ -78,6 +78,23 @@ def test_callback_cut_off_by_the_context_shutdown_exits_cleanly(monkeypatch):
     assert not rclpy.ok()
 
 
+class _Broken(Node):
+    """A node whose callback fails while the context is fine."""
+
+    def __init__(self) -> None:
+        super().__init__('broken')
+        self.create_timer(0.01, self._tick)
+
+    def _tick(self) -> None:
+        raise RuntimeError('a genuine error')
+
+
+def test_a_genuine_runtime_error_still_propagates(monkeypatch):
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(DOMAIN))
+    with pytest.raises(RuntimeError, match='a genuine error'):
+        common.run_node(_Broken, [])
+
+
 _BUSY_NODE = """
 import signal, sys, time
 from pathlib import Path

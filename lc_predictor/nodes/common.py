@@ -7,6 +7,7 @@ from collections.abc import Callable
 import signal
 import sys
 import threading
+import time
 from typing import Any, TypeVar
 
 from builtin_interfaces.msg import Time
@@ -16,10 +17,9 @@ from lc_predictor.stages.defaults import FRAME_PERIOD_S
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
-from rclpy.exceptions import InvalidHandle, ParameterException
+from rclpy.exceptions import ParameterException
 from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
                              SingleThreadedExecutor)
-from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSPolicyKind, QoSProfile,
                        ReliabilityPolicy)
@@ -47,7 +47,6 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 WARN_THROTTLE_S = 5.0
 MALFORMED_MESSAGE = 'malformed message'
 T = TypeVar('T')
-RCLError = rclpy_implementation.RCLError
 
 
 def overridable() -> QoSOverridingOptions:
@@ -230,6 +229,22 @@ def _stop_signal_handling() -> Any:
     return previous
 
 
+def _shutting_down(wait_s: float = 0.5) -> bool:
+    """
+    Return whether the context is shut down, waiting up to ``wait_s`` for it.
+
+    rclpy's signal thread shuts the context down right after SIGINT or SIGTERM, so an error that
+    a callback, a take or the wait set raised because the signal cut it off is followed within
+    milliseconds by a shut-down context; a genuine error leaves it running.
+    """
+    deadline = time.monotonic() + wait_s
+    while rclpy.ok():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
 def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None,
               threads: int | None = None) -> int:
     """
@@ -238,10 +253,10 @@ def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None
     One node spins on a single-threaded executor, several on a multi-threaded one. A ValueError
     or ParameterException from a constructor (a parameter outside its valid range) is reported
     as one line on stderr and exit code 2, without a traceback. SIGINT and SIGTERM exit 0 (no
-    traceback) whether they arrive while waiting, in a callback (rclpy's signal thread can shut
-    the context down under it: the RCLError or InvalidHandle that follows is part of the
-    shutdown) or during start-up; the clean-up waits for rclpy's signal thread first
-    (:func:`_stop_signal_handling`).
+    traceback) whether they arrive while waiting, in a callback or a take (rclpy's signal thread
+    can shut the context down under it: the RuntimeError that follows is part of the shutdown,
+    :func:`_shutting_down`) or during start-up; the clean-up waits for rclpy's signal thread
+    first (:func:`_stop_signal_handling`).
     """
     rclpy.init(args=args)
     nodes: list[Node] = []
@@ -254,8 +269,8 @@ def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None
                 nodes.append(factory())
                 executor.add_node(nodes[-1])
             executor.spin()
-        except (RCLError, InvalidHandle):
-            if rclpy.ok():
+        except RuntimeError:  # RCLError, InvalidHandle, pybind11's conversion errors
+            if not _shutting_down():
                 raise
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
