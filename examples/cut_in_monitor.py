@@ -8,7 +8,10 @@ ahead of the host's front and whose rear is at most ``max_gap_m`` ahead of it, w
 P(lane change towards the host's lane) above ``min_probability``: LCR for the lane to the
 left, LCL for the lane to the right. Each predictions message is matched with the tracker
 message nearest its stamp, within ``STAMP_TOLERANCE_S`` (the predictions' stamp is the input's,
-or its 0.1 s grid time when the node resamples its input). Publishes
+or its 0.1 s grid time when the node resamples its input), once the tracker stream has reached
+that stamp: the predictions of a frame can arrive before this node's copy of the frame itself
+(they come from a fast node, the frame over another connection), so they wait for it, at most
+``WAITING_PREDICTIONS`` messages. Publishes
 
 - ``cut_in_warning`` (``std_msgs/Bool``): whether any vehicle is cutting in, every frame;
 - ``cut_ins`` (``lc_predictor_msgs/LaneChangePredictionArray``): the predictions of those
@@ -51,6 +54,8 @@ TRACKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          durability=DurabilityPolicy.VOLATILE)
 KEPT_FRAMES = 50  # tracker frames kept for matching by stamp (5 s at 10 Hz)
 STAMP_TOLERANCE_S = 0.1  # furthest a tracker frame's stamp may be from the predictions' one
+STAMP_EPSILON_S = 1e-6  # stamps this close are the same time (float seconds from sec, nanosec)
+WAITING_PREDICTIONS = 20  # predictions messages kept while their tracker frame is not here yet
 
 
 @dataclass(frozen=True)
@@ -144,6 +149,10 @@ class RecentFrames:
         self._stamps.append(stamp_s)
         self._views.append(view)
 
+    def reached(self, stamp_s: float) -> bool:
+        """Return whether a frame at or after the stamp has come (no nearer one can follow)."""
+        return bool(self._stamps) and max(self._stamps) >= stamp_s - STAMP_EPSILON_S
+
     def nearest(self, stamp_s: float, tolerance_s: float = STAMP_TOLERANCE_S
                 ) -> tuple[bool, HostView | None]:
         """Return whether a frame lies within ``tolerance_s`` of the stamp, and its view."""
@@ -151,7 +160,7 @@ class RecentFrames:
             return False, None
         offset = np.abs(np.asarray(self._stamps) - stamp_s)
         k = int(np.argmin(offset))
-        if offset[k] > tolerance_s:
+        if offset[k] > tolerance_s + STAMP_EPSILON_S:
             return False, None
         return True, self._views[k]
 
@@ -174,6 +183,7 @@ class CutInMonitor(Node):
             self, 'lane_width_m', LANE_WIDTH_M, 1.5, 6.0,
             'lane width, for a host lane the tracker does not give (m)'))
         self.frames = RecentFrames()
+        self.waiting: deque[LaneChangePredictionArray] = deque()
         self.create_subscription(TrackedObjectArray, 'tracked_objects', self.on_objects,
                                  TRACKER_QOS)
         self.create_subscription(LaneChangePredictionArray, 'lane_change_predictions',
@@ -193,8 +203,23 @@ class CutInMonitor(Node):
                                       throttle_duration_sec=5.0)
             return
         self.frames.add(stamp_seconds(msg.header), view)
+        self.match_waiting()
 
     def on_predictions(self, msg: LaneChangePredictionArray) -> None:
+        """Queue a frame's predictions until its tracker frame is here, then answer them."""
+        if len(self.waiting) >= WAITING_PREDICTIONS:
+            self.waiting.popleft()
+            self.get_logger().warning('predictions waited too long for their tracker frame; '
+                                      'skipped', throttle_duration_sec=5.0)
+        self.waiting.append(msg)
+        self.match_waiting()
+
+    def match_waiting(self) -> None:
+        """Answer the waiting predictions, oldest first, whose tracker frame has come."""
+        while self.waiting and self.frames.reached(stamp_seconds(self.waiting[0].header)):
+            self.answer(self.waiting.popleft())
+
+    def answer(self, msg: LaneChangePredictionArray) -> None:
         """Find the cut-ins of one frame, publish them and warn."""
         found, view = self.frames.nearest(stamp_seconds(msg.header))
         if not found:

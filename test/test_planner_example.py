@@ -10,9 +10,12 @@ they do, and nobody else.
 
 from __future__ import annotations
 
+from collections import deque
 import time
+from types import SimpleNamespace
 
-from examples.cut_in_monitor import find_cut_ins, host_view, RecentFrames
+from examples.cut_in_monitor import (CutInMonitor, find_cut_ins, host_view, RecentFrames,
+                                     WAITING_PREDICTIONS)
 from lc_predictor.bag.convert import read_traffic_bag, RowLabelArrays, write_traffic_bag
 from lc_predictor.demo import DEFAULT_BAG
 from lc_predictor.maneuvers import LANE_CHANGE_LEFT, LANE_CHANGE_RIGHT, LANE_KEEP
@@ -73,6 +76,43 @@ def test_predictions_find_the_tracker_frame_nearest_their_stamp():
     assert frames.nearest(1.05, tolerance_s=0.01) == (False, None)
     assert frames.nearest(1.0) == (True, 'view 1')  # 1.02 was forgotten: 1.08 within 0.1 s
     assert frames.nearest(0.9) == (False, None)
+    assert frames.reached(1.18) and not frames.reached(1.2)
+
+
+class _Logger:
+    """Collects the monitor's warnings."""
+
+    def __init__(self) -> None:
+        self.warnings = []
+
+    def warning(self, text, **_) -> None:
+        self.warnings.append(text)
+
+
+def test_predictions_wait_for_their_tracker_frame_and_not_forever():
+    """Predictions that overtake their tracker frame are answered when it comes, in order."""
+    logger, answered = _Logger(), []
+    monitor = SimpleNamespace(frames=RecentFrames(), waiting=deque(), answer=answered.append,
+                              get_logger=lambda: logger)
+    monitor.match_waiting = lambda: CutInMonitor.match_waiting(monitor)
+
+    def predictions(stamp_s: float) -> LaneChangePredictionArray:
+        msg = LaneChangePredictionArray()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = int(stamp_s), round(stamp_s % 1 * 1e9)
+        return msg
+
+    monitor.frames.add(1.0, 'view 1.0')
+    early = [predictions(1.0), predictions(1.1), predictions(1.2)]
+    for msg in early:
+        CutInMonitor.on_predictions(monitor, msg)
+    assert answered == early[:1]  # 1.1 and 1.2 are ahead of the tracker stream: they wait
+    monitor.frames.add(1.1, 'view 1.1')
+    monitor.match_waiting()
+    assert answered == early[:2]
+    for k in range(WAITING_PREDICTIONS + 1):  # a tracker that stopped: the queue stays bounded
+        CutInMonitor.on_predictions(monitor, predictions(2.0 + 0.1 * k))
+    assert len(monitor.waiting) == WAITING_PREDICTIONS and logger.warnings
+    assert answered == early[:2]
 
 
 def _played_bag(tmp_path):
