@@ -125,9 +125,8 @@ def load_sources(path: Path, input_mode: str, *, lane_count: int = 6,
                           f'or a bag')
 
 
-def build_dataset(sources: list[Source], layout: str, min_steps: int,
-                  progress: bool = False, restart_steps: int = 1
-                  ) -> tuple[WindowDataset, np.ndarray]:
+def build_dataset(sources: list[Source], layout: str, min_steps: int, restart_steps: int,
+                  progress: bool = False) -> tuple[WindowDataset, np.ndarray]:
     """
     Return every labelled row's window (lk_stride 1) and each window's source index.
 
@@ -333,8 +332,8 @@ def evaluate_data(data_path: Path, out_dir: Path, *, model_path: Path = DEFAULT_
             raise EvaluationError(str(err)) from err
     sources = load_sources(Path(data_path), input_mode, lane_count=lane_count,
                            location=location)
-    data, owner = build_dataset(sources, predictor.loaded.layout, min_steps, progress,
-                                predictor.restart_steps)
+    data, owner = build_dataset(sources, predictor.loaded.layout, min_steps,
+                                predictor.restart_steps, progress)
     data = data.project(predictor.feature_names)
     probabilities, predicted_ttc, _ = predict_dataset_with_ttlc(predictor, data)
     rule_class, rule_p = baseline_prediction(data)

@@ -159,7 +159,7 @@ def test_stage_output_has_lanes_horizon_and_the_models_time_to_lane_change(ttlc)
     if not ttlc:
         assert pred.ttlc_s is None and pred.ttlc_spread_s is None
         return
-    hidden, length = stage.predictor.history.hidden(pred.vehicle_ids)
+    hidden, length = stage.predictor.streams.hidden(pred.vehicle_ids)
     np.testing.assert_array_equal(length, pred.history_length)
     with torch.no_grad():  # the torch model's own heads on the streamed state
         h = torch.from_numpy(hidden)

@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
             frame += 1
             start = time.perf_counter()
             streams.push(frame, ids, rows)
-            numpy_side.outputs(*streams.model.heads(streams.hidden(ids)[0]))
+            streams.predict(ids)
             times['stream'].append((time.perf_counter() - start) * 1e3)
         best = {name: min(t) for name, t in times.items()}
         print(f'{n:8d} {best["torch"]:10.1f} {np.median(times["torch"]):8.1f} '

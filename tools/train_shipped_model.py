@@ -266,7 +266,8 @@ def build_dev_data(input_mode: str) -> tuple[WindowDataset, list[str]]:
                 'layout': 'P_C', 'features': list(layout_features('P_C')), 'lk_stride': 1,
                 'min_steps': 10, 'restart_steps': WINDOW_RESTART_STEPS, 'recordings': names}
     data = cached_dataset(None, settings, lambda: dataset_from_recordings(
-        recordings, 'P_C', lk_stride=1, min_steps=10, progress=False))
+        recordings, 'P_C', lk_stride=1, min_steps=10, progress=False,
+        restart_steps=settings['restart_steps']))
     return data, names
 
 
@@ -293,7 +294,8 @@ def build_urban_data(input_mode: str) -> WindowDataset:
                 'restart_steps': WINDOW_RESTART_STEPS,
                 'recordings': [rec.name for rec in recordings]}
     data = cached_dataset(None, settings, lambda: dataset_from_recordings(
-        recordings, 'P_C', lk_stride=1, min_steps=10, progress=False))
+        recordings, 'P_C', lk_stride=1, min_steps=10, progress=False,
+        restart_steps=settings['restart_steps']))
     data.vehicle_id = data.vehicle_id + URBAN_VEHICLE_ID_OFFSET
     return data
 

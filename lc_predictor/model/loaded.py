@@ -30,7 +30,7 @@ class ModelError(Exception):
 class LoadedModel:
     """A model ready for inference, with everything it needs to prepare its input."""
 
-    model: Any  # LaneChangeLSTM (torch) or NumpyLSTM: both have forward_heads, step
+    model: Any  # LaneChangeLSTM (torch) or NumpyLSTM: both have forward_heads
     normalisation: Normalisation
     feature_names: tuple[str, ...]
     layout: str

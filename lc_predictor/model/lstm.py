@@ -13,7 +13,7 @@ switches it to deterministic CPU kernels so that a seeded training run is repeat
 Windows shorter than the model's 30 steps are *right-aligned*: row ``steps - 1`` is the newest
 step and only the last ``history_length`` rows are valid (earlier rows are ignored, whatever
 they hold). They are run as packed sequences from a zero state, so a window of ``h`` valid steps
-gives exactly what the LSTM gives after its first ``h`` steps (:meth:`LaneChangeLSTM.step`).
+gives exactly what the LSTM gives after its first ``h`` steps.
 """
 
 from __future__ import annotations
@@ -97,16 +97,3 @@ class LaneChangeLSTM(nn.Module):
         packed = pack_padded_sequence(front, lengths, batch_first=True, enforce_sorted=False)
         _, (h, _) = self.lstm(packed)
         return h[-1]
-
-    def step(self, x_t: torch.Tensor,
-             state: tuple[torch.Tensor, torch.Tensor] | None = None,
-             ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
-        """
-        Advance the LSTM by one step.
-
-        :param x_t: (N, F) normalised feature vectors of one step.
-        :param state: (h, c), each (1, N, hidden), or ``None`` for the zero state.
-        :return: the logits (N, 3) after this step and the new state.
-        """
-        out, new_state = self.lstm(x_t[:, None, :], state)
-        return self.fc(self.dropout(out[:, -1])), new_state

@@ -63,13 +63,15 @@ def _blas():
 
 def blas_threads(threads: int) -> contextlib.AbstractContextManager:
     """
-    Return a context in which BLAS runs on at most ``threads`` threads.
+    Return a context in which BLAS runs on ``threads`` threads.
 
     BLAS threads spin-wait for each other; on two cores shared with other processes 100
     windows took a median 464 ms with numpy's default of two threads against 13 ms with one.
+    The nodes start with one (``lc_predictor.nodes``), so a node's ``torch_threads`` above 1
+    raises the count here, and 1 costs one look at the libraries' counts.
     """
     blas = _blas()
-    if blas is None or all(lib['num_threads'] <= threads for lib in blas.info()):
+    if blas is None or all(lib['num_threads'] == threads for lib in blas.info()):
         return contextlib.nullcontext()  # nothing to change (the nodes start with one thread)
     return blas.limit(limits=int(threads))
 

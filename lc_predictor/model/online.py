@@ -152,11 +152,8 @@ class FeatureHistory:
 
     def history_length(self, vehicle_ids: np.ndarray) -> np.ndarray:
         """Return each vehicle's window length (:func:`window_length`; 0 for unknown ones)."""
-        return window_length(self.run_length(vehicle_ids), self.steps, self.restart_steps)
-
-    def run_length(self, vehicle_ids: np.ndarray) -> np.ndarray:
-        """Return each vehicle's consecutive frames of history (0 for unknown vehicles)."""
-        return self.slot_runs(self.lookup(vehicle_ids))
+        return window_length(self.slot_runs(self.lookup(vehicle_ids)), self.steps,
+                             self.restart_steps)
 
     def slot_runs(self, slots: np.ndarray) -> np.ndarray:
         """Return the consecutive frames of history of slots (0 for -1)."""

@@ -179,7 +179,8 @@ def dataset_from_ngsim_txt(path: Path, lane_count: int, layout: str, *,
         return dataset_from_trajectories(
             read_txt(path, input_mode=input_mode), lane_count, layout, horizon_s=horizon_s,
             lk_stride=lk_stride, estimator_config=estimator_config, progress=progress,
-            description={'source': str(Path(path).name), 'input_mode': input_mode})
+            description={'source': str(Path(path).name), 'input_mode': input_mode},
+            restart_steps=settings['restart_steps'])
 
     return cached_dataset(Path(path), settings, build)
 
@@ -255,7 +256,7 @@ def dataset_from_sumo(minutes: float, seed: int, layout: str, *, horizon_s: floa
         data = dataset_from_trajectories(
             sumo_traffic(minutes, seed, input_mode, scenario), I80_LANE_COUNT, layout,
             horizon_s=horizon_s, lk_stride=lk_stride, estimator_config=estimator_config,
-            progress=progress, description={
+            restart_steps=settings['restart_steps'], progress=progress, description={
                 'source': 'sumo', 'minutes': float(minutes), 'seed': int(seed),
                 'input_mode': input_mode,
                 'lateral_model': settings['scenario']['lateral_model']})

@@ -108,6 +108,18 @@ class WindowStreams:
         hidden[known] = self._h[slots[known], state[known]]
         return hidden, length
 
+    def predict(self, vehicle_ids: np.ndarray, min_steps: int = 1
+                ) -> tuple[np.ndarray, np.ndarray, tuple]:
+        """
+        Return which vehicles have ``min_steps`` rows, every window length, and their outputs.
+
+        :return: ready (N,) bool, length (N,), and :meth:`Predictor.outputs` (probabilities,
+            expected time to change, its spread) of the ready vehicles.
+        """
+        hidden, length = self.hidden(vehicle_ids)
+        ready = length >= min_steps
+        return ready, length, self.predictor.outputs(*self.model.heads(hidden[ready]))
+
     def last_frames(self, vehicle_ids: np.ndarray) -> np.ndarray:
         """Return the frame of each vehicle's newest row (-1 for unknown vehicles)."""
         return self.history.last_frames(vehicle_ids)

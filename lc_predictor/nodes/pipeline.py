@@ -90,7 +90,7 @@ class FusedPipeline(Node):
         self.input.account(events.merge(result.events))
         warn_events(self, 'pipeline', events)
         self.diagnostics.values.update(frames_predicted=self.output.published,
-                                       vehicles_tracked=len(self.stage.predictor.history),
+                                       vehicles_tracked=len(self.stage.predictor.streams),
                                        estimator_resets=self.stage.estimator.resets)
         self.diagnostics.cycle(time.perf_counter() - start, events)
 

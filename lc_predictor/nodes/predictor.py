@@ -100,7 +100,7 @@ class LaneChangePredictorNode(Node):
             self.output.publish(out)
         warn_events(self, 'predictor', result.events)
         self.diagnostics.values.update(frames_predicted=self.output.published,
-                                       vehicles_tracked=len(self.stage.history))
+                                       vehicles_tracked=len(self.stage.streams))
         if result.outputs:
             self.diagnostics.cycle(time.perf_counter() - start, result.events)
         else:

@@ -135,7 +135,7 @@ class PredictorStage:
         self.gate = TimeGate() if gate is None else gate
         names = predictor.feature_names
         self.needs_characteristics = any(n in CHARACTERISTICS for n in names)
-        self.history = WindowStreams(predictor)
+        self.streams = WindowStreams(predictor)
         self._forget_frames = int(round(settings.forget_after_s / FRAME_PERIOD_S))
         self._pending: OrderedDict[int, _Pending] = OrderedDict()
         self.alarm = None if settings.alarm is None else AlarmTracker(settings.alarm)
@@ -233,14 +233,12 @@ class PredictorStage:
         frame = message.frame
         ids = nbh.target_id
         rows = row_features(nbh, chars, self.predictor.feature_names)
-        had = self.history.last_frames(ids)
+        had = self.streams.last_frames(ids)
         events.note(SAME_FRAME_ROWS, int(np.count_nonzero(had == frame)))
-        self.history.push(frame, ids, self.predictor.normalise(rows))
-        self.history.drop_stale(frame, self._forget_frames)
-        hidden, length = self.history.hidden(ids)
-        ready = length >= self.settings.min_history_steps
-        probabilities, ttlc, spread = self.predictor.outputs(
-            *self.history.model.heads(hidden[ready]))
+        self.streams.push(frame, ids, self.predictor.normalise(rows))
+        self.streams.drop_stale(frame, self._forget_frames)
+        ready, length, (probabilities, ttlc, spread) = self.streams.predict(
+            ids, self.settings.min_history_steps)
         valid = np.zeros(len(ids), dtype=bool) if chars is None else \
             np.asarray(chars['found'], dtype=bool)
         maneuver = None
