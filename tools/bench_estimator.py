@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f'default GA: population {base.population}, generations {base.generations}, '
           f'window {base.window_steps}, clustering {base.use_clustering}')
-    median, p99, error = time_cycles(OnlineIdmEstimator(base), 100, args.cycles)
+    default = median, p99, error = time_cycles(OnlineIdmEstimator(base), 100, args.cycles)
     print(f'100 vehicles: median {median:.2f} ms ({median / BUDGET_MS:.3f} of budget), '
           f'p99 {p99:.2f} ms ({p99 / BUDGET_MS:.3f} of budget), mean E {error:.4f} m/s^2')
     print(f'  target median <= 25 ms: {"met" if median <= 25 else "MISSED"}; '
@@ -72,7 +72,8 @@ def main(argv: list[str] | None = None) -> int:
           f'{base.refit_period}')
     for period in (1, 2, 3, 4):
         config = replace(base, refit_period=period)
-        median, p99, error = time_cycles(OnlineIdmEstimator(config), 100, args.cycles)
+        median, p99, error = default if period == base.refit_period else time_cycles(
+            OnlineIdmEstimator(config), 100, args.cycles)
         print(f'  {period:3d}: {median:7.2f} {p99:7.2f} {error:8.4f}')
     if args.refit_only:
         return 0

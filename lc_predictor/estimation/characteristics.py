@@ -132,10 +132,10 @@ class CharacteristicsTracker:
         gap, v_lead, step_valid = car_following_step(nbh)
         ids = nbh.ids[:, TARGET]
         self._history.push(frame, ids, nbh.v[:, TARGET], None, gap, v_lead, step_valid)
-        estimate = self._current(ids)
+        params, _ = self._estimator.parameters(nbh.ids)
+        estimate = self._current(ids, params[:, TARGET])
         self._pending = (ids.copy(), self._history.windows(ids, frame),
                          self._history.observed(ids, frame))
-        params, _ = self._estimator.parameters(nbh.ids)
         mobil = mobil_incentives(nbh.s, nbh.v, nbh.length, nbh.present, nbh.left_lane_exists,
                                  nbh.right_lane_exists, params, politeness=self.politeness,
                                  b_safe=self.b_safe, fixed=self.config.fixed)
@@ -153,15 +153,14 @@ class CharacteristicsTracker:
             time_headway_std=estimate.driver_std[:, 0],
             max_acceleration_std=estimate.driver_std[:, 1], validity=estimate.validity)
 
-    def _current(self, ids: np.ndarray) -> IdmEstimate:
+    def _current(self, ids: np.ndarray, params: np.ndarray) -> IdmEstimate:
         """
         Return the newest fit's estimates of the given vehicles.
 
-        A vehicle the newest fit did not cover (its first frame, or back after a gap) gets the
-        estimator's current parameters with validity ``no data`` and the prior's sd.
+        A vehicle the newest fit did not cover (its first frame, or back after a gap) gets its
+        current parameters ``params`` (N, 3) with validity ``no data`` and the prior's sd.
         """
         n = ids.shape[0]
-        params, _ = self._estimator.parameters(ids)
         out = IdmEstimate(
             vehicle_id=ids.copy(), time_headway=params[:, 0].copy(),
             max_acceleration=params[:, 1].copy(), exponent=params[:, 2].copy(),

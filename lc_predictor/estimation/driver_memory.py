@@ -72,8 +72,6 @@ class MemorySettings:
 
     def overlap(self) -> float:
         """Return the factor of a window's variance: windows that share one's steps (>= 1)."""
-        if self.refit_period == 1:
-            return float(self.window_steps)
         return max(self.window_steps / self.refit_period, 1.0)
 
     def change_fits(self) -> int:

@@ -31,7 +31,7 @@ from lc_predictor.estimation.cost import IdmWindows
 from lc_predictor.estimation.identifiability import (DELTA_SD, NUISANCE_SD, posterior_sd,
                                                      PRIOR_SD)
 from lc_predictor.estimation.idm import DEFAULT_PARAMETERS, IdmFixedParameters
-from lc_predictor.estimation.levenberg_marquardt import levenberg_marquardt
+from lc_predictor.estimation.levenberg_marquardt import fit as lm_fit
 from lc_predictor.estimation.slots import grow_rows
 import numpy as np
 
@@ -131,11 +131,10 @@ class DriverPool:
         if slots.size == 0:
             return
         mask = np.arange(self.capacity)[None, :] < self.count[slots][:, None]
-        windows = IdmWindows(*(self.data[name][slots] for name in ('v', 'a', 'gap', 'v_lead')),
+        windows = IdmWindows(*(self.data[name][slots] for name in _FIELDS),
                              mask, self.fixed)
-        fit = levenberg_marquardt(windows, self.fit[slots], iterations, self.prior_mean,
-                                  POOL_PRIOR_SD, noise_mps2, robust_mps2, joint=True)
-        residual, jac = windows.joint_residuals(fit)
+        fit, residual, jac = lm_fit(windows, self.fit[slots], iterations, self.prior_mean,
+                                    POOL_PRIOR_SD, noise_mps2, robust_mps2, joint=True)
         sd = posterior_sd(jac.transpose(0, 2, 1) @ jac, residual, windows.count, fit.shape[1],
                           1.0 / POOL_PRIOR_SD ** 2, noise_floor_mps2)
         self.fit[slots] = fit

@@ -36,8 +36,20 @@ def levenberg_marquardt(windows: IdmWindows, start: np.ndarray, iterations: int,
                         noise_mps2: float = 0.1,
                         robust_scale_mps2: float | None = None,
                         joint: bool = False) -> np.ndarray:
+    """Return (N, P) parameters after ``iterations`` projected LM steps (see :func:`fit`)."""
+    return fit(windows, start, iterations, prior_mean, prior_sd, noise_mps2, robust_scale_mps2,
+               joint)[0]
+
+
+def fit(windows: IdmWindows, start: np.ndarray, iterations: int,
+        prior_mean: np.ndarray | None = None, prior_sd: np.ndarray | None = None,
+        noise_mps2: float = 0.1, robust_scale_mps2: float | None = None,
+        joint: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     Return (N, P) parameters after ``iterations`` projected LM steps from ``start``.
+
+    Also the masked residuals (N, W) and their Jacobian (N, W, P) there, so that a caller that
+    needs them (a posterior sd) does not evaluate them again.
 
     :param windows: the N prepared windows.
     :param start: (N, 3) start [T, a, delta]; clipped to the hard bounds.
@@ -101,4 +113,4 @@ def levenberg_marquardt(windows: IdmWindows, start: np.ndarray, iterations: int,
         jac = np.where(better[:, None, None], new_jac, jac)
         value = np.where(better, new_value, value)
         damping = np.clip(np.where(better, damping / 3.0, damping * 4.0), 1e-9, _DAMPING_MAX)
-    return theta
+    return theta, residual, jac
