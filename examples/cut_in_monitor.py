@@ -27,18 +27,16 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+import math
 from operator import attrgetter
 import sys
 
-from lc_predictor.nodes.common import float_param, int_param
+from lc_predictor.nodes.common import float_param, int_param, run_node
 from lc_predictor.nodes.conversions import objects_from_msg, stamp_seconds
 from lc_predictor.traffic.tracked_objects import LaneGeometry
 from lc_predictor.traffic.trajectories import LANE_WIDTH_M
 from lc_predictor_msgs.msg import LaneChangePredictionArray, TrackedObjectArray
 import numpy as np
-import rclpy
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Bool
@@ -56,6 +54,7 @@ KEPT_FRAMES = 50  # tracker frames kept for matching by stamp (5 s at 10 Hz)
 STAMP_TOLERANCE_S = 0.1  # furthest a tracker frame's stamp may be from the predictions' one
 STAMP_EPSILON_S = 1e-6  # stamps this close are the same time (float seconds from sec, nanosec)
 WAITING_PREDICTIONS = 20  # predictions messages kept while their tracker frame is not here yet
+RESTART_BACK_S = 1.0  # a tracker stamp this far before the newest one starts the stream over
 
 
 @dataclass(frozen=True)
@@ -143,15 +142,29 @@ class RecentFrames:
         """Keep at most ``size`` frames, the oldest forgotten first."""
         self._stamps: deque[float] = deque(maxlen=size)
         self._views: deque[HostView | None] = deque(maxlen=size)
+        self._newest = -math.inf  # newest stamp since the stream (re)started
 
-    def add(self, stamp_s: float, view: HostView | None) -> None:
-        """Store a frame's view (None: the frame had no host)."""
+    def add(self, stamp_s: float, view: HostView | None) -> bool:
+        """
+        Store a frame's view (None: the frame had no host); return whether the stream restarted.
+
+        A stamp more than ``RESTART_BACK_S`` before the newest one (a bag played again) starts
+        over: the frames of the earlier pass are forgotten, so that they neither match nor count
+        as reached; a frame a little late (out of order) is only added.
+        """
+        restarted = self._newest - stamp_s > RESTART_BACK_S
+        if restarted:
+            self._stamps.clear()
+            self._views.clear()
+            self._newest = -math.inf
         self._stamps.append(stamp_s)
         self._views.append(view)
+        self._newest = max(self._newest, stamp_s)
+        return restarted
 
     def reached(self, stamp_s: float) -> bool:
         """Return whether a frame at or after the stamp has come (no nearer one can follow)."""
-        return bool(self._stamps) and max(self._stamps) >= stamp_s - STAMP_EPSILON_S
+        return self._newest >= stamp_s - STAMP_EPSILON_S
 
     def nearest(self, stamp_s: float, tolerance_s: float = STAMP_TOLERANCE_S
                 ) -> tuple[bool, HostView | None]:
@@ -202,7 +215,8 @@ class CutInMonitor(Node):
             self.get_logger().warning(f'tracker message ignored: {err}',
                                       throttle_duration_sec=5.0)
             return
-        self.frames.add(stamp_seconds(msg.header), view)
+        if self.frames.add(stamp_seconds(msg.header), view):
+            self.waiting.clear()  # predictions of the earlier pass: their frames are gone
         self.match_waiting()
 
     def on_predictions(self, msg: LaneChangePredictionArray) -> None:
@@ -251,22 +265,8 @@ class CutInMonitor(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the monitor until Ctrl-C (the Jazzy main pattern)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = CutInMonitor()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as err:  # a parameter out of range or type
-        print(f'cut_in_monitor: error: {err}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    """Run the monitor until Ctrl-C (the package's node runner: clean exit on SIGINT/SIGTERM)."""
+    return run_node(CutInMonitor, sys.argv if args is None else args)
 
 
 if __name__ == '__main__':

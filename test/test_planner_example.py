@@ -77,6 +77,9 @@ def test_predictions_find_the_tracker_frame_nearest_their_stamp():
     assert frames.nearest(1.0) == (True, 'view 1')  # 1.02 was forgotten: 1.08 within 0.1 s
     assert frames.nearest(0.9) == (False, None)
     assert frames.reached(1.18) and not frames.reached(1.2)
+    assert not frames.add(1.15, 'late') and frames.reached(1.18)  # out of order: only added
+    assert frames.add(0.1, 'again') and not frames.reached(1.0)  # a stream played again
+    assert frames.nearest(1.1) == (False, None) and frames.nearest(0.1) == (True, 'again')
 
 
 class _Logger:

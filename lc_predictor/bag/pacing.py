@@ -30,12 +30,11 @@ from __future__ import annotations
 from collections import deque
 import struct
 
-from lc_predictor.road.resampling import ResamplerConfig
-from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
+from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, MAX_STAMP_JUMP_S
 
 GRID_PERIOD_NS = round(FRAME_PERIOD_S * 1e9)  # the model's 0.1 s grid
 STAMP_TOLERANCE_NS = 1_000  # an answer this much before a grid time counts as its answer
-RESTART_NS = round(ResamplerConfig.max_jump_s * 1e9)  # further back is a new stream
+RESTART_NS = round(MAX_STAMP_JUMP_S * 1e9)  # further back is a new stream
 # representation identifiers whose body starts with the first field: CDR and XCDR2 of a final
 # type (ROS 2 messages), big and little endian (the low bit)
 _PLAIN_CDR = (0x0000, 0x0001, 0x0006, 0x0007)

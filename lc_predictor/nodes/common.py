@@ -264,19 +264,18 @@ def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None
     executor = (SingleThreadedExecutor() if threads == 1
                 else MultiThreadedExecutor(num_threads=threads))
     try:
-        try:
-            for factory in factories:
-                nodes.append(factory())
-                executor.add_node(nodes[-1])
-            executor.spin()
-        except RuntimeError:  # RCLError, InvalidHandle, pybind11's conversion errors
-            if not _shutting_down():
-                raise
+        for factory in factories:
+            nodes.append(factory())
+            executor.add_node(nodes[-1])
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException) as err:
         print(f'error: {err}', file=sys.stderr)
         return 2
+    except RuntimeError:  # RCLError, InvalidHandle, pybind11's conversion errors
+        if not _shutting_down():
+            raise
     finally:
         previous_sigint = _stop_signal_handling()
         executor.shutdown()

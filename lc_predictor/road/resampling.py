@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 import math
 
 from lc_predictor.traffic.tracked_objects import ObjectFrame
-from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M
+from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M, MAX_STAMP_JUMP_S
 import numpy as np
 
 _CONTINUOUS = ('s', 'd', 'v', 'vd', 'a', 'ad')
@@ -58,7 +58,7 @@ class ResamplerConfig:
     period_s: float = FRAME_PERIOD_S
     max_gap_s: float = 0.5  # longest time between two samples that is interpolated across
     max_extrapolation_s: float = 0.05  # reach before the first message of the stream
-    max_jump_s: float = 1.0  # a stamp further from the newest one waits for confirmation
+    max_jump_s: float = MAX_STAMP_JUMP_S  # a stamp further from the newest waits for confirmation
     rate_window_s: float = 2.0  # the input rate is measured over this span of stamps
     min_rate_hz: float = 5.0
     max_rate_hz: float = 30.0

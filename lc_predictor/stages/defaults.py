@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M
+from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M, MAX_STAMP_JUMP_S
 
 __all__ = ['B_SAFE_MPS2', 'DEFAULT_MODEL', 'ESTIMATOR_FORGET_S', 'FRAME_PERIOD_S',
            'JUMP_TOLERANCE_S', 'LANE_COUNT', 'LANE_WIDTH_M', 'LOOP_BACK_S', 'MAX_PENDING_FRAMES',
@@ -33,5 +33,5 @@ MIN_HISTORY_STEPS = 10  # steps of history before a target is predicted (1 s)
 MAX_PENDING_FRAMES = 20  # separate nodes: frames waiting for their characteristics
 
 LOOP_BACK_S = 5.0  # a stamp this far behind the last accepted one means time restarted
-JUMP_TOLERANCE_S = 1.0  # a larger step forward waits for the next message to confirm it
+JUMP_TOLERANCE_S = MAX_STAMP_JUMP_S  # a larger step forward waits for the next message
 RESET_AFTER_GAP_S = 10.0  # the estimator restarts all state after a confirmed gap this long

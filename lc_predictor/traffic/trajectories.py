@@ -12,6 +12,9 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 FRAME_PERIOD_S = 0.1  # NGSIM, SUMO export and the method all step at 10 Hz
+# a stamp this far from a tracker stream's newest is a jump (a bag looped or a new stream), not
+# jitter: the resampler holds it for confirmation and replay's pacing starts over
+MAX_STAMP_JUMP_S = 1.0
 
 UNKNOWN_LANE = 0  # lane 1 is the leftmost lane; 0 means unknown
 
