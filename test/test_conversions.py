@@ -123,6 +123,25 @@ def test_predictions_are_distributions_and_bad_ids_are_left_out():
         conv.predictions_to_msg([1, 2], p, np.ones(6), np.ones(6, dtype=bool), _header())
 
 
+def test_reused_prediction_entries_equal_fresh_ones():
+    """A publisher's reused entries carry every field of the frame, as new entries would."""
+    rng = np.random.default_rng(3)
+    entries = []
+    for n in (5, 2, 7, 0, 3):  # shrinking and growing frames
+        ids = rng.choice(1000, n, replace=False)
+        p = rng.random((n, 3))
+        columns = {'horizon_s': 3.0, 'current_lane': rng.integers(1, 4, n),
+                   'target_lane': rng.integers(0, 4, n), 'ttlc_s': rng.uniform(0, 3, n),
+                   'ttlc_spread_s': np.where(rng.random(n) < 0.3, np.nan, 0.4),
+                   'maneuver': rng.integers(0, 3, n)}
+        history, valid = rng.integers(0, 40, n), rng.random(n) < 0.5
+        fresh = conv.predictions_to_msg(ids, p, history, valid, _header(), **columns)
+        reused = conv.predictions_to_msg(ids, p, history, valid, _header(), reuse=entries,
+                                         **columns)
+        assert len(reused.predictions) == n and reused == fresh
+        assert all(a is b for a, b in zip(reused.predictions, entries))
+
+
 def test_rejections_are_logged_without_a_handler_throttled(caplog):
     conv._LAST_FALLBACK_LOG.clear()
     for _ in range(3):

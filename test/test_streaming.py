@@ -57,7 +57,9 @@ def test_training_windows_follow_the_rule():
 
 @pytest.mark.parametrize('restart_steps', [1, WINDOW_RESTART_STEPS, 7])
 @pytest.mark.parametrize('backend', ['torch', 'numpy'])
-def test_streams_equal_the_batch_windows_through_gaps_and_duplicates(restart_steps, backend):
+@pytest.mark.parametrize('finish', [False, True])
+def test_streams_equal_the_batch_windows_through_gaps_and_duplicates(restart_steps, backend,
+                                                                     finish):
     predictor = _predictor(restart_steps)
     if backend == 'numpy':
         predictor = Predictor(LoadedModel(predictor.numpy_model(), *[
@@ -82,10 +84,38 @@ def test_streams_equal_the_batch_windows_through_gaps_and_duplicates(restart_ste
         batch = predictor.predict_with_ttlc(windows, batch_length)
         worst = max(worst, *(float(np.abs(a - b).max()) for a, b in zip(streamed, batch)))
         longest = max(longest, int(length.max()))
+        if finish:  # as a node does after publishing; else the next push does it
+            streams.finish()
     assert worst < 1e-5
     assert longest == window_capacity(30, restart_steps)
     assert history.restarts > 0 and len(streams) == 3
     assert streams.drop_stale(200, 10) == [1, 2, 3] and len(streams) == 0
+
+
+def test_push_steps_only_the_read_windows_and_finish_the_rest():
+    """The prediction's window is stepped before the output, the K - 1 younger ones after."""
+    predictor = _predictor(WINDOW_RESTART_STEPS)
+    streams = WindowStreams(predictor)
+    stepped = []
+    advance = streams.model.advance
+    streams.model.advance = lambda x, h, c: (stepped.append(len(x)), advance(x, h, c))
+    rows = np.zeros((5, N_FEATURES), np.float32)
+    for frame in range(3):
+        stepped.clear()
+        streams.push(frame, np.arange(5), rows)
+        assert stepped == [5]
+        streams.predict(np.arange(5))
+        stepped.clear()
+        streams.finish()
+        assert stepped == [5 * (streams.states - 1)] and streams.states == 4
+        streams.finish()  # nothing left
+        assert stepped == [5 * (streams.states - 1)]
+        streams.push(frame, np.arange(5), rows)  # same frame again: nothing to step
+        assert stepped == [5 * (streams.states - 1)]
+    streams.push(3, np.arange(5), rows)
+    stepped.clear()
+    streams.push(4, np.arange(5), rows)  # no finish since the last push: done first
+    assert stepped == [5 * (streams.states - 1), 5]
 
 
 def test_a_wrong_start_would_show():

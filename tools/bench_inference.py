@@ -5,9 +5,10 @@ Times ``Predictor.predict_with_ttlc`` on N windows (the batch form that evaluati
 of them with a full history and the rest shorter (as in traffic where vehicles come and go),
 once with the ``.pt`` run by torch and once with its ``.npz`` export run by numpy, both on one
 thread; and the streaming form the nodes run (``model.streaming.WindowStreams``: push one row
-per vehicle, read the hidden states, both heads), in steady state. The three are called
-alternately, ``--repeat`` times each, so that they see the same load; min and median each, and
-the largest difference of the batch outputs. ``--profile`` prints where the time goes
+per vehicle, read the hidden states, both heads: what a prediction waits for; then ``finish``,
+the younger windows' steps that a node runs after publishing), in steady state. The three are
+called alternately, ``--repeat`` times each, so that they see the same load; min and median
+each, and the largest difference of the batch outputs. ``--profile`` prints where the time goes
 (cProfile, top entries). The machine is shared: the minimum is the figure to compare between
 runs.
 
@@ -62,13 +63,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f'model: windows of {numpy_side.steps} steps restarting every '
           f'{numpy_side.restart_steps} (longest {numpy_side.window_capacity})')
     print(f'{"vehicles":>8} {"torch min":>10} {"median":>8} {"numpy min":>10} {"median":>8} '
-          f'{"numpy/torch":>11} {"max |diff|":>11} {"stream min":>11} {"median":>8}  '
-          f'(ms: predict_with_ttlc; stream: one frame of the node)')
+          f'{"numpy/torch":>11} {"max |diff|":>11} {"stream min":>11} {"median":>8} '
+          f'{"finish min":>10} {"median":>8}  (ms: predict_with_ttlc; stream: one frame of the '
+          f'node before its output, finish: after it)')
     for n in args.vehicles:
         windows, lengths = windows_for(n, backends['torch'])
         outputs = {name: p.predict_with_ttlc(windows, lengths) for name, p in backends.items()}
         diff = max(float(np.abs(a - b).max()) for a, b in zip(*outputs.values()))
-        times: dict[str, list[float]] = {name: [] for name in (*backends, 'stream')}
+        times: dict[str, list[float]] = {name: [] for name in (*backends, 'stream', 'finish')}
         streams, ids = WindowStreams(numpy_side), np.arange(n)
         rows = numpy_side.normalise(windows[:, -1])
         frame = 0
@@ -83,12 +85,16 @@ def main(argv: list[str] | None = None) -> int:
             start = time.perf_counter()
             streams.push(frame, ids, rows)
             streams.predict(ids)
-            times['stream'].append((time.perf_counter() - start) * 1e3)
+            after = time.perf_counter()
+            streams.finish()
+            times['stream'].append((after - start) * 1e3)
+            times['finish'].append((time.perf_counter() - after) * 1e3)
         best = {name: min(t) for name, t in times.items()}
         print(f'{n:8d} {best["torch"]:10.1f} {np.median(times["torch"]):8.1f} '
               f'{best["numpy"]:10.1f} {np.median(times["numpy"]):8.1f} '
               f'{best["numpy"] / best["torch"]:11.2f} {diff:11.1e} {best["stream"]:11.2f} '
-              f'{np.median(times["stream"]):8.2f}')
+              f'{np.median(times["stream"]):8.2f} {best["finish"]:10.2f} '
+              f'{np.median(times["finish"]):8.2f}')
         if args.profile:
             for name, predictor in backends.items():
                 profile = cProfile.Profile()

@@ -15,7 +15,8 @@ from __future__ import annotations
 import sys
 
 from lc_predictor.nodes.conversions import objects_from_msg, predictions_to_msg
-from lc_predictor_msgs.msg import LaneChangePredictionArray, TrackedObjectArray
+from lc_predictor_msgs.msg import (LaneChangePrediction, LaneChangePredictionArray,
+                                   TrackedObjectArray)
 import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -37,6 +38,7 @@ class Relay(Node):
         self._publisher = self.create_publisher(LaneChangePredictionArray,
                                                 'lane_change_predictions', OUTPUT_QOS)
         self.create_subscription(TrackedObjectArray, 'tracked_objects', self.callback, INPUT_QOS)
+        self._entries: list[LaneChangePrediction] = []  # reused, as the nodes' publisher does
 
     def callback(self, msg: TrackedObjectArray) -> None:
         """Publish one entry per object with the input's header."""
@@ -44,7 +46,7 @@ class Relay(Node):
         n = ids.shape[0]
         self._publisher.publish(predictions_to_msg(
             ids, np.full((n, 3), 1.0 / 3.0), np.ones(n, dtype=np.int64),
-            np.zeros(n, dtype=bool), msg.header))
+            np.zeros(n, dtype=bool), msg.header, reuse=self._entries))
 
 
 def main(args: list[str] | None = None) -> int:

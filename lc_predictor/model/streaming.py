@@ -9,9 +9,12 @@ at ``K = ceil(capacity / restart_steps)`` steps per vehicle and frame (4 for 30 
 restart every 10, where re-running the window costs 30 steps; ``capacity`` is the longest
 window). State ``k mod K`` of a vehicle holds the window started at row ``1 + k *
 restart_steps``; it is zeroed when that row arrives and is read while the window is the rule's.
-All states of all vehicles advance in one matrix product per frame
+All states of all vehicles advance in two matrix products per frame
 (:meth:`~lc_predictor.model.numpy_lstm.NumpyLSTM.advance`), so the cost per frame is flat in
-the history and in time.
+the history and in time. :meth:`WindowStreams.push` advances only the state each vehicle's
+prediction reads; the other ``K - 1`` (younger windows, read in later frames) wait for
+:meth:`WindowStreams.finish`, which a node calls after publishing (three quarters of the LSTM's
+work off the latency path), and which the next push does first when nobody did.
 
 Slots, continuity (consecutive frames, as training windows), duplicate rows of a frame and
 forgetting come from a :class:`~lc_predictor.model.online.FeatureHistory` of one row per
@@ -52,6 +55,7 @@ class WindowStreams:
         shape = (0, self.states, self.model.hidden_size)
         self._h = np.zeros(shape, dtype=np.float32)
         self._c = np.zeros(shape, dtype=np.float32)
+        self._pending: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def __len__(self) -> int:
         """Return the number of vehicles with a history."""
@@ -61,10 +65,14 @@ class WindowStreams:
         """
         Advance each vehicle's windows by its row of ``frame`` (first row of an id only).
 
+        The state the vehicle's prediction reads is advanced at once, the others are left to
+        :meth:`finish` (done first here if nobody called it).
+
         :param frame: the frame of the rows.
         :param vehicle_ids: (N,) ids; a vehicle already pushed at this frame is left as it is.
         :param normalised_rows: (N, F) rows through :meth:`Predictor.normalise`.
         """
+        self.finish()
         slots, started = self.history.push(frame, vehicle_ids, normalised_rows)
         if slots.size == 0:
             return
@@ -77,12 +85,38 @@ class WindowStreams:
         state = ((run[begins] - 1) // self.restart_steps) % self.states
         h[begins, state] = 0.0
         c[begins, state] = 0.0
-        n, size = slots.size, self.model.hidden_size
-        rows = np.repeat(self.history.newest_rows(slots), self.states, axis=0)
-        flat_h, flat_c = h.reshape(n * self.states, size), c.reshape(n * self.states, size)
-        self.model.advance(rows, flat_h, flat_c)
-        self._h[slots] = flat_h.reshape(h.shape)
-        self._c[slots] = flat_c.reshape(c.shape)
+        read = self._read_state(run)
+        rows = self.history.newest_rows(slots)
+        vehicles = np.arange(slots.size)
+        read_h, read_c = h[vehicles, read], c[vehicles, read]
+        self.model.advance(rows, read_h, read_c)
+        h[vehicles, read] = read_h
+        c[vehicles, read] = read_c
+        self._h[slots] = h
+        self._c[slots] = c
+        if self.states > 1:
+            self._pending = (slots, rows, read)
+
+    def finish(self) -> None:
+        """Advance the states the last push left (the windows its predictions do not read)."""
+        if self._pending is None:
+            return
+        slots, rows, read = self._pending
+        self._pending = None
+        others = np.ones((slots.size, self.states), dtype=bool)
+        others[np.arange(slots.size), read] = False
+        h, c = self._h[slots], self._c[slots]
+        rest_h, rest_c = h[others], c[others]  # (n (K - 1), H), vehicle-major
+        self.model.advance(np.repeat(rows, self.states - 1, axis=0), rest_h, rest_c)
+        h[others] = rest_h
+        c[others] = rest_c
+        self._h[slots] = h
+        self._c[slots] = c
+
+    def _read_state(self, run: np.ndarray) -> np.ndarray:
+        """Return the state holding the window the rule reads after ``run`` rows."""
+        length = window_length(run, self.steps, self.restart_steps)
+        return ((run - length) // self.restart_steps) % self.states
 
     def _grow(self, slots: int) -> None:
         """Make room for state slots up to ``slots``."""
@@ -102,7 +136,7 @@ class WindowStreams:
         slots = self.history.lookup(vehicle_ids)
         run = self.history.slot_runs(slots)
         length = window_length(run, self.steps, self.restart_steps)
-        state = ((run - length) // self.restart_steps) % self.states
+        state = self._read_state(run)
         known = slots >= 0
         hidden = np.zeros((slots.size, self.model.hidden_size), dtype=np.float32)
         hidden[known] = self._h[slots[known], state[known]]
@@ -125,5 +159,10 @@ class WindowStreams:
         return self.history.last_frames(vehicle_ids)
 
     def drop_stale(self, frame: int, max_age_frames: int) -> list[int]:
-        """Forget vehicles not pushed within ``max_age_frames`` of ``frame`` (their states too)."""
+        """
+        Forget vehicles not pushed within ``max_age_frames`` of ``frame`` (their states too).
+
+        A pending :meth:`finish` may still write a forgotten slot's states: harmless, a slot's
+        next vehicle starts from zeros.
+        """
         return self.history.drop_stale(frame, max_age_frames)

@@ -86,7 +86,7 @@ class FusedPipeline(Node):
             if out.estimator is not None and self._characteristics.get_subscription_count() > 0:
                 self._characteristics.publish(characteristics_to_msg(
                     out.estimator.vehicle_ids, out.estimator.message_values(), tag))
-        self.stage.finish()  # the estimator's fit, after the predictions are out
+        self.stage.finish()  # the estimator's fit and younger LSTM windows, after publishing
         self.input.account(events.merge(result.events))
         warn_events(self, 'pipeline', events)
         self.diagnostics.values.update(frames_predicted=self.output.published,

@@ -26,8 +26,8 @@ from lc_predictor.nodes.settings import declare_marker_rate, declare_predictor
 from lc_predictor.stages import (from_message_values, PredictorOutput, PredictorStage,
                                  StageResult)
 from lc_predictor.stages.defaults import LANE_WIDTH_M
-from lc_predictor_msgs.msg import (DrivingCharacteristicsArray, LaneChangePredictionArray,
-                                   NeighbourhoodArray)
+from lc_predictor_msgs.msg import (DrivingCharacteristicsArray, LaneChangePrediction,
+                                   LaneChangePredictionArray, NeighbourhoodArray)
 from rclpy.node import Node
 from visualization_msgs.msg import MarkerArray
 
@@ -44,6 +44,7 @@ class PredictionPublisher:
                                              qos_overriding_options=overridable())
         self._rate = MarkerRate(marker_rate_hz)
         self._lane_width_m = lane_width_m
+        self._entries: list[LaneChangePrediction] = []  # reused: rclpy serialises at publish
         self.published = 0
 
     def publish(self, out: PredictorOutput) -> None:
@@ -52,7 +53,7 @@ class PredictionPublisher:
             out.vehicle_ids.tolist(), out.probabilities, out.history_length,
             out.characteristics_valid, out.tag, horizon_s=out.horizon_s,
             current_lane=out.current_lane, target_lane=out.target_lane, ttlc_s=out.ttlc_s,
-            ttlc_spread_s=out.ttlc_spread_s, maneuver=out.maneuver))
+            ttlc_spread_s=out.ttlc_spread_s, maneuver=out.maneuver, reuse=self._entries))
         self.published += 1
         if self.markers.get_subscription_count() > 0 and self._rate.due(out.time_s):
             self.markers.publish(marker_array(out, out.tag, self._lane_width_m))
@@ -98,6 +99,7 @@ class LaneChangePredictorNode(Node):
     def _publish(self, result: StageResult, start: float) -> None:
         for out in result.outputs:
             self.output.publish(out)
+        self.stage.finish()  # the younger windows' LSTM steps, after the predictions are out
         warn_events(self, 'predictor', result.events)
         self.diagnostics.values.update(frames_predicted=self.output.published,
                                        vehicles_tracked=len(self.stage.streams))

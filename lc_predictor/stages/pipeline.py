@@ -81,10 +81,12 @@ class PipelineStage:
 
     def finish(self) -> None:
         """
-        Do the frame's work that its outputs do not wait for: the estimator's pending fit.
+        Do the frame's work that its outputs do not wait for.
 
-        A node calls it after publishing; skipped, the next step does it first (same results).
+        That is the estimator's pending fit and the LSTM steps of the windows not read yet. A
+        node calls it after publishing; skipped, the next step does it first (same results).
         """
+        self.predictor.finish()
         self.estimator.finish()
 
     def _estimate_and_predict(self, adapted: AdapterOutput, frame: Admitted,

@@ -156,6 +156,14 @@ class PredictorStage:
         result.outputs = [self.process(message, events) for message in admitted]
         return result
 
+    def finish(self) -> None:
+        """
+        Do the frame's work its predictions do not wait for: the younger windows' LSTM steps.
+
+        A node calls it after publishing; skipped, the next frame does it first (same results).
+        """
+        self.streams.finish()
+
     def receive_neighbourhoods(self, nbh: Neighbourhoods, time_s: float,
                                tag: Any = None) -> StageResult:
         """Store a frame's neighbourhoods; predict it if it is complete (separate nodes)."""
