@@ -49,19 +49,28 @@ class MobilIncentives:
     safe_right: np.ndarray
 
 
-def _acceleration(s: np.ndarray, v: np.ndarray, length: np.ndarray, present: np.ndarray,
-                  params: np.ndarray, fixed: IdmFixedParameters, follower: int, leader: int,
-                  rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Return the IDM acceleration of slot ``follower`` behind slot ``leader`` and the gap."""
-    p = params[rows, follower]
+# (follower, leader) slot pairs of every IDM acceleration MOBIL needs, evaluated in one batch
+_OLD_PAIRS = ((TARGET, OLD_PRECEDING), (OLD_FOLLOWING, TARGET), (OLD_FOLLOWING, OLD_PRECEDING))
+_SIDE_PAIRS = {side: ((TARGET, preceding), (following, preceding), (following, TARGET))
+               for side, (preceding, following) in _SIDES.items()}
+_PAIRS = np.array(_OLD_PAIRS + _SIDE_PAIRS['left'] + _SIDE_PAIRS['right'])
+
+
+def _accelerations(s: np.ndarray, v: np.ndarray, length: np.ndarray, present: np.ndarray,
+                   params: np.ndarray, fixed: IdmFixedParameters
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Return the IDM acceleration of each ``_PAIRS`` follower behind its leader, and the gap."""
+    follower, leader = _PAIRS[:, 0], _PAIRS[:, 1]
+    p = params[:, follower]  # (N, pairs, 3)
     has = present[:, leader]
     with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
-        gap = np.where(has, s[:, leader] - length[:, leader] - s[rows, follower], np.inf)
+        gap = np.where(has, s[:, leader] - length[:, leader] - s[:, follower], np.inf)
         v_lead = np.where(has, v[:, leader], 0.0)
-        acc = idm_acceleration(v[rows, follower], gap, v_lead, p[:, 0], p[:, 1], p[:, 2], fixed)
+        acc = idm_acceleration(v[:, follower], gap, v_lead, p[..., 0], p[..., 1], p[..., 2],
+                               fixed)
     # overflow from absurd inputs reads as the strongest braking, never NaN or inf
     acc = np.nan_to_num(acc, nan=-B_MAX_MPS2, posinf=-B_MAX_MPS2, neginf=-B_MAX_MPS2)
-    return np.clip(acc, -B_MAX_MPS2, np.maximum(p[:, 1], 0.0)), np.nan_to_num(gap, nan=-1.0)
+    return np.clip(acc, -B_MAX_MPS2, np.maximum(p[..., 1], 0.0)), np.nan_to_num(gap, nan=-1.0)
 
 
 def mobil_incentives(s: np.ndarray, v: np.ndarray, length: np.ndarray, present: np.ndarray,
@@ -90,24 +99,19 @@ def mobil_incentives(s: np.ndarray, v: np.ndarray, length: np.ndarray, present: 
     present = present & finite
     s, v, length = (np.where(present, x, 0.0) for x in (s, v, length))
     params = np.where(present[..., None], params, 1.0)
-    rows = np.arange(s.shape[0])
+    acc, gap = _accelerations(s, v, length, present, params, fixed)
     target_ok = present[:, TARGET]
-    a_t, _ = _acceleration(s, v, length, present, params, fixed, TARGET,
-                           OLD_PRECEDING, rows)
+    a_t, a_o, a_o_new = acc[:, 0], acc[:, 1], acc[:, 2]
     has_old_f = present[:, OLD_FOLLOWING]
-    a_o, _ = _acceleration(s, v, length, present, params, fixed, OLD_FOLLOWING, TARGET, rows)
-    a_o_new, _ = _acceleration(s, v, length, present, params, fixed, OLD_FOLLOWING,
-                               OLD_PRECEDING, rows)
     old_term = np.where(has_old_f, a_o_new - a_o, 0.0)
     out = {}
-    for side, lane_exists in (('left', left_lane_exists), ('right', right_lane_exists)):
-        preceding, following = _SIDES[side]
-        a_t_new, gap_front = _acceleration(s, v, length, present, params, fixed, TARGET,
-                                           preceding, rows)
+    for k, (side, lane_exists) in enumerate((('left', left_lane_exists),
+                                             ('right', right_lane_exists))):
+        _, following = _SIDES[side]
+        first = len(_OLD_PAIRS) + len(_SIDE_PAIRS[side]) * k
+        a_t_new, a_n, a_n_new = acc[:, first], acc[:, first + 1], acc[:, first + 2]
+        gap_front, gap_back = gap[:, first], gap[:, first + 2]
         has_new_f = present[:, following]
-        a_n, _ = _acceleration(s, v, length, present, params, fixed, following, preceding, rows)
-        a_n_new, gap_back = _acceleration(s, v, length, present, params, fixed, following,
-                                          TARGET, rows)
         new_term = np.where(has_new_f, a_n_new - a_n, 0.0)
         valid = np.asarray(lane_exists, dtype=bool) & target_ok
         incentive = a_t_new - a_t + politeness * (new_term + old_term)
