@@ -18,13 +18,14 @@ import math
 from diagnostic_msgs.msg import DiagnosticStatus
 from hypothesis import given, HealthCheck, settings, strategies as st
 from lc_predictor.bag.convert import write_traffic_bag
-from lc_predictor.nodes.common import MALFORMED_MESSAGE
+from lc_predictor.nodes.common import MALFORMED_MESSAGE, warn_events
 from lc_predictor.nodes.conversions import neighbourhoods_from_msg
 from lc_predictor.nodes.estimator import Estimator
 from lc_predictor.nodes.launcher import NodeProcess
 from lc_predictor.nodes.pipeline import FusedPipeline
 from lc_predictor.nodes.predictor import LaneChangePredictorNode
 from lc_predictor.nodes.tracker_adapter import TrackerAdapter
+from lc_predictor.stages import Events
 from lc_predictor.stages.predictor import NO_CHARACTERISTICS
 from lc_predictor.stages.time_gate import LATE, SAME_FRAME, STRAY
 from lc_predictor.traffic.neighbourhood import LEFT_FOLLOWING, OLD_PRECEDING, TARGET
@@ -580,3 +581,31 @@ def test_markers_only_for_subscribers_at_their_rate_and_on_the_lane(model_path):
         assert arrows[1].pose.position.x == 100.0 + 2.0 * 20  # target 1's s at 3.0 s
     finally:
         node.close()
+
+
+def test_event_warnings_are_throttled_per_node_and_stage():
+    """An event every frame logs once per throttle period and stage, quiet frames not at all."""
+    class Logger:
+
+        def __init__(self) -> None:
+            self.lines: list[str] = []
+
+        def warning(self, line: str, **_) -> None:
+            self.lines.append(line)
+
+    class QuietNode:
+
+        def __init__(self) -> None:
+            self.logger = Logger()
+
+        def get_logger(self) -> Logger:
+            return self.logger
+
+    node, events = QuietNode(), Events()
+    events.drop('objects off the road', 2)
+    for _ in range(50):
+        warn_events(node, 'pipeline', events)
+        warn_events(node, 'pipeline', Events())
+    warn_events(node, 'estimator', events)
+    assert node.logger.lines == ['pipeline: dropped objects off the road: 2',
+                                 'estimator: dropped objects off the road: 2']

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Callable
+import math
 import signal
 import sys
 import threading
@@ -129,11 +130,24 @@ def from_msg(node: Node, diagnostics: NodeDiagnostics, convert: Callable[[Any], 
         return None
 
 
+_LAST_EVENT_WARNING: dict[tuple[int, str], float] = {}
+
+
 def warn_events(node: Node, what: str, events: Events) -> None:
-    """Log one throttled warning when a step dropped or noted anything."""
-    if events:
-        node.get_logger().warning(f'{what}: {events.describe()}',
-                                  throttle_duration_sec=WARN_THROTTLE_S)
+    """
+    Log one throttled warning when a step dropped or noted anything.
+
+    The throttle is checked here first: rclpy's own inspects the caller's stack on every call
+    (0.3-0.8 ms, every frame while an object keeps being dropped).
+    """
+    if not events:
+        return
+    key, now = (id(node), what), time.monotonic()
+    if now - _LAST_EVENT_WARNING.get(key, -math.inf) < WARN_THROTTLE_S:
+        return
+    _LAST_EVENT_WARNING[key] = now
+    node.get_logger().warning(f'{what}: {events.describe()}',
+                              throttle_duration_sec=WARN_THROTTLE_S)
 
 
 class NodeDiagnostics:
