@@ -123,6 +123,55 @@ def test_predictions_are_distributions_and_bad_ids_are_left_out():
         conv.predictions_to_msg([1, 2], p, np.ones(6), np.ones(6, dtype=bool), _header())
 
 
+def _tracker_message(n: int, frame_id: str, rng: np.random.Generator) -> TrackedObjectArray:
+    """Return a tracker message of n objects with random values in every field."""
+    msg = TrackedObjectArray(header=Header(frame_id=frame_id))
+    msg.header.stamp.sec, msg.header.stamp.nanosec = -3, 999_999_999
+    msg.objects = [TrackedObject(
+        id=int(rng.integers(0, 2**32)), is_host=bool(rng.random() < 0.5), s=float(rng.normal()),
+        d=float(rng.normal()), longitudinal_velocity=float(rng.normal()),
+        has_lateral_velocity=bool(rng.random() < 0.5), lateral_velocity=float(rng.normal()),
+        has_acceleration=bool(rng.random() < 0.5), longitudinal_acceleration=float(rng.normal()),
+        length=float(rng.random()), width=float(rng.random()),
+        lane_index=int(rng.integers(0, 256))) for _ in range(n)]
+    return msg
+
+
+def _assert_same_objects(got, expected) -> None:
+    for name in expected.column_names():
+        a, b = getattr(got, name), getattr(expected, name)
+        assert a.dtype == b.dtype and np.array_equal(a, b, equal_nan=True), name
+
+
+@pytest.mark.parametrize('n', [0, 1, 2, 3, 100])
+def test_serialized_tracker_messages_read_as_rclpy_reads_them(n):
+    """The raw subscription's reader gives what rclpy's deserialisation gives, any alignment."""
+    rng = np.random.default_rng(n)
+    for frame_id in ('', 'r', 'ro', 'roa', 'road', 'odom_frame', '\u00e9t\u00e9'):
+        data = serialize_message(_tracker_message(n, frame_id, rng))
+        received = deserialize_message(data, TrackedObjectArray)  # float32 fields rounded
+        header, objects = conv.objects_from_serialized(data)
+        assert header == received.header
+        _assert_same_objects(objects, conv.objects_from_msg(received))
+        assert conv._parse_objects(memoryview(data)) is not None  # the fast path read it
+
+
+def test_serialized_tracker_messages_that_are_not_plain_fall_back_or_fail(monkeypatch):
+    data = serialize_message(_tracker_message(5, 'road', np.random.default_rng(0)))
+    for bad in (data[:-9], b'\x00\x01\x00\x00' + bytes(10), b''):
+        assert conv._parse_objects(memoryview(bad)) is None
+        with pytest.raises(ValueError, match='not a serialized TrackedObjectArray'):
+            conv.objects_from_serialized(bad)
+    _assert_same_objects(conv.objects_from_serialized(data + bytes(8))[1],  # as rclpy does
+                         conv.objects_from_msg(deserialize_message(data + bytes(8),
+                                                                   TrackedObjectArray)))
+    monkeypatch.setattr(conv, '_parse_objects', lambda data: None)  # e.g. big-endian: rclpy's
+    header, objects = conv.header_and_objects(data)
+    expected = deserialize_message(data, TrackedObjectArray)
+    assert header == expected.header
+    _assert_same_objects(objects, conv.objects_from_msg(expected))
+
+
 def test_reused_prediction_entries_equal_fresh_ones():
     """A publisher's reused entries carry every field of the frame, as new entries would."""
     rng = np.random.default_rng(3)

@@ -39,6 +39,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
 from ros_helpers import neighbour_ids, RosGraph
 from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -79,7 +80,11 @@ def _all_finite(msg: object) -> bool:
 
 
 class InProcess:
-    """A node in a private context, with everything it publishes captured per publisher."""
+    """
+    A node in a private context, with everything it publishes captured per publisher.
+
+    Captured serialized at publish, as DDS takes it (a publisher may reuse its messages).
+    """
 
     def __init__(self, factory, domain_id: int, parameters: dict | None = None) -> None:
         self.context = Context()
@@ -87,16 +92,18 @@ class InProcess:
         overrides = [Parameter(k, value=v) for k, v in (parameters or {}).items()]
         self.node = factory(context=self.context, parameter_overrides=overrides)
         self.sent: dict[str, list] = {}
+        self._types: dict[str, type] = {}
         for attr in ('_publisher', '_markers'):
             publisher = getattr(self.node, attr, None)
             if publisher is not None:
-                self.sent[attr] = []
-                publisher.publish = self.sent[attr].append
+                sent = self.sent[attr] = []
+                self._types[attr] = publisher.msg_type
+                publisher.publish = lambda msg, sent=sent: sent.append(serialize_message(msg))
                 publisher.get_subscription_count = lambda: 1  # markers go to subscribers only
 
     def take(self, attr: str = '_publisher') -> list:
         out, self.sent[attr][:] = list(self.sent[attr]), []
-        return out
+        return [deserialize_message(data, self._types[attr]) for data in out]
 
     def close(self) -> None:
         self.node.destroy_node()

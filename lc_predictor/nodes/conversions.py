@@ -18,6 +18,7 @@ from collections.abc import Callable, Sequence
 import logging
 import math
 from operator import attrgetter
+import struct
 import time
 
 from builtin_interfaces.msg import Duration
@@ -30,6 +31,7 @@ from lc_predictor_msgs.msg import (DrivingCharacteristics, DrivingCharacteristic
                                    LaneChangePrediction, LaneChangePredictionArray,
                                    MapObjectArray, NeighbourhoodArray, TrackedObjectArray)
 import numpy as np
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import Header
 
 _UINT32_MAX = 2**32 - 1
@@ -102,6 +104,87 @@ def objects_from_msg(msg: TrackedObjectArray) -> ObjectFrame:
     """Return a tracker message's objects as arrays (not yet validated)."""
     columns = list(zip(*map(_OBJECT_ATTRS, msg.objects))) or [()] * len(_OBJECT_FIELDS)
     return ObjectFrame(**dict(zip(_OBJECT_FIELDS, columns)))
+
+
+# TrackedObject in little-endian CDR (XCDR1, what ROS 2's DDS middlewares send), by where an
+# element starts: 8-aligned (only ever the first), else 4 past it; fields in _OBJECT_FIELDS order
+_CDR_OBJECT_FORMATS = ['<u4', 'u1', '<f8', '<f8', '<f8', '<f8', 'u1', '<f8', 'u1', '<f4', '<f4',
+                       'u1']
+_CDR_OBJECT_LAYOUTS = {
+    0: (np.dtype({'names': list(_OBJECT_FIELDS), 'formats': _CDR_OBJECT_FORMATS,
+                  'offsets': [0, 4, 8, 16, 24, 40, 32, 56, 48, 64, 68, 72], 'itemsize': 76}),
+        73),
+    4: (np.dtype({'names': list(_OBJECT_FIELDS), 'formats': _CDR_OBJECT_FORMATS,
+                  'offsets': [0, 4, 12, 20, 28, 44, 36, 60, 52, 68, 72, 76], 'itemsize': 80}),
+        77),
+}
+_CDR_LITTLE_ENDIAN = b'\x00\x01'
+
+
+def objects_from_serialized(data: bytes) -> tuple[Header, ObjectFrame]:
+    """
+    Return the header and objects of a serialized TrackedObjectArray (a raw subscription's).
+
+    Read straight into arrays (about 30 times faster than rclpy's deserialisation into 100
+    TrackedObject instances and :func:`objects_from_msg`, ``tools/bench_conversions.py``);
+    anything but the plain little-endian layout goes through rclpy, so the result is the same.
+
+    :raises ValueError: when the data is not a TrackedObjectArray.
+    """
+    parsed = _parse_objects(memoryview(data))
+    if parsed is not None:
+        return parsed
+    try:
+        msg = deserialize_message(bytes(data), TrackedObjectArray)
+    except RuntimeError as err:  # rclpy's RMWError
+        raise ValueError(f'not a serialized TrackedObjectArray: {err}') from err
+    return msg.header, objects_from_msg(msg)
+
+
+def header_and_objects(msg: TrackedObjectArray | bytes) -> tuple[Header, ObjectFrame]:
+    """Return the header and objects of a tracker message or of its serialized form."""
+    if isinstance(msg, (bytes, bytearray, memoryview)):
+        return objects_from_serialized(msg)
+    return msg.header, objects_from_msg(msg)
+
+
+def _parse_objects(data: memoryview) -> tuple[Header, ObjectFrame] | None:
+    """
+    Return header and objects of little-endian CDR; None for anything else or too short.
+
+    Bytes after the last object are ignored, as rclpy's deserialisation ignores them.
+    """
+    if len(data) < 20 or data[:2] != _CDR_LITTLE_ENDIAN:
+        return None
+    payload = data[4:]  # CDR alignment counts from the end of the encapsulation header
+    sec, nanosec, name_size = struct.unpack_from('<iII', payload, 0)
+    start = 12 + name_size
+    at = (start + 3) & ~3
+    if name_size < 1 or at + 4 > len(payload) or payload[start - 1] != 0:
+        return None
+    try:
+        frame_id = bytes(payload[12:start - 1]).decode('utf-8')
+    except UnicodeDecodeError:
+        return None
+    count = struct.unpack_from('<I', payload, at)[0]
+    at += 4
+    parts = []
+    while count > 0:
+        layout, size = _CDR_OBJECT_LAYOUTS[at % 8]
+        n = 1 if at % 8 == 0 else count
+        end = at + (n - 1) * layout.itemsize + size
+        if end > len(payload):
+            return None
+        padded = bytes(payload[at:end]) + bytes(layout.itemsize - size)
+        parts.append(np.frombuffer(padded, dtype=layout, count=n))
+        at, count = at + n * layout.itemsize, count - n
+    columns = {name: np.concatenate([part[name] for part in parts]) if parts else np.zeros(0)
+               for name in _OBJECT_FIELDS}
+    for name in ('is_host', 'has_vd', 'has_a'):
+        columns[name] = columns[name] != 0
+    header = Header(frame_id=frame_id)
+    header.stamp.sec, header.stamp.nanosec = sec, nanosec
+    return header, ObjectFrame(**columns)
 
 
 _MAP_OBJECT_FIELDS = ('ids', 'is_host', 'x', 'y', 'yaw', 'vx', 'vy', 'has_acceleration', 'ax',

@@ -58,16 +58,16 @@ class FusedPipeline(Node):
         self._characteristics = self.create_publisher(
             DrivingCharacteristicsArray, 'driving_characteristics', OUTPUT_QOS,
             qos_overriding_options=overridable())
-        self._subscription = self.create_subscription(
+        self._subscription = self.create_subscription(  # raw: read into arrays directly
             TrackedObjectArray, 'tracked_objects', self.objects_callback, SENSOR_QOS,
-            qos_overriding_options=overridable())
+            qos_overriding_options=overridable(), raw=True)
         if inputs.road is not None:
             self._map_subscription = self.create_subscription(
                 MapObjectArray, 'map_objects', self.map_objects_callback, SENSOR_QOS,
                 qos_overriding_options=overridable())
 
-    def objects_callback(self, msg: TrackedObjectArray) -> None:
-        """Run the pipeline on one road-frame message and publish what it produced."""
+    def objects_callback(self, msg: TrackedObjectArray | bytes) -> None:
+        """Run the pipeline on one road-frame message (or its serialized form) and publish."""
         self.input.on_objects(msg, self._run)
 
     def map_objects_callback(self, msg: MapObjectArray) -> None:

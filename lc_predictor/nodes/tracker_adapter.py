@@ -20,8 +20,8 @@ import time
 from lc_predictor.nodes.common import (from_msg, NodeDiagnostics, ns_to_stamp, OUTPUT_QOS,
                                        overridable, run_node, SENSOR_QOS, stamp_to_ns,
                                        warn_events, WARN_THROTTLE_S)
-from lc_predictor.nodes.conversions import (map_objects_from_msg, neighbourhoods_to_msg,
-                                            objects_from_msg, stamp_seconds)
+from lc_predictor.nodes.conversions import (header_and_objects, map_objects_from_msg,
+                                            neighbourhoods_to_msg, stamp_seconds)
 from lc_predictor.nodes.settings import declare_adapter, declare_input, InputSettings
 from lc_predictor.road import ConversionReport, GridResampler, ResamplerConfig, ResampleReport
 from lc_predictor.road import to_object_frame
@@ -118,12 +118,13 @@ class TrackerInput:
             events.drop(f'map objects: {reason}', count)
         return frame
 
-    def on_objects(self, msg: TrackedObjectArray, run: Run) -> None:
-        """Convert a road-frame message and hand it to the node's ``run``."""
+    def on_objects(self, msg: TrackedObjectArray | bytes, run: Run) -> None:
+        """Convert a road-frame message (serialized: a raw subscription's) and ``run`` it."""
         start = time.perf_counter()
-        objects = from_msg(self._node, self._diagnostics, objects_from_msg, msg, 'tracker')
-        if objects is not None:
-            run(objects, msg.header, start, Events())
+        converted = from_msg(self._node, self._diagnostics, header_and_objects, msg, 'tracker')
+        if converted is not None:
+            header, objects = converted
+            run(objects, header, start, Events())
 
     def on_map_objects(self, msg: MapObjectArray, run: Run) -> None:
         """Project a map-frame message onto the road and hand it to the node's ``run``."""
@@ -177,9 +178,9 @@ class TrackerAdapter(Node):
         self.stage = AdapterStage(settings, resampler=self.input.resampler)
         self._publisher = self.create_publisher(NeighbourhoodArray, 'neighbourhoods',
                                                 OUTPUT_QOS, qos_overriding_options=overridable())
-        self._subscription = self.create_subscription(
+        self._subscription = self.create_subscription(  # raw: read into arrays directly
             TrackedObjectArray, 'tracked_objects', self.objects_callback, SENSOR_QOS,
-            qos_overriding_options=overridable())
+            qos_overriding_options=overridable(), raw=True)
         if inputs.road is not None:
             self._map_subscription = self.create_subscription(
                 MapObjectArray, 'map_objects', self.map_objects_callback, SENSOR_QOS,
@@ -190,8 +191,8 @@ class TrackerAdapter(Node):
             f'width={geometry.lane_width_m} m, targets={settings.target_selection}, '
             f'resample_input={inputs.resample}')
 
-    def objects_callback(self, msg: TrackedObjectArray) -> None:
-        """Convert a road-frame message and adapt it."""
+    def objects_callback(self, msg: TrackedObjectArray | bytes) -> None:
+        """Convert a road-frame message (or its serialized form) and adapt it."""
         self.input.on_objects(msg, self._adapt)
 
     def map_objects_callback(self, msg: MapObjectArray) -> None:
