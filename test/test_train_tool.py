@@ -1,9 +1,14 @@
 """Tests of the training tool's shipping rule (tools/train_shipped_model.py)."""
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 import importlib.util
 from pathlib import Path
 
+from lc_predictor.estimation.estimator import EstimatorConfig
+from lc_predictor.model.checkpoint import load_checkpoint, LoadedModel, save_checkpoint
+from lc_predictor.model.features import layout_features, Normalisation
+from lc_predictor.model.lstm import LaneChangeLSTM
+import numpy as np
 import pytest
 
 
@@ -42,3 +47,15 @@ def test_a_comparable_model_is_a_bar(tool):
     assert tool.old_model_unfair(Old({'selection': 'P_C sim',
                                       'estimator': tool.NODE_ESTIMATOR})) == ''
     assert tool.old_model_unfair(None) == ''
+
+
+def test_a_saved_model_of_the_node_settings_is_a_bar_once_loaded(tool, tmp_path):
+    """The estimator entry compares equal after the checkpoint's JSON round trip (tuples)."""
+    names = layout_features('P_C')
+    norm = Normalisation(np.zeros(len(names), np.float32), np.ones(len(names), np.float32))
+    model = LoadedModel(LaneChangeLSTM(len(names)).eval(), norm, names, 'P_C', 3.0, 30,
+                        {'selection': 'P_C sim', 'estimator': tool.NODE_ESTIMATOR}, {})
+    save_checkpoint(tmp_path / 'model.pt', model)
+    assert tool.old_model_unfair(load_checkpoint(tmp_path / 'model.pt')) == ''
+    # every GA setting is in the key, not a hand-picked few
+    assert set(tool.NODE_ESTIMATOR['config']) == {f.name for f in fields(EstimatorConfig)}

@@ -103,6 +103,7 @@ from lc_predictor.model.inference import Predictor  # noqa: E402
 from lc_predictor.model.prior import prior_corrected  # noqa: E402
 from lc_predictor.model.selection import recall_at_false_alarm_rate  # noqa: E402
 from lc_predictor.model.selection import recording_folds  # noqa: E402
+from lc_predictor.model.sources import estimator_key  # noqa: E402
 from lc_predictor.model.train import train_model, TrainConfig  # noqa: E402
 from lc_predictor.model.ttlc import ttlc_errors  # noqa: E402
 from lc_predictor.shared_data import PROJECT_ROOT  # noqa: E402
@@ -116,14 +117,14 @@ MODELS_DIR = PROJECT_ROOT / 'lc_predictor' / 'models'
 SHIPPED_NAME = 'lane_change_lstm.pt'
 SIM_PNGS = ('time_to_lane_change.png', 'roc_reliability_sim_rule.png')
 _ESTIMATOR = EstimatorConfig()
-NODE_ESTIMATOR = {'config': f'EstimatorConfig() defaults (population {_ESTIMATOR.population}, '
-                            f'generations {_ESTIMATOR.generations}, use_clustering '
-                            f'{_ESTIMATOR.use_clustering}, polish_iterations '
-                            f'{_ESTIMATOR.polish_iterations}, pool_steps '
-                            f'{_ESTIMATOR.pool_steps}, refit_period '
-                            f'{_ESTIMATOR.refit_period})',
-                  'politeness': POLITENESS, 'b_safe': B_SAFE_MPS2,
-                  'stale_after_s': ESTIMATOR_FORGET_S}
+ESTIMATOR_SUMMARY = (f'EstimatorConfig() defaults (population {_ESTIMATOR.population}, '
+                     f'generations {_ESTIMATOR.generations}, use_clustering '
+                     f'{_ESTIMATOR.use_clustering}, polish_iterations '
+                     f'{_ESTIMATOR.polish_iterations}, pool_steps {_ESTIMATOR.pool_steps}, '
+                     f'refit_period {_ESTIMATOR.refit_period})')  # for the report
+# every setting of the nodes' estimator (what the dataset cache keys hold), as a checkpoint's
+# training JSON gives it back (tuples as lists), so a loaded model's entry can compare equal
+NODE_ESTIMATOR = json.loads(json.dumps(estimator_key(None), sort_keys=True, default=str))
 DEV_PREDICTIONS = 'dev_predictions.npz'  # dev rows + CV predictions, for tools/tune_alarm.py
 TUNE_LK_STRIDE = 10  # LK windows kept for fine-tuning (then the every-frame prior correction)
 GOAL = {'macro_f1': 0.80, 'recall_0_1': 0.8, 'recall_1_2': 0.6, 'fa_per_hour': 5.0,
@@ -252,7 +253,6 @@ def build_data(args: argparse.Namespace) -> tuple[WindowDataset, Any, Any, Any]:
 def build_dev_data(input_mode: str) -> tuple[WindowDataset, list[str]]:
     """Return the every-frame ``P_C`` dataset of the US-101 dev recordings and their names."""
     from lc_predictor.model.sources import data_code_version, dataset_from_recordings
-    from lc_predictor.model.sources import estimator_key
     from lc_predictor.traffic.commonroad_sets import DEV_ARCHIVES, load_dev_union
     from lc_predictor.shared_data import shared_file
     recordings = load_dev_union(input_mode=input_mode)
@@ -282,7 +282,6 @@ def build_urban_data(input_mode: str) -> WindowDataset:
     section; vehicle ids offset by :data:`URBAN_VEHICLE_ID_OFFSET`, so they never meet a dev id.
     """
     from lc_predictor.model.sources import data_code_version, dataset_from_recordings
-    from lc_predictor.model.sources import estimator_key
     from lc_predictor.shared_data import shared_file
     from lc_predictor.traffic import commonroad_urban
     recordings = commonroad_urban.load_urban(input_mode=input_mode)
@@ -562,7 +561,7 @@ def write_report(out: Path, args: argparse.Namespace, data: WindowDataset, split
         f'- Split by vehicle 75/25 (seed {args.split_seed}): {split["train_vehicles"]} training '
         f'vehicles {split["train_windows"]}, {split["test_vehicles"]} test vehicles '
         f'{split["test_windows"]} (LCL, LCR, LK); no vehicle on both sides (checked).',
-        f'- Estimator: {NODE_ESTIMATOR["config"]}, politeness {POLITENESS}, b_safe '
+        f'- Estimator: {ESTIMATOR_SUMMARY}, politeness {POLITENESS}, b_safe '
         f'{B_SAFE_MPS2} m/s², stale after {ESTIMATOR_FORGET_S} s (the settings of the '
         f'estimator node).',
         f'- Training: LSTM hidden 150 + TTLC head (loss weight {TrainConfig.ttlc_weight}), '
