@@ -26,7 +26,6 @@ from collections import Counter
 from pathlib import Path
 import random
 import signal
-import subprocess
 import sys
 import time
 
@@ -56,15 +55,8 @@ def wait_for_predictions(node: Node, timeout_s: float) -> bool:
 def stop_together(nodes: list[NodeProcess], timeout_s: float = 20.0) -> dict[str, int]:
     """Send SIGINT to every process at once (as ``ros2 launch`` does), wait; return codes."""
     for process in nodes:
-        if process.running():
-            process.process.send_signal(signal.SIGINT)
-    for process in nodes:
-        try:
-            process.process.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            process.process.kill()
-            process.process.wait()
-    return {process.name: process.process.returncode for process in nodes}
+        process.interrupt()
+    return {process.name: process.reap(timeout_s) for process in nodes}
 
 
 def one_run(args: argparse.Namespace, watcher: Node, rng: random.Random,

@@ -86,17 +86,25 @@ class NodeProcess:
         self.returncode = self.process.wait(timeout=timeout_s)
         return self.returncode
 
-    def stop(self, timeout_s: float = 10.0) -> int:
-        """Send SIGINT, wait, kill if it hangs; return the exit code."""
+    def interrupt(self) -> None:
+        """Send SIGINT if the process is still alive (several stopped at once: then reap)."""
         if self.process.poll() is None:
             self.process.send_signal(signal.SIGINT)
-            try:
-                self.process.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
+
+    def reap(self, timeout_s: float = 10.0) -> int:
+        """Wait for the process to end, kill it if it hangs; return the exit code."""
+        try:
+            self.process.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
         self.returncode = self.process.returncode
         return self.returncode
+
+    def stop(self, timeout_s: float = 10.0) -> int:
+        """Send SIGINT, wait, kill if it hangs; return the exit code."""
+        self.interrupt()
+        return self.reap(timeout_s)
 
     def output(self) -> tuple[str, str]:
         """Return (stdout, stderr) so far."""
