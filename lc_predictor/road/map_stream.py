@@ -38,6 +38,13 @@ _STATE = _POSE_VELOCITY + ('ax', 'ay')
 _TIE_S = 1e-6  # s: stamps closer than this are the same time
 
 
+def _segment(t: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return per query time its sample interval i (end ones beyond), width h, u = (at-t_i)/h."""
+    i = np.clip(np.searchsorted(t, at) - 1, 0, t.size - 2)
+    h = t[i + 1] - t[i]
+    return i, h, (at - t[i]) / h
+
+
 def _interpolate(t: np.ndarray, f: np.ndarray, at: np.ndarray, cubic: bool) -> np.ndarray:
     """
     Return f(at) from samples (t, f): piecewise cubic Hermite or linear, linear beyond the ends.
@@ -47,9 +54,7 @@ def _interpolate(t: np.ndarray, f: np.ndarray, at: np.ndarray, cubic: bool) -> n
     """
     if t.size < 2:
         return np.full(at.size, f[0])
-    i = np.clip(np.searchsorted(t, at) - 1, 0, t.size - 2)
-    h = t[i + 1] - t[i]
-    u = (at - t[i]) / h
+    i, h, u = _segment(t, at)
     linear = f[i] + u * (f[i + 1] - f[i])
     if not cubic or t.size < 3:
         return linear
@@ -67,13 +72,11 @@ def _rate(t: np.ndarray, f: np.ndarray, at: np.ndarray, cubic: bool) -> np.ndarr
     """Return the time derivative at ``at`` of the path that :func:`_interpolate` draws."""
     if t.size < 2:
         return np.zeros(at.size)
-    i = np.clip(np.searchsorted(t, at) - 1, 0, t.size - 2)
-    h = t[i + 1] - t[i]
+    i, h, u = _segment(t, at)
     linear = (f[i + 1] - f[i]) / h
     if not cubic or t.size < 3:
         return linear
     slope = np.gradient(f, t)
-    u = (at - t[i]) / h
     u2 = u * u
     hermite = ((6 * u2 - 6 * u) * (f[i] - f[i + 1]) / h + (3 * u2 - 4 * u + 1) * slope[i]
                + (3 * u2 - 2 * u) * slope[i + 1])
