@@ -9,6 +9,7 @@ from lc_predictor.estimation.identifiability import PRIOR_SD
 from lc_predictor.estimation.idm import IdmFixedParameters
 from lc_predictor.estimation.replay import replay
 import numpy as np
+import pytest
 
 FIXED = IdmFixedParameters()
 
@@ -38,21 +39,28 @@ def test_joint_residuals_match_fixed_model_and_finite_differences():
         assert np.allclose(numeric, jac[..., k], atol=1e-4)
 
 
-def test_pool_takes_each_step_once_and_keeps_the_newest():
-    w, capacity = 30, 50
+@pytest.mark.parametrize('fitted, capacity', [
+    (lambda k: k % 7 != 0, 50),  # now and then a window that is not OK; the ring overflows
+    (lambda k: (k - 29) % 3 == 0, 500),  # fitted every third cycle (refit_period 3)
+], ids=['not-ok-windows-full-ring', 'every-third-cycle'])
+def test_pool_takes_each_step_once_and_keeps_the_newest(fitted, capacity):
+    w = 30
     pool = DriverPool(1, capacity, FIXED)
     slots = np.array([0])
-    series = np.arange(200.0)
-    for k in range(w - 1, 121):
-        pool.age(slots)
-        window = series[None, k - w + 1:k + 1]
-        usable = np.ones((1, w), dtype=bool)
-        if k % 7 == 0:  # a window that is not OK adds nothing, its steps come with the next
+    series = np.arange(300.0)
+    added = []
+    for k in range(w - 1, 200):
+        pool.age(slots)  # every cycle, as the estimator's _finish does
+        if not fitted(k):  # no add: its steps come with the next one
             continue
-        pool.add(slots, window, window, window, window, usable)
-    # steps up to the second newest of the last window (119), the newest 50 of them
-    assert pool.count[0] == capacity
-    assert sorted(pool.data['v'][0].tolist()) == list(np.arange(70.0, 120.0))
+        window = series[None, k - w + 1:k + 1]
+        pool.add(slots, window, window, window, window, np.ones((1, w), dtype=bool))
+        added.append(k)
+    # each step once, up to the second newest of the last window added, the newest of them
+    last = added[-1]
+    assert pool.count[0] == min(capacity, last)
+    assert sorted(pool.data['v'][0, :pool.count[0]].tolist()) == \
+        list(np.arange(max(0, last - capacity), last))
 
 
 def follow(a_true: float, delta: float, v0: float, s0: float, b: float, steps: int = 1200

@@ -3,10 +3,9 @@
 from dataclasses import replace
 
 from lc_predictor.estimation.driver_memory import MemorySettings
-from lc_predictor.estimation.driver_pool import DriverPool
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator, refit_due
 from lc_predictor.estimation.history import VehicleHistory
-from lc_predictor.estimation.idm import DEFAULT_PARAMETERS, IdmFixedParameters
+from lc_predictor.estimation.idm import DEFAULT_PARAMETERS
 from lc_predictor.estimation.least_squares import LeastSquaresIdmEstimator
 from lc_predictor.estimation.synthetic import (add_measurement_noise, simulate,
                                                square_wave_parameters)
@@ -135,23 +134,6 @@ def test_memory_counts_the_overlap_of_fits_k_apart():
     config = EstimatorConfig(refit_period=3)
     assert OnlineIdmEstimator(config)._memory.settings.refit_period == 3
     assert LeastSquaresIdmEstimator(config)._memory.settings.refit_period == 1  # every cycle
-
-
-def test_pool_takes_each_step_once_when_fitted_every_third_cycle():
-    w, period = 30, 3
-    pool = DriverPool(1, 500, IdmFixedParameters())
-    slots = np.array([0])
-    series = np.arange(300.0)
-    added = []
-    for k in range(w - 1, 200):
-        pool.age(slots)  # every cycle, as the estimator's _finish does
-        if (k - w + 1) % period:
-            continue
-        window = series[None, k - w + 1:k + 1]
-        pool.add(slots, window, window, window, window, np.ones((1, w), dtype=bool))
-        added.append(k)
-    # each step once, up to the second newest of the last window added
-    assert sorted(pool.data['v'][0, :pool.count[0]].tolist()) == list(np.arange(added[-1]))
 
 
 @pytest.mark.parametrize('period', [0, 30])
