@@ -191,3 +191,20 @@ def test_real_urban_sets(shared_path):
         assert np.all(traj.vehicle_id // (SITE_ID_FACTOR * RECORDING_ID_FACTOR) == site)
         assert np.all((traj.lane >= 1) & (traj.lane <= rec.lane_count))
         assert np.all(np.floor(traj.d / LANE_WIDTH_M) + 1 == traj.lane)
+
+
+def test_the_urban_cache_key_holds_the_readers_version(monkeypatch, tmp_path):
+    """A change of the commonroad_import readers (their _CACHE_VERSION) rebuilds the import."""
+    from lc_predictor.traffic import commonroad_import, commonroad_urban
+    monkeypatch.setenv('LC_PREDICTOR_CACHE', str(tmp_path / 'cache'))
+    monkeypatch.setattr(commonroad_urban, 'shared_file',
+                        lambda *parts: (tmp_path / parts[-1]).resolve())
+    for _, name in commonroad_urban.URBAN_TARBALLS:
+        (tmp_path / name).write_bytes(b'archive')
+    paths = []
+    monkeypatch.setattr(commonroad_import, 'cached_import',
+                        lambda path, build: paths.append(path.name) or [])
+    for version in (7, 8):
+        monkeypatch.setattr(commonroad_import, '_CACHE_VERSION', version)
+        assert commonroad_urban.load_urban() == []
+    assert len(paths) == 4 and len(set(paths)) == 4

@@ -46,12 +46,9 @@ def load_union(tarballs: list[Path], *, input_mode: str = DEFAULT_INPUT_MODE
     key = '+'.join(f'{t.name.split(".")[0]}_{commonroad_import._stamp(t)}' for t in tarballs)
     cached = cache_dir('commonroad') / f'union_{key}_v{_CACHE_VERSION}' \
         f'_{commonroad_import._CACHE_VERSION}.npz'
-    if cached.is_file():
-        recordings = commonroad_import._load(cached)
-    else:
-        recordings = commonroad_import.import_recordings(
-            [commonroad_import.unpack(t) for t in tarballs], smooth=False)
-        commonroad_import._save(cached, recordings)
+    recordings = commonroad_import.cached_import(
+        cached, lambda: commonroad_import.import_recordings(
+            [commonroad_import.unpack(t) for t in tarballs], smooth=False))
     for rec in recordings:
         rec.trajectories = apply_input_mode(rec.trajectories, input_mode)
     return recordings

@@ -30,16 +30,17 @@ road frame (s, d, lane from the left) holds:
   the pipeline (history restarting at a cut).
 - Vehicle ids: ``commonroad_import.vehicle_id_base(recording, site) + track`` (track = 1, 2, ...
   in the recording), with the map's site from ``URBAN_SITES``: Lankershim and Peachtree both
-  have recordings 1 and 2, so without the site their tracks would share ids. Both imports check
-  that no id is in two recordings (``commonroad_import.check_unique_vehicle_ids``).
+  have recordings 1 and 2, so without the site their tracks would share ids. :func:`load_urban`
+  checks over both archives that no id is in two recordings
+  (``commonroad_import.check_unique_vehicle_ids``).
 
 v and a are the reported speed and acceleration times ``cos(orientation - lanelet heading)``,
 vd the central difference of d, as in the US-101 import; the input mode is applied on load.
 One :class:`lc_predictor.traffic.commonroad_import.Recording` per (recording, section), named
 ``<recording>#<section>``, so that the neighbourhood and label code run on each with its lane
-count. Variants of a recording are merged like the US-101 ones. The import is cached with its
-own ``_CACHE_VERSION`` (bump it when this module or the ``commonroad_import`` readers it uses
-change what is imported).
+count. Variants of a recording are merged like the US-101 ones. The import is cached under its
+own ``_CACHE_VERSION`` (bump it when this module changes what is imported) and that of the
+``commonroad_import`` readers it uses, as the US-101 union is.
 """
 
 from __future__ import annotations
@@ -314,8 +315,7 @@ def import_urban(paths_or_folder: str | Path | list[str | Path]) -> list[cri.Rec
     Unsmoothed (v and a as reported, vd the central difference of d); see :func:`load_urban`.
 
     :param paths_or_folder: a folder of scenario files, one file, or a list of files/folders
-    :raises ValueError: on an unexpected file name or time step, a map without an id site or
-        a vehicle id in two recordings
+    :raises ValueError: on an unexpected file name or time step or a map without an id site
     """
     groups: dict[tuple[str, int], list[Path]] = {}
     for path in cri._scenario_files(paths_or_folder):
@@ -335,7 +335,6 @@ def import_urban(paths_or_folder: str | Path | list[str | Path]) -> list[cri.Rec
         unique = [veh for _, veh in cri._merge_variants(variants)]
         out += build_recordings(name, number, unique, roads, tuple(p.name for p in files),
                                 site=urban_site(name))
-    cri.check_unique_vehicle_ids(out)
     return out
 
 
@@ -344,8 +343,8 @@ def load_urban(*, input_mode: str = 'tracker') -> list[cri.Recording]:
     Return the recordings (per section) of both urban archives of ``../shared/commonroad``.
 
     The unsmoothed import is cached in ``cache_dir('commonroad')`` keyed by the archives' sizes
-    and modification times and this module's ``_CACHE_VERSION``; the input mode is applied on
-    every load.
+    and modification times, this module's and the readers' ``_CACHE_VERSION``; the input mode is
+    applied on every load. Vehicle ids are checked once, over both archives.
 
     :raises FileNotFoundError: if an archive is missing
     :raises ValueError: if two recordings (of either archive) share a vehicle id
@@ -357,7 +356,7 @@ def load_urban(*, input_mode: str = 'tracker') -> list[cri.Recording]:
             raise FileNotFoundError(f'urban CommonRoad archive not found: {tarball}')
         stem = tarball.name.split('.')[0]
         cached = cache_dir('commonroad') / (f'{stem}_{cri._stamp(tarball)}'
-                                            f'_urban_v{_CACHE_VERSION}.npz')
+                                            f'_urban_v{_CACHE_VERSION}_{cri._CACHE_VERSION}.npz')
         recordings += cri.cached_import(cached, lambda: import_urban(cri.unpack(tarball)))
     cri.check_unique_vehicle_ids(recordings)
     for rec in recordings:
