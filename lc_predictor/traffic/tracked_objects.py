@@ -70,6 +70,10 @@ class ObjectFrame(ColumnTable):
     ``ad`` is the rate of ``vd`` (m/s^2) where the input knows it (a map-frame object whose
     tracker reports an acceleration vector), NaN where it does not; left out, NaN for every
     object. Only the resampler uses it, to interpolate ``vd`` between off-grid samples.
+
+    A missing ``vd`` or ``a`` is ``has_vd`` / ``has_a`` false, as the message flags it
+    (:func:`sanitize_objects` sets the value there to 0); ``ad`` has no flag, NaN is its only
+    "unknown" (a map-frame object without an acceleration vector has neither ``a`` nor ``ad``).
     """
 
     ids: np.ndarray
