@@ -55,19 +55,26 @@ def test_pool_takes_each_step_once_and_keeps_the_newest():
     assert sorted(pool.data['v'][0].tolist()) == list(np.arange(70.0, 120.0))
 
 
-def follow(a_true: float, delta: float, v0: float, s0: float, b: float, steps: int = 1200
-           ) -> tuple[np.ndarray, ...]:
-    """Simulate one IDM driver (explicit Euler, 0.1 s) behind a leader of varying speed."""
+def follow(a_true: float, delta: float, v0: float, s0: float, b: float, steps: int = 1200,
+           v_lead: np.ndarray | None = None, v_start: float = 14.0, gap_start: float = 40.0,
+           time_headway: float = 1.3) -> tuple[np.ndarray, ...]:
+    """
+    Simulate one IDM driver (explicit Euler, 0.1 s) behind a leader.
+
+    The leader's speed is ``v_lead`` (steps,), by default varying around 14 m/s.
+    """
     dt = 0.1
     t = np.arange(steps) * dt
-    v_lead = 14.0 + 6.0 * np.sin(2 * np.pi * t / 40.0) + 2.0 * np.sin(2 * np.pi * t / 9.0)
-    x_lead = 40.0 + np.cumsum(v_lead) * dt
+    if v_lead is None:
+        v_lead = 14.0 + 6.0 * np.sin(2 * np.pi * t / 40.0) + 2.0 * np.sin(2 * np.pi * t / 9.0)
+    x_lead = gap_start + np.cumsum(v_lead) * dt
     v = np.empty(steps)
     x = np.empty(steps)
-    v[0], x[0] = 14.0, 0.0
+    v[0], x[0] = v_start, 0.0
     for k in range(steps - 1):
         gap = x_lead[k] - x[k]
-        s_star = s0 + max(0.0, v[k] * 1.3 + v[k] * (v[k] - v_lead[k]) / (2 * np.sqrt(a_true * b)))
+        s_star = s0 + max(0.0, v[k] * time_headway
+                          + v[k] * (v[k] - v_lead[k]) / (2 * np.sqrt(a_true * b)))
         acc = a_true * (1 - (v[k] / v0) ** delta - (s_star / gap) ** 2)
         v[k + 1] = max(v[k] + acc * dt, 0.0)
         x[k + 1] = x[k] + v[k] * dt
@@ -90,3 +97,40 @@ def test_pooled_a_recovers_a_driver_whose_v0_s0_b_delta_differ_from_the_fixed_se
     assert np.array_equal(pooled.driver[:, 0, 0], old.driver[:, 0, 0])
     # the window fits' a, with delta near 4 and the fixed set, is far off for this driver
     assert abs(old.driver[-1, 0, 1] - a_true) > 0.2 * a_true
+
+
+def test_pooled_a_is_published_only_where_the_pooled_speeds_spread():
+    """
+    A steady follower's pool fits a far too small a with a small sd; the speed range refuses it.
+
+    Behind a leader at a constant 22.5 m/s the driver (a 1.9 m/s^2, T 1.6 s, delta 5.8, v0
+    29.5 m/s) closes in within 1 m/s of speed: ``a`` times IDM's bracket is one number there,
+    and the pooled fit splits it into a small a (the free-flow failure on SUMO drivers). The
+    driver of the recovery test above, behind a leader of varying speed, is told.
+    """
+    a_true = 1.9
+    steady = follow(a_true, delta=5.8, v0=29.5, s0=2.0, b=1.5, steps=400,
+                    v_lead=np.full(400, 22.5), v_start=21.6, gap_start=60.0,
+                    time_headway=1.6)
+    varied = follow(a_true, delta=2.0, v0=28.0, s0=3.0, b=2.5, steps=400)
+    config = EstimatorConfig()
+    pool = DriverPool(2, config.pool_steps, FIXED)
+    slots = np.arange(2)
+    steps = slice(100, 300)
+    v, gap, v_lead = (np.concatenate([run[i][steps].T for run in (steady, varied)])
+                      for i in range(3))
+    acc = np.concatenate([np.diff(run[0][100:301], axis=0).T / 0.1 for run in (steady, varied)])
+    pool.add(slots, v, acc, gap, v_lead, np.ones_like(v, dtype=bool))
+    for _ in range(5):
+        pool.refit(slots, config.pool_iterations, config.polish_noise_mps2,
+                   config.polish_robust_mps2, config.noise_floor_mps2)
+    assert np.allclose(pool.speed_range, np.ptp(v[:, :-1], axis=1))
+    assert pool.speed_range[0] < 1.0 < config.pool_min_speed_range_mps < pool.speed_range[1]
+    # both fits look certain, but the steady one is far off
+    assert (pool.sd <= config.max_acceleration_sd).all()
+    assert abs(pool.fit[0, 1] - a_true) > 1.0
+    assert abs(pool.fit[1, 1] - a_true) < 0.2
+    identified = pool.identified(slots, config.max_acceleration_sd,
+                                 config.pool_min_speed_range_mps)
+    assert identified.tolist() == [1]
+    assert pool.identified(slots, config.max_acceleration_sd, 0.0).tolist() == [0, 1]

@@ -47,9 +47,11 @@ def test_period_one_gives_the_results_of_the_estimator_before_the_refit_period(n
     Sums of every output over the run, as the estimator gave them before ``refit_period``.
 
     Recorded from the commit before it (0b2faad); a deliberate change of the estimator's
-    results must record them anew.
+    results must record them anew. The pooled a's speed-range rule came later: it is off here
+    (``pool_min_speed_range_mps`` 0), and with it on only the driver's a differs.
     """
-    out = run_outputs(noisy_run, EstimatorConfig(seed=2, refit_period=1))
+    out = run_outputs(noisy_run, EstimatorConfig(seed=2, refit_period=1,
+                                                 pool_min_speed_range_mps=0.0))
     floats = {'time_headway': 1297.3727096189466, 'max_acceleration': 1458.0384527290166,
               'exponent': 3599.3952565254035, 'fitting_error': 264.46557391026914,
               'window_sd': 1179.0611643882055, 'driver': 2725.9795246209283,
@@ -60,6 +62,11 @@ def test_period_one_gives_the_results_of_the_estimator_before_the_refit_period(n
     for name, total in ints.items():
         assert int(sum(np.sum(getattr(e, name)) for e in out)) == total, name
     assert sum(int((e.validity == 0).sum()) for e in out) == 279  # the memory is exercised
+    ruled = run_outputs(noisy_run, EstimatorConfig(seed=2, refit_period=1))
+    for before, after in zip(out, ruled):
+        assert np.array_equal(before.driver[:, 0], after.driver[:, 0])
+        assert np.array_equal(before.time_headway, after.time_headway)
+    assert any(not np.array_equal(e.driver[:, 1], r.driver[:, 1]) for e, r in zip(out, ruled))
 
 
 def test_phase_spreads_any_ids_evenly():

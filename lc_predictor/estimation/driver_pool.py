@@ -21,7 +21,18 @@ to its pool by a few Levenberg-Marquardt iterations
 warm-started from its last pooled fit: a Gaussian prior centred on the defaults and the fixed
 set (sds of :mod:`lc_predictor.estimation.identifiability`), the polish's robust loss. The
 sd of a is the joint posterior's at the residual scale of the fit (at least the noise floor);
-the estimator publishes the pooled a where that sd is at most ``max_acceleration_sd``.
+the estimator publishes the pooled a where that sd is at most ``max_acceleration_sd`` and the
+pooled speeds span at least ``pool_min_speed_range_mps`` (:meth:`DriverPool.identified`).
+
+Why the speed range. A free-flow pool of steady following spans a metre or two per second;
+there ``a`` times IDM's bracket is one number, and the fit may split it into a small a with a
+large bracket. Linearised at that small a the other parameters barely act, so its sd is small
+too. On SUMO tuning seeds 1-4 (``tools/verify_estimator_sumo.py``, exact input) the published
+free-flow a erred 0.22 m/s^2 (median), as much as a constant guess (0.22), only 63 % of the
+errors were within 2 sd (congested 78 %), and a tighter sd limit made it worse (sd <= 0.1:
+0.89 m/s^2). Requiring 3 m/s of pooled speed range gives 0.047 (constant 0.22) on 25 of
+those 139 free-flow drivers (76 % within 2 sd) and 0.025 (0.255) on 325 of the 481
+congested ones (0.051 / 0.245 before; 88 % within 2 sd).
 Everything is causal: only steps already seen enter.
 """
 
@@ -55,6 +66,7 @@ class DriverPool:
         self.pending = np.zeros(slots, dtype=np.int64)  # steps added since the last refit
         self.fit = np.tile(self.prior_mean, (slots, 1))
         self.sd = np.tile(POOL_PRIOR_SD[1], slots)
+        self.speed_range = np.zeros(slots)  # max - min pooled speed at the last refit, m/s
 
     def resize(self, slots: int) -> None:
         """Grow to ``slots`` slots."""
@@ -69,6 +81,7 @@ class DriverPool:
         self.pending = grow_rows(self.pending, slots)
         self.fit = np.concatenate([self.fit, np.tile(self.prior_mean, (slots - old, 1))])
         self.sd = grow_rows(self.sd, slots, POOL_PRIOR_SD[1])
+        self.speed_range = grow_rows(self.speed_range, slots)
 
     def reset(self, slots: np.ndarray) -> None:
         """Forget the given slots."""
@@ -78,6 +91,7 @@ class DriverPool:
         self.pending[slots] = 0
         self.fit[slots] = self.prior_mean
         self.sd[slots] = POOL_PRIOR_SD[1]
+        self.speed_range[slots] = 0.0
 
     def age(self, slots: np.ndarray) -> None:
         """Count one more cycle for the slots of this cycle."""
@@ -120,7 +134,7 @@ class DriverPool:
     def refit(self, slots: np.ndarray, iterations: int, noise_mps2: float,
               robust_mps2: float | None, noise_floor_mps2: float) -> None:
         """
-        Refit the pooled [T, a, delta, v0, s0, b] of the slots and the sd of a.
+        Refit the pooled [T, a, delta, v0, s0, b] of the slots, the sd of a and the speed range.
 
         :param slots: (N,) distinct slots to refit.
         :param iterations: Levenberg-Marquardt iterations (warm start from the last fit).
@@ -140,3 +154,24 @@ class DriverPool:
         self.fit[slots] = fit
         self.pending[slots] = 0
         self.sd[slots] = sd[:, 1]
+        v = windows.steps()[0]
+        self.speed_range[slots] = (np.where(mask, v, -np.inf).max(axis=1)
+                                   - np.where(mask, v, np.inf).min(axis=1))
+
+    def identified(self, slots: np.ndarray, max_sd_mps2: float, min_speed_range_mps: float
+                   ) -> np.ndarray:
+        """
+        Return the slots whose last pooled fit tells a: sd(a) small and the speeds spread.
+
+        Within a narrow speed band ``a (1 - (v / v0)^delta - (s* / s)^2)`` is one number the
+        data cannot split into a and the bracket: a small a with a large bracket fits as well
+        as the driver's own, and the Gauss-Newton sd, taken at the small a where the other
+        parameters barely act, is small too (over-confident). A spread of the pooled speeds
+        makes the bracket vary, which is what tells a from it.
+
+        :param slots: (N,) slots just refitted.
+        :param max_sd_mps2: largest sd(a) (m/s^2).
+        :param min_speed_range_mps: smallest max - min of the pooled speeds (m/s).
+        """
+        return slots[(self.sd[slots] <= max_sd_mps2)
+                     & (self.speed_range[slots] >= min_speed_range_mps)]

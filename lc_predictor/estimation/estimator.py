@@ -48,7 +48,9 @@ runs on every usable window as before (Table I is unchanged). The driver's a is 
 of the window fits' a, which a window cannot tell from the driver's own v0, s0, b and delta
 (it ran low, worse than a constant guess on SUMO drivers), but a joint fit of all six over the
 pooled steps of the driver's OK windows (:mod:`lc_predictor.estimation.driver_pool`,
-``pool_steps``), published where its sd(a) is at most ``max_acceleration_sd``; T is unchanged.
+``pool_steps``), published where its sd(a) is at most ``max_acceleration_sd`` and the pooled
+speeds span at least ``pool_min_speed_range_mps`` (the sd alone is over-confident on steady
+free-flow pools, see there); T is unchanged.
 
 Polish (issues 11, 13 and 14). After the GA, ``polish_iterations`` Levenberg-Marquardt steps
 refine each vehicle's best (:mod:`lc_predictor.estimation.levenberg_marquardt`): a pseudo-Huber
@@ -181,6 +183,9 @@ class EstimatorConfig:
     :param pool_min_steps: fewest pooled steps before the pooled a is published.
     :param pool_iterations: Levenberg-Marquardt iterations of a refit of the pooled fit.
     :param pool_refit_steps: new pooled steps before a driver's pooled fit is refitted.
+    :param pool_min_speed_range_mps: smallest spread (max - min) of the pooled speeds for the
+        pooled a to be published (:meth:`~lc_predictor.estimation.driver_pool.DriverPool.
+        identified`; m/s).
     :param refit_period: cycles between a vehicle's fits (GA, polish, window sd, driver memory,
         eTS, pool); in the cycles between, it repeats its last estimate. 1 = every cycle.
         The GA estimator's; the least-squares one fits every cycle.
@@ -229,6 +234,7 @@ class EstimatorConfig:
     pool_min_steps: int = 30
     pool_iterations: int = 4
     pool_refit_steps: int = 20
+    pool_min_speed_range_mps: float = 3.0
     refit_period: int = 2
     fixed: IdmFixedParameters = field(default_factory=IdmFixedParameters)
 
@@ -284,6 +290,8 @@ class EstimatorConfig:
              f'pool_iterations must be >= 1, got {self.pool_iterations}'),
             (self.pool_refit_steps >= 1,
              f'pool_refit_steps must be >= 1, got {self.pool_refit_steps}'),
+            (self.pool_min_speed_range_mps >= 0.0,
+             f'pool_min_speed_range_mps must be >= 0, got {self.pool_min_speed_range_mps}'),
             (1 <= self.refit_period < self.window_steps,
              f'refit_period must be in [1, window_steps - 1], got {self.refit_period}'),
         )
@@ -536,7 +544,8 @@ class EstimatorBase:
                 refit = self._pool.due(slots[ok], cfg.pool_min_steps, cfg.pool_refit_steps)
                 self._pool.refit(refit, cfg.pool_iterations, cfg.polish_noise_mps2,
                                  cfg.polish_robust_mps2 or None, cfg.noise_floor_mps2)
-                publish = refit[self._pool.sd[refit] <= cfg.max_acceleration_sd]
+                publish = self._pool.identified(refit, cfg.max_acceleration_sd,
+                                                cfg.pool_min_speed_range_mps)
                 self._memory.assign(publish, 1, self._pool.fit[publish, 1],
                                     self._pool.sd[publish])
         params = self._params[slots]
