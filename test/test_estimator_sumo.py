@@ -50,9 +50,22 @@ def test_driver_t_correlates_with_the_truth_and_beats_a_constant(per_vehicle_t):
     assert error < 0.9 * constant
 
 
-def test_driver_a_beats_a_constant(characteristics):
+@pytest.fixture(scope='module')
+def congested_characteristics():
+    """
+    Return what :func:`characteristics` does for the congested lane-drop scenario.
+
+    In free flow few pools span the speeds that tell a (``pool_min_speed_range_mps``): 1.5 min
+    of it publish no a at all.
+    """
+    sim = simulate(ScenarioConfig(minutes=1.5, seed=3, exit_lanes=4))
+    nbh = build_neighbourhoods(sim.trajectories, 6)
+    return nbh, sim.ground_truth, estimate_characteristics(nbh)
+
+
+def test_driver_a_beats_a_constant(congested_characteristics):
     """The published a (pooled fit) of drivers with a known a errs less than the median truth."""
-    nbh, ground_truth, ch = characteristics
+    nbh, ground_truth, ch = congested_characteristics
     ids = nbh.ids[:, TARGET]
     truth_of = dict(zip(ground_truth['vehicle_id'].tolist(), ground_truth['a_mps2'].tolist()))
     known = ch.max_acceleration_std < 0.999 * PRIOR_SD[1]
