@@ -183,9 +183,9 @@ class EstimatorConfig:
     :param pool_min_steps: fewest pooled steps before the pooled a is published.
     :param pool_iterations: Levenberg-Marquardt iterations of a refit of the pooled fit.
     :param pool_refit_steps: new pooled steps before a driver's pooled fit is refitted.
-    :param pool_min_speed_range_mps: smallest spread (max - min) of the pooled speeds for the
-        pooled a to be published (:meth:`~lc_predictor.estimation.driver_pool.DriverPool.
-        identified`; m/s).
+    :param pool_min_speed_range_mps: smallest spread (max - min, m/s) of the pooled speeds
+        for the pooled a to be published
+        (:meth:`~lc_predictor.estimation.driver_pool.DriverPool.identified`).
     :param refit_period: cycles between a vehicle's fits (GA, polish, window sd, driver memory,
         eTS, pool); in the cycles between, it repeats its last estimate. 1 = every cycle.
         The GA estimator's; the least-squares one fits every cycle.
