@@ -141,10 +141,13 @@ def row_features(nbh: Any, characteristics: Any,
         ``right_lane_exists`` are read too) as a ``Characteristics`` dataclass or a mapping,
         or ``None`` when the layout needs none.
     :param features: the feature names, e.g. ``layout_features('P_A')``.
-    :return: float32 array (N, len(features)); invalid characteristics are NaN.
+    :return: float32 array (N, len(features)); invalid characteristics are NaN, values beyond
+        float32 (absurd positions the sanitiser passes) inf, both normalised to 0.
     """
-    columns = [_feature_column(nbh, characteristics, name) for name in features]
-    return np.stack(columns, axis=1).astype(np.float32) if columns else np.zeros((len(nbh), 0))
+    with np.errstate(over='ignore', invalid='ignore'):  # absent slots' inf-inf, float32 casts
+        columns = [_feature_column(nbh, characteristics, name) for name in features]
+        return np.stack(columns, axis=1).astype(np.float32) if columns else \
+            np.zeros((len(nbh), 0))
 
 
 @dataclass
