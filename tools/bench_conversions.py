@@ -88,6 +88,7 @@ def bench(n: int, repeat: int) -> list[tuple[str, float, float]]:
     char_msg = conv.characteristics_to_msg(ids, values, header)
     pred_msg = conv.predictions_to_msg(ids, probabilities, history, valid, header)
     obj_msg = objects_message(n)
+    entries: list = []
     types = {'nbh': type(nbh_msg), 'char': type(char_msg), 'pred': type(pred_msg),
              'obj': type(obj_msg)}
     raw = {'nbh': serialize_message(nbh_msg), 'char': serialize_message(char_msg),
@@ -98,8 +99,12 @@ def bench(n: int, repeat: int) -> list[tuple[str, float, float]]:
         ('neighbourhoods_from_msg', lambda: conv.neighbourhoods_from_msg(nbh_msg)),
         ('characteristics_to_msg', lambda: conv.characteristics_to_msg(ids, values, header)),
         ('characteristics_from_msg', lambda: conv.characteristics_from_msg(char_msg)),
+        ('objects_from_serialized (nodes, raw)', lambda: conv.objects_from_serialized(raw['obj'])),
         ('predictions_to_msg',
          lambda: conv.predictions_to_msg(ids, probabilities, history, valid, header)),
+        ('predictions_to_msg, reused entries (nodes)',
+         lambda: conv.predictions_to_msg(ids, probabilities, history, valid, header,
+                                         reuse=entries)),
         ('serialize NeighbourhoodArray', lambda: serialize_message(nbh_msg)),
         ('deserialize NeighbourhoodArray', lambda: deserialize_message(raw['nbh'], types['nbh'])),
         ('serialize DrivingCharacteristicsArray', lambda: serialize_message(char_msg)),
