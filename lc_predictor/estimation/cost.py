@@ -89,6 +89,12 @@ class IdmWindows:
         residual = np.abs(predicted - self._a_meas[:, None, :])
         return np.einsum('npw,nw->np', residual, self._weight)
 
+    def absolute_residuals(self, params: np.ndarray) -> np.ndarray:
+        """Return the masked (N, W) |a_IDM - a_meas| (0 where masked) for (N, 3) params."""
+        _, a, _, _, _, s_ratio, free = self._terms(params, 0)
+        predicted = a * (1.0 - free - s_ratio * s_ratio)
+        return np.where(self.mask, np.abs(predicted - self._a_meas), 0.0)
+
     def residuals(self, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return the masked (N, W) residual and its (N, W, 3) Jacobian for (N, 3) params."""
         t, a, delta, inv_sqrt_a, positive, s_ratio, free = self._terms(params, 0)

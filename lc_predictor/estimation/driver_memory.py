@@ -96,6 +96,7 @@ class DriverMemory:
         self.variance = np.zeros((capacity, 2))
         self.windows = np.zeros((capacity, 2), dtype=np.int64)
         self._outliers = np.zeros((capacity, 2), dtype=np.int64)
+        self._restart = np.zeros((capacity, 2), dtype=bool)
 
     def resize(self, capacity: int) -> None:
         """Grow to ``capacity`` slots."""
@@ -103,6 +104,7 @@ class DriverMemory:
         self.variance = grow_rows(self.variance, capacity)
         self.windows = grow_rows(self.windows, capacity)
         self._outliers = grow_rows(self._outliers, capacity)
+        self._restart = grow_rows(self._restart, capacity, False)
 
     def reset(self, slots: np.ndarray) -> None:
         """Forget the given slots."""
@@ -110,6 +112,15 @@ class DriverMemory:
         self.variance[slots] = 0.0
         self.windows[slots] = 0
         self._outliers[slots] = 0
+        self._restart[slots] = False
+
+    def restart_next(self, slots: np.ndarray) -> None:
+        """
+        Restart the slots' state from their next identifiable window, as after a run of
+        outlying innovations (a regime change found elsewhere: the estimator's change point).
+        Until then the old state stays published.
+        """
+        self._restart[slots] = True
 
     def known(self, slots: np.ndarray) -> np.ndarray:
         """Return (N, 2) whether each slot has a combined estimate of T, resp. a."""
@@ -139,7 +150,7 @@ class DriverMemory:
         for j in range(2):
             take = slots[ok[:, j]]
             x, s2 = estimate[ok[:, j], j], np.square(sd[ok[:, j], j])
-            first = self.windows[take, j] == 0
+            first = (self.windows[take, j] == 0) | self._restart[take, j]
             mean, var = self.mean[take, j], self.variance[take, j]
             if cfg.kind == 'kalman':
                 r = s2 * cfg.overlap()
@@ -158,6 +169,7 @@ class DriverMemory:
             self.mean[take, j] = mean
             self.variance[take, j] = var
             self.windows[take, j] += 1
+            self._restart[take, j] = False
 
     def assign(self, slots: np.ndarray, column: int, mean: np.ndarray, sd: np.ndarray) -> None:
         """Set parameter ``column`` of the slots to an estimate made elsewhere (pooled a)."""
@@ -165,3 +177,4 @@ class DriverMemory:
         self.variance[slots, column] = np.square(sd)
         self.windows[slots, column] += 1
         self._outliers[slots, column] = 0
+        self._restart[slots, column] = False

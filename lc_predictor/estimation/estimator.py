@@ -118,7 +118,8 @@ from lc_predictor.estimation.ga import (evolve, GaResult, GaSettings, random_pop
                                         ranked)
 from lc_predictor.estimation.identifiability import (data_reasons, fit_reasons,
                                                      IdentifiabilitySettings, parameter_sd,
-                                                     PRIOR_SD, VALIDITY_NO_DATA, VALIDITY_OK)
+                                                     PRIOR_SD, row_nanmedian, VALIDITY_NO_DATA,
+                                                     VALIDITY_OK)
 from lc_predictor.estimation.idm import (DEFAULT_PARAMETERS, IdmFixedParameters, LOWER_BOUNDS,
                                          MIN_GAP_M, UPPER_BOUNDS)
 from lc_predictor.estimation.levenberg_marquardt import levenberg_marquardt
@@ -186,6 +187,14 @@ class EstimatorConfig:
         The GA estimator's; the least-squares one fits every cycle.
         A vehicle is due where ``(cycle + phase(id)) % refit_period == 0`` or while it has no
         fit yet (see :func:`refit_due`); must be below ``window_steps``.
+    :param regime_steps: m, regime-change detection of the GA estimator (see the module
+        docstring): where the newest m usable steps of a vehicle's window all miss its current
+        estimate by more than ``regime_sigma`` times the window's robust residual scale, a
+        change point is marked at the first of them and the following fits use only steps
+        from it on. 0 = off (every fit spans the whole window).
+    :param regime_sigma: residual, in robust residual scales, that counts as outlying.
+    :param regime_floor_mps2: smallest residual scale of the detection (m/s^2), so that a
+        near-exact fit does not flag the noise of the next steps.
     :param fixed: fixed IDM parameters.
     """
 
@@ -230,6 +239,9 @@ class EstimatorConfig:
     pool_iterations: int = 4
     pool_refit_steps: int = 20
     refit_period: int = 2
+    regime_steps: int = 0
+    regime_sigma: float = 4.0
+    regime_floor_mps2: float = 0.02
     fixed: IdmFixedParameters = field(default_factory=IdmFixedParameters)
 
     def validate(self) -> None:
@@ -286,6 +298,12 @@ class EstimatorConfig:
              f'pool_refit_steps must be >= 1, got {self.pool_refit_steps}'),
             (1 <= self.refit_period < self.window_steps,
              f'refit_period must be in [1, window_steps - 1], got {self.refit_period}'),
+            (0 <= self.regime_steps <= self.window_steps - self.min_valid_steps - 1,
+             'regime_steps must be in [0, window_steps - min_valid_steps - 1], '
+             f'got {self.regime_steps}'),
+            (self.regime_sigma > 0.0, f'regime_sigma must be > 0, got {self.regime_sigma}'),
+            (self.regime_floor_mps2 > 0.0,
+             f'regime_floor_mps2 must be > 0, got {self.regime_floor_mps2}'),
         )
         for ok, message in checks:
             if not ok:
@@ -373,6 +391,38 @@ def usable_steps(v: np.ndarray, a: np.ndarray, gap: np.ndarray, v_lead: np.ndarr
                 & (v >= min_speed_mps) & (v <= MAX_SPEED_MPS)
                 & (v_lead >= 0.0) & (v_lead <= MAX_SPEED_MPS)
                 & (np.abs(a) <= MAX_ABS_ACCELERATION_MPS2))
+
+
+# regime start of a vehicle without a detected change point (its windows are whole)
+_NO_CHANGE = np.iinfo(np.int64).min
+# median absolute deviation of a normal sample to its standard deviation
+_MAD_TO_SD = 1.4826
+
+
+def regime_change(residual: np.ndarray, mask: np.ndarray, newest: int, sigma: float,
+                  floor_mps2: float) -> np.ndarray:
+    """
+    Return the (N,) window column of a detected regime change, -1 where there is none.
+
+    A change is where each of the newest ``newest`` usable steps has an absolute residual
+    above ``sigma`` times the residual scale of the older usable steps (their median absolute
+    residual as a normal sd, at least ``floor_mps2``); it is placed at the first of them.
+    Causal: only the window's own (past and present) steps enter. Rows need more than
+    ``newest`` usable steps.
+
+    :param residual: (N, W) absolute residuals under the vehicles' current estimates.
+    :param mask: (N, W) usable steps.
+    :param newest: m, steps that must all be outlying (>= 1).
+    :param sigma: outlying residual in residual scales.
+    :param floor_mps2: smallest residual scale (m/s^2).
+    """
+    from_end = np.cumsum(mask[:, ::-1], axis=1)[:, ::-1]
+    recent = mask & (from_end <= newest)
+    older = mask & (from_end > newest)
+    scale = _MAD_TO_SD * row_nanmedian(np.where(older, residual, np.nan))
+    threshold = sigma * np.maximum(scale, floor_mps2)
+    outlying = np.where(recent, residual > threshold[:, None], True).all(axis=1)
+    return np.where(outlying & (recent.sum(axis=1) == newest), np.argmax(recent, axis=1), -1)
 
 
 def refit_due(vehicle_ids: np.ndarray, cycle: np.ndarray, period: int) -> np.ndarray:
@@ -582,6 +632,9 @@ class OnlineIdmEstimator(EstimatorBase):
         self._cluster = np.full(capacity, -1, dtype=np.int64)
         self._skipped = np.zeros(capacity, dtype=np.int64)
         self._cycles = np.zeros(capacity, dtype=np.int64)
+        # change point (in the clock of update's cycle) and whether a fit has followed it
+        self._regime_start = np.full(capacity, _NO_CHANGE, dtype=np.int64)
+        self._regime_fitted = np.zeros(capacity, dtype=bool)
 
     def _resize(self, capacity: int) -> None:
         old = self._population.shape[0] if hasattr(self, '_population') else None
@@ -595,6 +648,8 @@ class OnlineIdmEstimator(EstimatorBase):
         self._cluster = grow_rows(self._cluster, capacity, -1)
         self._skipped = grow_rows(self._skipped, capacity)
         self._cycles = grow_rows(self._cycles, capacity)
+        self._regime_start = grow_rows(self._regime_start, capacity, _NO_CHANGE)
+        self._regime_fitted = grow_rows(self._regime_fitted, capacity, False)
         self._ets.resize(capacity)
 
     def _reset(self, slots: np.ndarray) -> None:
@@ -607,6 +662,8 @@ class OnlineIdmEstimator(EstimatorBase):
         self._cluster[slots] = -1
         self._skipped[slots] = 0
         self._cycles[slots] = 0
+        self._regime_start[slots] = _NO_CHANGE
+        self._regime_fitted[slots] = False
         self._ets.reset(slots)
 
     def _initial_population(self, slots: np.ndarray, rng: CounterRandom) -> np.ndarray:
@@ -646,6 +703,51 @@ class OnlineIdmEstimator(EstimatorBase):
         fits = costs.min(axis=1) <= cfg.settle_error_ratio * self._error[run]
         return (self._has_population[run] & stable & fits
                 & (self._skipped[run] < cfg.settle_steps - 1))
+
+    def _current_regime(self, slots: np.ndarray, cycle: np.ndarray,
+                        arrays: list[np.ndarray], valid: np.ndarray,
+                        observed: np.ndarray | None, mask: np.ndarray
+                        ) -> tuple[np.ndarray, ...]:
+        """
+        Cut each window to the steps since its vehicle's change point; detect new ones.
+
+        Detection (:func:`regime_change`) runs on vehicles whose current estimate was fitted
+        after their last change point. A new change point restarts the driver memory from the
+        next OK window and empties the driver pool; the first fit after it searches the hard
+        bounds (:meth:`update`, as the eTS probe does where a fit leaves ``c*``'s bounds).
+        The reasons are those of the cut window (a short one is TOO_SHORT).
+
+        :return: the cut mask, usable-step count, usable flag and data reason per vehicle.
+        """
+        cfg = self.config
+        v, a, gap, v_lead = arrays
+        w = cfg.window_steps
+        ahead = self._regime_start[slots] > cycle  # the frame went back (a replayed bag)
+        self._regime_start[slots[ahead]] = _NO_CHANGE
+        step = cycle[:, None] - (w - 1) + np.arange(w)[None, :]
+        keep = step >= self._regime_start[slots][:, None]
+        mask = mask & keep
+        rows = np.flatnonzero(self._regime_fitted[slots] & (
+            mask.sum(axis=1) >= cfg.min_valid_steps + cfg.regime_steps))
+        if rows.size:
+            windows = IdmWindows(v[rows], a[rows], gap[rows], v_lead[rows], mask[rows],
+                                 cfg.fixed)
+            column = regime_change(windows.absolute_residuals(self._params[slots[rows]]),
+                                   mask[rows], cfg.regime_steps, cfg.regime_sigma,
+                                   cfg.regime_floor_mps2)
+            changed, column = rows[column >= 0], column[column >= 0]
+            if changed.size:
+                moved = slots[changed]
+                self._regime_start[moved] = cycle[changed] - (w - 1) + column
+                self._regime_fitted[moved] = False
+                self._memory.restart_next(moved)
+                self._pool.reset(moved)
+                keep[changed] &= np.arange(w)[None, :] >= column[:, None]
+                mask[changed] &= keep[changed]
+        count = mask.sum(axis=1)
+        seen = keep if observed is None else observed & keep
+        reason = data_reasons(seen, valid & keep, v, gap, mask, self._quality)
+        return mask, count, count >= cfg.min_valid_steps, reason
 
     def _polish(self, windows: IdmWindows, result: GaResult) -> None:
         """Refine the GA's best in place (hard bounds); it stays the first individual."""
@@ -688,6 +790,12 @@ class OnlineIdmEstimator(EstimatorBase):
             np.asarray(frame, dtype=np.int64), ids.shape)
         self._cycles[slots] += 1
         due = refit_due(ids, cycle, cfg.refit_period) | ~self._known[slots]
+        if cfg.regime_steps:
+            mask, count, usable, reason = self._current_regime(
+                slots, cycle, [v, a, gap, v_lead], np.asarray(valid, dtype=bool),
+                None if observed is None else np.asarray(observed, dtype=bool), mask)
+            # like a vehicle without a fit, one without a fit of its new regime is due
+            due |= (self._regime_start[slots] != _NO_CHANGE) & ~self._regime_fitted[slots]
         fit = usable & due
         run = slots[fit]
         windows = None
@@ -703,6 +811,11 @@ class OnlineIdmEstimator(EstimatorBase):
                 outside = ((best < lower) | (best > upper)).any(axis=1)
                 lower = np.where(outside[:, None], LOWER_BOUNDS, lower)
                 upper = np.where(outside[:, None], UPPER_BOUNDS, upper)
+            if cfg.regime_steps:
+                # a new regime: its first fit is not held to the old one's c*
+                escape = (self._regime_start[run] != _NO_CHANGE) & ~self._regime_fitted[run]
+                lower = np.where(escape[:, None], LOWER_BOUNDS, lower)
+                upper = np.where(escape[:, None], UPPER_BOUNDS, upper)
             settled = self._settled(run, costs)
             if not settled.any():
                 result = evolve(windows.errors, population, lower, upper, self._ga, rng)
@@ -720,6 +833,7 @@ class OnlineIdmEstimator(EstimatorBase):
             self._params[run] = result.best
             self._error[run] = result.best_cost
             self._known[run] = True
+            self._regime_fitted[run] = True
             self._population[run] = result.population
             self._has_population[run] = True
             if cfg.use_clustering:
