@@ -9,11 +9,17 @@ acceleration over the window (m/s^2). Printed: share of windows per E bin (E < 0
 clustering) against the batched Levenberg-Marquardt estimator, with cycle times; then the
 window reasons (issue 11) and the per-driver estimates with their standard deviations.
 ``--acceptance`` runs the same on the acceptance file (evaluation only, nothing tuned on it).
+``--regime-steps m`` adds the GA variants with regime-change detection
+(``EstimatorConfig.regime_steps``; 0, the default, adds none): their windows start at a
+detected change point, so their Table I rows take the cycles whose uncut window is full (as
+the rows without) and E over the steps each fit; "valid" is the share of those cycles the
+variant rates valid (a window cut short is not).
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
@@ -61,7 +67,7 @@ def bin_shares(errors: np.ndarray) -> list[float]:
     return list(counts / max(errors.size, 1))
 
 
-def run(path: Path, out: Path | None, config: EstimatorConfig) -> int:
+def run(path: Path, out: Path | None, config: EstimatorConfig, regime_steps: int = 0) -> int:
     """Print Table I, parameter distributions and the estimator comparison for one file."""
     pairs = read_car_following_pairs(path)
     v, a, gap, v_lead, valid, present = time_major(pairs)
@@ -74,39 +80,52 @@ def run(path: Path, out: Path | None, config: EstimatorConfig) -> int:
             EstimatorConfig(**{**config.__dict__, 'use_clustering': False})),
         'Levenberg-Marquardt': LeastSquaresIdmEstimator(config),
     }
+    if regime_steps:
+        estimators[f'GA + eTS, cut {regime_steps}'] = OnlineIdmEstimator(
+            replace(config, regime_steps=regime_steps))
+        estimators[f'GA, no cl., cut {regime_steps}'] = OnlineIdmEstimator(
+            replace(config, regime_steps=regime_steps, use_clustering=False))
     results = {}
     print('\nTable I: share of 3 s windows per fitting error E (MAE, m/s^2)')
     print(f'{"estimator":22s} {"windows":>8s} {"E<0.1":>7s} {"0.1-0.3":>8s} {"0.3-0.5":>8s} '
-          f'{">=0.5":>7s} {"mean E":>7s} {"cycle ms med/p99":>17s}')
+          f'{">=0.5":>7s} {"mean E":>7s} {"valid":>6s} {"cycle ms med/p99":>17s}')
+    whole = None
     for name, estimator in estimators.items():
         result = replay(estimator, v, a, gap, v_lead, valid, present, w)
         results[name] = result
-        errors = result.fitting_error[full_windows(result, w)]
+        whole = result if whole is None else whole
+        full = full_windows(replace(result, valid=whole.valid,
+                                    window_length=whole.window_length), w)
+        errors = result.fitting_error[full & result.valid]
         shares = bin_shares(errors)
         ms = result.cycle_time_s * 1e3
         print(f'{name:22s} {errors.size:8d} ' + ' '.join(f'{s:7.3f}' for s in shares)
-              + f' {errors.mean():8.4f} {np.median(ms):8.2f}/{np.percentile(ms, 99):6.2f}')
+              + f' {errors.mean():8.4f} {errors.size / full.sum():6.3f}'
+              + f' {np.median(ms):8.2f}/{np.percentile(ms, 99):6.2f}')
+    scored = {name: full_windows(replace(result, window_length=whole.window_length,
+                                         valid=whole.valid), w) & result.valid
+              for name, result in results.items()}
     print('\nEstimated parameters over all full windows: 5 / 25 / 50 / 75 / 95 %')
     for name, result in results.items():
-        params = result.parameters[full_windows(result, w)]
+        params = result.parameters[scored[name]]
         for j, label in enumerate(('T (s)', 'a (m/s^2)', 'delta')):
             q = np.percentile(params[:, j], (5, 25, 50, 75, 95))
             print(f'{name:22s} {label:10s} ' + ' '.join(f'{x:6.2f}' for x in q))
     print('\nPer-pair median T (s): 25 / 50 / 75 % over pairs')
     for name, result in results.items():
-        mask = full_windows(result, w)
+        mask = scored[name]
         medians = [np.median(result.parameters[mask[:, j], j, 0])
                    for j in range(pairs.pair_count) if mask[:, j].any()]
         quartiles = np.percentile(medians, (25, 50, 75))
         print(f'{name:22s} ' + ' '.join(f'{x:6.2f}' for x in quartiles))
     print('\nWithin-pair standard deviation of T (s), mean over pairs (estimate stability)')
     for name, result in results.items():
-        mask = full_windows(result, w)
+        mask = scored[name]
         spread = [np.std(result.parameters[mask[:, j], j, 0])
                   for j in range(pairs.pair_count) if mask[:, j].sum() > 1]
         print(f'{name:22s} {np.mean(spread):6.3f}')
     print('\nWindow reasons (share of the cycles of present pairs) and per-driver estimates')
-    for name in ('GA + eTS', 'GA, no clustering'):
+    for name in [n for n in results if n.startswith('GA')]:
         result = results[name]
         codes, counts = np.unique(result.validity[present], return_counts=True)
         print(f'{name:22s} ' + ', '.join(f'{VALIDITY_NAMES[int(c)]} {n / present.sum():.3f}'
@@ -163,6 +182,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--out', type=Path, default=Path('reports/estimator'),
                         help='folder for PNGs')
     parser.add_argument('--no-plots', action='store_true')
+    parser.add_argument('--regime-steps', type=int, default=0,
+                        help='also the GA variants with this EstimatorConfig.regime_steps')
     args = parser.parse_args(argv)
     if args.csv is not None:
         path = args.csv
@@ -173,7 +194,8 @@ def main(argv: list[str] | None = None) -> int:
     if not path.exists():
         print(f'not found: {path}')
         return 1
-    return run(path, None if args.no_plots else args.out, EstimatorConfig())
+    return run(path, None if args.no_plots else args.out, EstimatorConfig(),
+               args.regime_steps)
 
 
 if __name__ == '__main__':

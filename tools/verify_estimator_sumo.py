@@ -19,7 +19,8 @@ drivers whose a was updated at least once (its std below the prior's).
 
 Variants: the default (GA + eTS, Kalman memory), GA without clustering, GA + eTS with the EWMA
 memory, and the median of the OK window fits (no memory). ``--refit-periods 2,3`` repeats the
-default with those ``refit_period`` values (``--refit-period`` sets the default's own).
+default with those ``refit_period`` values (``--refit-period`` sets the default's own),
+``--regime-steps m`` with that ``regime_steps`` (regime-change detection).
 ``--nuisance`` repeats the default
 with other fixed v0 / s0 (the effect of the nuisance defaults on T); ``--true-fixed`` replays
 every vehicle alone with its own true v0, s0 and b (what the fixed set costs; slow).
@@ -238,6 +239,8 @@ def main(argv: list[str] | None = None) -> int:
                         help='refit_period of the default variant')
     parser.add_argument('--refit-periods', default='',
                         help='comma-separated refit_period values to repeat the default with')
+    parser.add_argument('--regime-steps', default='',
+                        help='comma-separated regime_steps values to repeat the default with')
     parser.add_argument('--nuisance', action='store_true', help='other fixed v0 / s0')
     parser.add_argument('--true-fixed', action='store_true',
                         help='each vehicle alone with its true v0, s0, b (slow)')
@@ -248,6 +251,8 @@ def main(argv: list[str] | None = None) -> int:
     variants = {'GA + eTS, Kalman (default)': base}
     for period in (int(k) for k in args.refit_periods.split(',') if k):
         variants[f'default, refit_period {period}'] = replace(base, refit_period=period)
+    for steps in (int(k) for k in args.regime_steps.split(',') if k):
+        variants[f'default, regime_steps {steps}'] = replace(base, regime_steps=steps)
     if args.variants:
         variants.update({'GA, no clustering': replace(base, use_clustering=False),
                          'GA + eTS, EWMA memory': replace(base, memory_kind='ewma')})

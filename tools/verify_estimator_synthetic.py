@@ -11,11 +11,17 @@ Also printed: the share of scored cycles whose window straddles a parameter swit
 mean E (no single parameter set fits them: they set "E all"), and the mean |dT| of the
 per-driver memory on clean cycles. ``--refit-period k`` fits each vehicle every k-th cycle
 (``EstimatorConfig.refit_period``; held cycles report the last fit's error and parameters).
+Each GA variant runs twice: with the configured regime-change detection
+(``EstimatorConfig.regime_steps``) and with the other setting (``--regime-steps``, default 3
+where the configuration has it off), rows marked ``whole`` (windows span the last W steps) and
+``cut m`` (windows start at a detected change point). "scored" is the share of cycles after the
+warm-up with a valid estimate (those E is taken over; a window cut short is not valid).
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
@@ -47,26 +53,36 @@ def summarise(name: str, result: ReplayResult, truth: np.ndarray, window_steps: 
     recovery = np.abs(result.parameters - lagged_truth)[scored & clean]
     time_ms = np.median(result.cycle_time_s) * 1e3
     straddle = scored & ~clean
+    share = scored[warmup:].mean()
     driver_t = np.abs(result.driver[..., 0] - lagged_truth[..., 0])[scored & clean]
-    print(f'{name:24s} {error[scored].mean():9.4f} {error[scored & clean].mean():9.4f} '
-          f'{straddle.sum() / scored.sum():6.3f} {error[straddle].mean():8.4f} '
+    print(f'{name:30s} {error[scored].mean():9.4f} {error[scored & clean].mean():9.4f} '
+          f'{share:6.3f} {straddle.sum() / scored.sum():6.3f} {error[straddle].mean():8.4f} '
           + ' '.join(f'{x:7.3f}' for x in recovery.mean(axis=0))
           + f' {np.median(recovery[:, 0]):8.3f} {driver_t.mean():8.3f} {time_ms:8.2f}')
 
 
-def run_case(label: str, run: CarFollowingRun, config: EstimatorConfig, warmup: int
-             ) -> dict[str, ReplayResult]:
+def variants(config: EstimatorConfig, other_regime_steps: int) -> dict[str, EstimatorConfig]:
+    """Return the GA configurations of the table: clustering on / off, both regime settings."""
+    out = {}
+    for clustering, label in ((True, 'GA + eTS'), (False, 'GA, no clustering')):
+        for regime in (config.regime_steps, other_regime_steps):
+            cut = f'cut {regime}' if regime else 'whole'
+            out[f'{label}, {cut}'] = replace(config, use_clustering=clustering,
+                                             regime_steps=regime)
+    return out
+
+
+def run_case(label: str, run: CarFollowingRun, config: EstimatorConfig, warmup: int,
+             other_regime_steps: int) -> dict[str, ReplayResult]:
     """Replay one data set through all estimators and print the table."""
     print(f'\n{label}: {run.v.shape[1]} followers x {run.v.shape[0]} steps')
-    print(f'{"estimator":24s} {"E all":>9s} {"E clean":>9s} {"strad.":>6s} {"E strad":>8s} '
+    print(f'{"estimator":30s} {"E all":>9s} {"E clean":>9s} {"scored":>6s} {"strad.":>6s} '
+          f'{"E strad":>8s} '
           f'{"|dT|":>7s} {"|da|":>7s} {"|ddelta|":>7s} {"med|dT|":>8s} {"drv|dT|":>8s} '
           f'{"ms/cycle":>8s}')
-    no_clustering = EstimatorConfig(**{**config.__dict__, 'use_clustering': False})
-    estimators = {
-        'GA + eTS': OnlineIdmEstimator(config),
-        'GA, no clustering': OnlineIdmEstimator(no_clustering),
-        'Levenberg-Marquardt': LeastSquaresIdmEstimator(config),
-    }
+    estimators = {name: OnlineIdmEstimator(cfg)
+                  for name, cfg in variants(config, other_regime_steps).items()}
+    estimators['Levenberg-Marquardt'] = LeastSquaresIdmEstimator(config)
     results = {}
     ones = np.ones_like(run.v, dtype=bool)
     for name, estimator in estimators.items():
@@ -106,17 +122,28 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--no-plots', action='store_true')
     parser.add_argument('--refit-period', type=int, default=EstimatorConfig.refit_period,
                         help='cycles between fits of a vehicle (EstimatorConfig.refit_period)')
+    parser.add_argument('--regime-steps', type=int, default=None,
+                        help='regime_steps of the rows beside the configured ones (default: '
+                        '3 if the configuration has it off, else 0)')
+    parser.add_argument('--regime-sigma', type=float, default=EstimatorConfig.regime_sigma)
+    parser.add_argument('--regime-floor', type=float, default=EstimatorConfig.regime_floor_mps2)
     args = parser.parse_args(argv)
-    config = EstimatorConfig(seed=args.seed, refit_period=args.refit_period)
+    config = EstimatorConfig(seed=args.seed, refit_period=args.refit_period,
+                             regime_sigma=args.regime_sigma,
+                             regime_floor_mps2=args.regime_floor)
+    other = args.regime_steps
+    if other is None:
+        other = 0 if config.regime_steps else 3
     steps = int(round(args.duration_s / 0.1))
     truth = square_wave_parameters(steps, args.followers, seed=args.seed)
     clean_run = simulate(truth, config.fixed, seed=args.seed)
     warmup = 2 * config.window_steps
     print('paper (Fig. 3 case): fitting MAE 0.0015 with clustering, 0.0032 without; '
-          f'refit_period {config.refit_period}')
-    noiseless = run_case('noiseless', clean_run, config, warmup)
+          f'refit_period {config.refit_period}, regime_sigma {config.regime_sigma}, '
+          f'regime_floor_mps2 {config.regime_floor_mps2}')
+    noiseless = run_case('noiseless', clean_run, config, warmup, other)
     noisy = run_case('NGSIM-like noise (AR(1), sd gap 0.3 m, v 0.1 m/s, a 0.15 m/s^2)',
-                     add_measurement_noise(clean_run, seed=args.seed), config, warmup)
+                     add_measurement_noise(clean_run, seed=args.seed), config, warmup, other)
     if not args.no_plots:
         plot(noiseless, truth, args.out, 'synthetic_noiseless')
         plot(noisy, truth, args.out, 'synthetic_noisy')
