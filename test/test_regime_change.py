@@ -11,17 +11,17 @@ import pytest
 
 SWITCH = 200  # step at which T jumps from 1.0 to 2.0 s
 STEPS = 400
-CUT = EstimatorConfig(regime_steps=2, seed=3)
+CUT = EstimatorConfig(regime_steps=3, seed=3)
 
 
 def run_of(truth):
     """Replay a simulated run through a GA estimator of the given config (closure)."""
-    def replayed(config, noise_seed=None):
+    def replayed(config, noise_seed=None, given_acceleration=False):
         run = simulate(truth, seed=5)
         if noise_seed is not None:
             run = add_measurement_noise(run, seed=noise_seed)
-        return replay(OnlineIdmEstimator(config), run.v, None, run.gap, run.v_lead,
-                      np.ones_like(run.v, dtype=bool))
+        return replay(OnlineIdmEstimator(config), run.v, run.a if given_acceleration else None,
+                      run.gap, run.v_lead, np.ones_like(run.v, dtype=bool))
     return replayed
 
 
@@ -73,18 +73,26 @@ def test_switch_is_detected_within_a_few_steps_and_the_fit_after_it_is_exact(squ
     np.testing.assert_allclose(restarted, 2.0, atol=0.05)
 
 
-def test_noisy_steady_run_rarely_cuts():
-    """NGSIM-like noise, constant parameters: at most one cut per follower in 2 min."""
+@pytest.mark.parametrize('given_acceleration, most', [(False, 1), (True, 10)])
+def test_noisy_steady_run_rarely_cuts(given_acceleration, most):
+    """
+    NGSIM-like noise, constant parameters, 3 followers x 2 runs x 114 s: few cuts.
+
+    Forward-difference acceleration of the noisy speeds (nearly white): measured 0 cuts here.
+    The AR(1) acceleration noise itself (sd 0.15 m/s^2, 1 s correlation) given as the
+    measurement: measured 6 here, about 35 per vehicle-hour over 5 followers x 3 noise seeds
+    (valid 0.99 of the cycles).
+    """
     truth = np.broadcast_to(np.array([[1.4, 1.2, 4.0], [0.8, 2.0, 3.9], [2.2, 0.7, 4.1]]),
                             (1200, 3, 3)).copy()
     replayed = run_of(truth)
     cuts = 0
     for noise_seed in range(2):
-        result = replayed(CUT, noise_seed)
+        result = replayed(CUT, noise_seed, given_acceleration)
         length = result.window_length[60:]
         cuts += int(((length[1:] < length[:-1]) & (length[:-1] >= 20)).sum())
-    # measured 0 cuts here (seeds 0-1); 3 followers x 2 runs x 114 s
-    assert cuts <= 6
+        assert result.valid[60:].mean() > 0.97
+    assert cuts <= most
 
 
 def test_off_is_the_whole_window_whatever_the_detection_settings(square_step):
@@ -101,8 +109,8 @@ def test_off_is_the_whole_window_whatever_the_detection_settings(square_step):
             np.testing.assert_array_equal(getattr(other, name), getattr(whole, name))
 
 
-@pytest.mark.parametrize('bad', [dict(regime_steps=-1), dict(regime_steps=20),
-                                 dict(regime_sigma=0.0), dict(regime_floor_mps2=0.0)])
+@pytest.mark.parametrize('bad', [{'regime_steps': -1}, {'regime_steps': 20},
+                                 {'regime_sigma': 0.0}, {'regime_floor_mps2': 0.0}])
 def test_config_rejects_bad_regime_settings(bad):
     """Out-of-range detection settings raise ValueError naming them."""
     with pytest.raises(ValueError, match='regime'):

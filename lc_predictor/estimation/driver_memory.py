@@ -13,7 +13,9 @@ fit but a running combination of the identifiable ones (reason ``OK``,
   variance grows by ``drift^2`` per cycle (a slow drift of the style). A regime change
   (another driver behind the same id, a new mood) shows as innovations
   ``|x - m| > change_sigma sqrt(P + sd^2)``; after ``change_steps`` of them in a row the state
-  restarts from the new window.
+  restarts from the new window. A change point the estimator detects in the data
+  (``regime_steps``, :meth:`DriverMemory.expect_change`) counts as that run but its last: the
+  next OK window restarts the state if it is outlying too.
 - A driver fitted only every ``refit_period`` = k cycles (the estimator's ``refit_period``)
   gets successive windows that share ``W - k`` steps: the overlap factor is ``W / k`` (at
   least 1), the drift stays per cycle (every cycle ages the state, fitted or not) and a restart
@@ -96,7 +98,6 @@ class DriverMemory:
         self.variance = np.zeros((capacity, 2))
         self.windows = np.zeros((capacity, 2), dtype=np.int64)
         self._outliers = np.zeros((capacity, 2), dtype=np.int64)
-        self._restart = np.zeros((capacity, 2), dtype=bool)
 
     def resize(self, capacity: int) -> None:
         """Grow to ``capacity`` slots."""
@@ -104,7 +105,6 @@ class DriverMemory:
         self.variance = grow_rows(self.variance, capacity)
         self.windows = grow_rows(self.windows, capacity)
         self._outliers = grow_rows(self._outliers, capacity)
-        self._restart = grow_rows(self._restart, capacity, False)
 
     def reset(self, slots: np.ndarray) -> None:
         """Forget the given slots."""
@@ -112,15 +112,16 @@ class DriverMemory:
         self.variance[slots] = 0.0
         self.windows[slots] = 0
         self._outliers[slots] = 0
-        self._restart[slots] = False
 
-    def restart_next(self, slots: np.ndarray) -> None:
+    def expect_change(self, slots: np.ndarray) -> None:
         """
-        Restart the slots' state from their next identifiable window, as after a run of
-        outlying innovations (a regime change found elsewhere: the estimator's change point).
-        Until then the old state stays published.
+        Count a regime change found elsewhere as a run of outlying innovations but its last.
+
+        The estimator's change point: the next identifiable window restarts the Kalman state
+        if it is outlying too, and one that agrees ends the run as any would. The EWMA has no
+        restart and is left as it is.
         """
-        self._restart[slots] = True
+        self._outliers[slots] = self.settings.change_fits() - 1
 
     def known(self, slots: np.ndarray) -> np.ndarray:
         """Return (N, 2) whether each slot has a combined estimate of T, resp. a."""
@@ -150,7 +151,7 @@ class DriverMemory:
         for j in range(2):
             take = slots[ok[:, j]]
             x, s2 = estimate[ok[:, j], j], np.square(sd[ok[:, j], j])
-            first = (self.windows[take, j] == 0) | self._restart[take, j]
+            first = self.windows[take, j] == 0
             mean, var = self.mean[take, j], self.variance[take, j]
             if cfg.kind == 'kalman':
                 r = s2 * cfg.overlap()
@@ -169,7 +170,6 @@ class DriverMemory:
             self.mean[take, j] = mean
             self.variance[take, j] = var
             self.windows[take, j] += 1
-            self._restart[take, j] = False
 
     def assign(self, slots: np.ndarray, column: int, mean: np.ndarray, sd: np.ndarray) -> None:
         """Set parameter ``column`` of the slots to an estimate made elsewhere (pooled a)."""
@@ -177,4 +177,3 @@ class DriverMemory:
         self.variance[slots, column] = np.square(sd)
         self.windows[slots, column] += 1
         self._outliers[slots, column] = 0
-        self._restart[slots, column] = False

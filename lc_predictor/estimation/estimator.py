@@ -103,6 +103,42 @@ from 3 on, drivers whose windows are OK for only a cycle or two are missed (fewe
 followers). What remains per cycle is mostly the fixed cost of the batched numpy calls (GA and
 polish for the due share, pooled refits, which come every ``pool_refit_steps`` steps whatever
 the period), so the cost does not fall as 1 / k.
+
+Regime changes inside the window (issue 11; ``regime_steps``, off by default). On the square
+waves all of the error above is the 20 % of windows that straddle a switch of the parameters
+(E 0.0003 on the others): no single parameter set fits them. With ``regime_steps`` m a vehicle's
+window starts at a detected change point instead (:func:`regime_change`, causal): where each of
+the newest m usable steps misses the vehicle's current estimate by more than ``regime_sigma``
+times the robust residual scale of the window's older steps (median absolute residual as a
+normal sd, at least ``regime_floor_mps2``), the change point is the first of them and the
+following fits take only steps from it on, until it is ``W`` steps old. The short window after a
+change is judged by the usual rules (TOO_SHORT below ``min_valid_steps``, NOT_IDENTIFIABLE by
+sd(T)); E is over the steps a fit takes. The vehicle is due until its first fit after the change,
+which searches the hard bounds (the probe's escape); for the driver memory the change point is
+the run of outlying innovations but its last (:meth:`DriverMemory.expect_change`); the pool keeps
+its steps. Measured on the square waves (``tools/verify_estimator_synthetic.py``, 20 x 180 s,
+seed 0: mean E with / without clustering, share of the cycles valid), the I-80 development
+file (``tools/verify_estimator_ngsim.py --regime-steps 3``: mean E over the full windows rated
+valid, that share, OK cycles) and the SUMO drivers (``tools/verify_estimator_sumo.py
+--regime-steps 3``, exact input, all scenarios: T medAE, r, share of the followers valid; GA
+seeds 0-2 on SUMO seeds 1-2, then seeds 11-12 once, GA seed 0)::
+
+    setting               E noiseless       E noisy        I-80
+    off (default)         0.0374/0.0372 1   0.3508/0.3507  0.1696 1.00 29.0 %
+    m 3, sigma 6, .01     0.0011/0.0012 .96 0.3401/0.3396  0.1551 0.95 29.1 %
+
+    setting               SUMO seeds 1-2           SUMO seeds 11-12
+    off (default)         0.081-0.082 0.832-0.836 0.54     0.097 0.823 0.54
+    m 3, sigma 6, .01     0.081-0.084 0.817-0.824 0.54-0.55 0.101 0.805 0.55
+
+With m 2, sigma 4, floor 0.02 the square waves reach 0.0009, but I-80 windows are cut so often
+that OK falls to 25.6 %. The SUMO drivers (constant parameters) lose r: cuts at lane changes and
+model misfits shorten their windows. A cut that restarted the memory at once and emptied the
+pool (tried first; m 2, sigma 4, floor 0.02, seeds 1-2) cost more: T medAE 0.096, a medAE 0.108
+against 0.081 and 0.061 off, and 0.086, 0.057 with the change counted as above.
+Steady noisy followers: no cut in 0.7 vehicle-hours with the forward-difference acceleration
+of the noisy speeds, about 35 per vehicle-hour with the 1 s correlated acceleration noise given
+as the measurement. Off by default because the SUMO r drops beyond the GA-seed spread.
 """
 
 from __future__ import annotations
@@ -240,8 +276,8 @@ class EstimatorConfig:
     pool_refit_steps: int = 20
     refit_period: int = 2
     regime_steps: int = 0
-    regime_sigma: float = 4.0
-    regime_floor_mps2: float = 0.02
+    regime_sigma: float = 6.0
+    regime_floor_mps2: float = 0.01
     fixed: IdmFixedParameters = field(default_factory=IdmFixedParameters)
 
     def validate(self) -> None:
@@ -712,9 +748,10 @@ class OnlineIdmEstimator(EstimatorBase):
         Cut each window to the steps since its vehicle's change point; detect new ones.
 
         Detection (:func:`regime_change`) runs on vehicles whose current estimate was fitted
-        after their last change point. A new change point restarts the driver memory from the
-        next OK window and empties the driver pool; the first fit after it searches the hard
-        bounds (:meth:`update`, as the eTS probe does where a fit leaves ``c*``'s bounds).
+        after their last change point. A new change point counts for the driver memory as a run
+        of outlying innovations but its last (:meth:`DriverMemory.expect_change`); the first fit
+        after it searches the hard bounds (:meth:`update`, as the eTS probe does where a fit
+        leaves ``c*``'s bounds). The driver pool keeps its steps, as on a memory restart.
         The reasons are those of the cut window (a short one is TOO_SHORT).
 
         :return: the cut mask, usable-step count, usable flag and data reason per vehicle.
@@ -740,8 +777,7 @@ class OnlineIdmEstimator(EstimatorBase):
                 moved = slots[changed]
                 self._regime_start[moved] = cycle[changed] - (w - 1) + column
                 self._regime_fitted[moved] = False
-                self._memory.restart_next(moved)
-                self._pool.reset(moved)
+                self._memory.expect_change(moved)
                 keep[changed] &= np.arange(w)[None, :] >= column[:, None]
                 mask[changed] &= keep[changed]
         count = mask.sum(axis=1)
