@@ -74,10 +74,10 @@ def run(path: Path, out: Path | None, config: EstimatorConfig, regime_steps: int
     print(f'{path.name}: {pairs.pair_count} pairs, {len(pairs)} rows, '
           f'{valid[present].mean():.3f} of their steps usable')
     w = config.window_steps
+    config = replace(config, regime_steps=0)  # the first rows' windows are whole: see below
     estimators = {
         'GA + eTS': OnlineIdmEstimator(config),
-        'GA, no clustering': OnlineIdmEstimator(
-            EstimatorConfig(**{**config.__dict__, 'use_clustering': False})),
+        'GA, no clustering': OnlineIdmEstimator(replace(config, use_clustering=False)),
         'Levenberg-Marquardt': LeastSquaresIdmEstimator(config),
     }
     if regime_steps:
@@ -89,7 +89,7 @@ def run(path: Path, out: Path | None, config: EstimatorConfig, regime_steps: int
     print('\nTable I: share of 3 s windows per fitting error E (MAE, m/s^2)')
     print(f'{"estimator":22s} {"windows":>8s} {"E<0.1":>7s} {"0.1-0.3":>8s} {"0.3-0.5":>8s} '
           f'{">=0.5":>7s} {"mean E":>7s} {"valid":>6s} {"cycle ms med/p99":>17s}')
-    whole = None
+    whole = None  # the first row's result: which cycles have a full (uncut) window
     for name, estimator in estimators.items():
         result = replay(estimator, v, a, gap, v_lead, valid, present, w)
         results[name] = result
