@@ -616,3 +616,24 @@ def test_event_warnings_are_throttled_per_node_and_stage():
     warn_events(node, 'estimator', events)
     assert node.logger.lines == ['pipeline: dropped objects off the road: 2',
                                  'estimator: dropped objects off the road: 2']
+
+
+def test_regime_detection_is_a_parameter_of_the_estimator_node():
+    """regime_steps reaches the estimator (0, off, by default); out of range refuses the start."""
+    node = InProcess(Estimator, 66, {'regime_steps': 3})
+    try:
+        assert node.node.stage.settings.config.regime_steps == 3
+    finally:
+        node.close()
+    default = InProcess(Estimator, 67)
+    try:
+        assert default.node.stage.settings.config.regime_steps == 0
+    finally:
+        default.close()
+    context = Context()
+    rclpy.init(context=context, domain_id=68)
+    try:
+        with pytest.raises(Exception, match='regime_steps'):
+            Estimator(context=context, parameter_overrides=[Parameter('regime_steps', value=11)])
+    finally:
+        rclpy.try_shutdown(context=context)

@@ -98,7 +98,10 @@ def declare_estimator(node: Node, prefix: str = '') -> EstimatorSettings:
                                   'eTS-guided GA bounds (the paper)'),
         refit_period=int_param(node, f'{prefix}refit_period', base.refit_period, 1, 10,
                                'cycles between fits of a vehicle (it holds its estimate in '
-                               'between; 1 = every cycle; below window_steps)'))
+                               'between; 1 = every cycle; below window_steps)'),
+        regime_steps=int_param(node, f'{prefix}regime_steps', base.regime_steps, 0, 10,
+                               'newest steps that must all miss a vehicle\'s estimate for its '
+                               'window to start there (a change of driving style); 0 = off'))
     return EstimatorSettings(
         config,
         politeness=float_param(node, f'{prefix}politeness', defaults.POLITENESS, 0.0, 1.0,
