@@ -59,17 +59,11 @@ def test_shipped_checkpoint_refuses_another_layout(predictor, other):
 def test_shipped_model_was_trained_with_the_node_settings(predictor, node_params):
     training = predictor.loaded.training
     estimator, node = training['estimator'], node_params['estimator']
-    if isinstance(estimator['config'], str):  # a checkpoint trained before the full key
-        assert estimator['politeness'] == node['politeness']
-        assert estimator['b_safe'] == node['b_safe_mps2']
-        assert estimator['stale_after_s'] == node['forget_after_s']
-        for key in ('population', 'generations', 'use_clustering', 'refit_period'):
-            assert f'{key} {node[key]}' in estimator['config'], key
-    else:  # the estimator settings in full (model.sources.estimator_key)
-        for key in ('politeness', 'b_safe_mps2', 'forget_after_s'):
-            assert estimator[key] == node[key], key
-        for key in ('population', 'generations', 'use_clustering', 'refit_period'):
-            assert estimator['config'][key] == node[key], key
+    # the estimator settings in full (model.sources.estimator_key)
+    for key in ('politeness', 'b_safe_mps2', 'forget_after_s'):
+        assert estimator[key] == node[key], key
+    for key in ('population', 'generations', 'use_clustering', 'refit_period', 'regime_steps'):
+        assert estimator['config'][key] == node[key], key
     # the nodes carry the windows of the model's rule (restarting every 10 frames)
     assert predictor.loaded.restart_steps == WINDOW_RESTART_STEPS
     # the node predicts from min_history_steps on; training saw histories that short
