@@ -362,21 +362,3 @@ def test_a_stream_on_the_grid_passes_through_bit_for_bit():
             for name in ('s', 'd', 'v', 'vd', 'a', 'lane'):
                 np.testing.assert_array_equal(np.asarray(getattr(frame, name))[order],
                                               np.asarray(getattr(want, name)), err_msg=name)
-
-
-@pytest.mark.parametrize('flag, column', [('has_a', 'a'), ('has_vd', 'vd')])
-def test_a_rate_one_sample_lacks_is_not_interpolated_as_known(flag, column):
-    """A rate only one of the two samples has (the other's is 0 by convention) stays unknown."""
-    resampler = GridResampler()
-    first, second = _message(10.06), _message(10.16)
-    lacking = np.array([False, True, True])  # vehicle 3 lacks the rate in the first sample
-    setattr(first, flag, lacking)
-    setattr(first, column, np.where(lacking, getattr(first, column), 0.0))
-    resampler.push(10.06, first)
-    ((k, frame),) = resampler.push(10.16, second)
-    assert k == 101
-    assert getattr(frame, flag).tolist() == [False, True, True]
-    rate = getattr(frame, column)
-    assert rate[0] == 0.0
-    truth = _state(7, np.array([10.1]))[column][0]
-    assert rate[1] == pytest.approx(truth, abs=0.05)  # known on both sides: interpolated

@@ -47,7 +47,7 @@ from lc_predictor.traffic.trajectories import FRAME_PERIOD_S, LANE_WIDTH_M, MAX_
 import numpy as np
 
 _CONTINUOUS = ('s', 'd', 'v', 'vd', 'a', 'ad')
-_V, _VD, _A, _AD, _HAS_A, _HAS_VD = 2, 3, 4, 5, 6, 7  # columns of _Message.values
+_V, _VD, _A, _AD, _HAS_A = 2, 3, 4, 5, 6  # columns of _Message.values
 _EPS_S = 1e-9
 
 
@@ -111,15 +111,14 @@ class _Message:
     stamp: float
     frame: ObjectFrame
     order: np.ndarray  # argsort of frame.ids
-    values: np.ndarray  # (n, 8) s, d, v, vd, a, ad (NaN: unknown), has_a and has_vd (1 or 0)
+    values: np.ndarray  # (n, 7) s, d, v, vd, a, ad (NaN: unknown) and has_a (1.0 or 0.0)
 
     @classmethod
     def of(cls, stamp: float, frame: ObjectFrame) -> _Message:
         """Index a frame's objects."""
         return cls(stamp, frame, np.argsort(frame.ids, kind='stable'),
                    np.column_stack([getattr(frame, name) for name in _CONTINUOUS]
-                                   + [np.asarray(frame.has_a, dtype=np.float64),
-                                      np.asarray(frame.has_vd, dtype=np.float64)]))
+                                   + [np.asarray(frame.has_a, dtype=np.float64)]))
 
     def rows(self, ids: np.ndarray) -> np.ndarray:
         """Return the row of each id in this message, -1 where absent."""
@@ -305,7 +304,7 @@ class GridResampler:
         def gather(key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             msg, row = picks[key]
             ok = msg >= 0
-            values = np.full((n, len(_CONTINUOUS) + 2), np.nan)
+            values = np.full((n, len(_CONTINUOUS) + 1), np.nan)
             t = np.full(n, np.nan)
             for i in np.unique(msg[ok]):
                 sel = msg == i
@@ -316,9 +315,7 @@ class GridResampler:
         ok0, t0, v0 = gather('b0')
         ok1, t1, v1 = gather('b1')
         oka, ta, va = gather('a0')
-        flags = {column: (v0[:, column] > 0.0, v1[:, column] > 0.0, va[:, column] > 0.0)
-                 for column in (_HAS_A, _HAS_VD)}
-        accelerations = ok0 & oka & flags[_HAS_A][0] & flags[_HAS_A][2]
+        accelerations = ok0 & oka & (v0[:, _HAS_A] > 0.0) & (va[:, _HAS_A] > 0.0)
         v0, v1, va = v0[:, :_HAS_A], v1[:, :_HAS_A], va[:, :_HAS_A]
         interp = ok0 & oka & (ta - t0 <= cfg.max_gap_s + _EPS_S)
         reach_after, reach_before = self._reach(t0, ta)
@@ -371,14 +368,6 @@ class GridResampler:
                     column[pick] = getattr(frame, name)[row[pick]]
                 pick = sel & (count_source == key)
                 lane_count[pick] = frame.lane_count[row[pick]]
-        # a rate is known where every sample its value came from knows it (else 0, unknown)
-        for name, column, rate in (('has_a', _HAS_A, _A), ('has_vd', _HAS_VD, _VD)):
-            before, earlier, after = flags[column]
-            known = np.where(interp, before & after, before)
-            known[two] = (before & earlier)[two]
-            known[backward | exact] = after[backward | exact]
-            columns[name] = known
-            values[:, rate] = np.where(known, values[:, rate], 0.0)
         changed = interp & ~exact & (lane != lane_before)
         derived = np.floor(np.nan_to_num(values[:, 1]) / cfg.lane_width_m).astype(np.int64) + 1
         low, high = np.minimum(lane, lane_before), np.maximum(lane, lane_before)
