@@ -2,10 +2,13 @@
 
 from dataclasses import replace
 
-from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator, regime_change
+from lc_predictor.estimation.estimator import (_NO_CHANGE, EstimatorConfig, OnlineIdmEstimator,
+                                               regime_change)
+from lc_predictor.estimation.history import VehicleHistory
 from lc_predictor.estimation.identifiability import VALIDITY_OK, VALIDITY_TOO_SHORT
 from lc_predictor.estimation.replay import replay
-from lc_predictor.estimation.synthetic import add_measurement_noise, simulate
+from lc_predictor.estimation.synthetic import (add_measurement_noise, simulate,
+                                               square_wave_parameters)
 import numpy as np
 import pytest
 
@@ -115,3 +118,29 @@ def test_config_rejects_bad_regime_settings(bad):
     """Out-of-range detection settings raise ValueError naming them."""
     with pytest.raises(ValueError, match='regime'):
         replace(EstimatorConfig(), **bad).validate()
+
+
+def test_change_point_stays_at_its_frame_when_the_vehicle_misses_frames():
+    """The window after a gap keeps exactly the steps since the change point (frame clock)."""
+    cfg = EstimatorConfig(regime_steps=3, seed=3)
+    truth = square_wave_parameters(600, 4, seed=0)
+    run = simulate(truth, cfg.fixed, seed=0)
+    estimator = OnlineIdmEstimator(cfg)
+    history = VehicleHistory(cfg.window_steps, capacity=4)
+    ids = np.arange(4)
+    change, checked = None, 0
+    for k in range(run.v.shape[0]):
+        if change is not None and change < k <= change + 8:
+            continue  # absent for a while right after its change point
+        history.push(k, ids, run.v[k], None, run.gap[k], run.v_lead[k], np.ones(4, bool))
+        windows = history.windows(ids, k)
+        estimate = estimator.update(ids, *windows, history.observed(ids, k), window_end=k)
+        if change is None and estimator._regime_start[0] != _NO_CHANGE:
+            change = int(estimator._regime_start[0])
+            assert change <= k  # a frame of the past
+        elif change is not None and k > change + 8 and checked < 12:
+            frames = k - cfg.window_steps + 1 + np.arange(cfg.window_steps)
+            since = int(((frames >= change) & windows[4][0]).sum())
+            assert estimate.window_length[0] == since
+            checked += 1
+    assert checked == 12

@@ -362,3 +362,16 @@ def test_a_stream_on_the_grid_passes_through_bit_for_bit():
             for name in ('s', 'd', 'v', 'vd', 'a', 'lane'):
                 np.testing.assert_array_equal(np.asarray(getattr(frame, name))[order],
                                               np.asarray(getattr(want, name)), err_msg=name)
+
+
+def test_unsanitised_non_finite_rates_never_reach_the_grid():
+    """A NaN lateral speed or acceleration (flagged measured) gives no NaN on the grid."""
+    resampler = GridResampler()
+    out = []
+    for t in (10.06, 10.16, 10.26):
+        frame = _message(t)
+        frame.vd[0], frame.a[1] = np.nan, np.nan
+        out += resampler.push(t, frame)
+    assert len(out) == 2
+    for _, frame in out:
+        assert all(np.isfinite(getattr(frame, name)).all() for name in ('s', 'd', 'v', 'vd', 'a'))

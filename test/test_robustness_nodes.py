@@ -168,6 +168,22 @@ def test_adapter_publishes_only_finite_unique_neighbourhoods(adapter, items, sta
     assert np.all((nbh.lane[:, TARGET] >= 1) & (nbh.lane[:, TARGET] <= 3))
 
 
+def test_adapter_reads_serialized_input_as_messages_and_counts_garbage(adapter):
+    """The raw subscription's bytes give what the message gives; bytes that are none, a drop."""
+    adapter.node.stage.gate.reset()
+    adapter.node.objects_callback(_objects(7.0, GOOD_SCENE))
+    sent = _objects(7.1, GOOD_SCENE)
+    sent.header.frame_id = 'odom'
+    adapter.node.objects_callback(serialize_message(sent))
+    from_message, from_bytes = adapter.take()
+    assert neighbour_ids(from_bytes) == neighbour_ids(from_message)
+    assert from_bytes.header == sent.header
+    dropped = adapter.node.diagnostics.dropped[MALFORMED_MESSAGE]
+    adapter.node.objects_callback(b'\x00\x01\x00\x00' + b'\xff' * 30)
+    assert adapter.take() == []
+    assert adapter.node.diagnostics.dropped[MALFORMED_MESSAGE] == dropped + 1
+
+
 def test_adapter_survives_big_empty_swapped_and_time_jumps(adapter):
     adapter.node.stage.gate.reset()
     rng = np.random.default_rng(0)
@@ -590,7 +606,7 @@ def test_markers_only_for_subscribers_at_their_rate_and_on_the_lane(model_path):
         node.close()
 
 
-def test_event_warnings_are_throttled_per_node_and_stage():
+def test_event_warnings_are_throttled_per_node_and_stage_here():
     """An event every frame logs once per throttle period and stage, quiet frames not at all."""
     class Logger:
 
@@ -620,18 +636,18 @@ def test_event_warnings_are_throttled_per_node_and_stage():
 
 def test_regime_detection_is_a_parameter_of_the_estimator_node():
     """regime_steps reaches the estimator (0, off, by default); out of range refuses the start."""
-    node = InProcess(Estimator, 66, {'regime_steps': 3})
+    node = InProcess(Estimator, 74, {'regime_steps': 3})
     try:
         assert node.node.stage.settings.config.regime_steps == 3
     finally:
         node.close()
-    default = InProcess(Estimator, 67)
+    default = InProcess(Estimator, 75)
     try:
         assert default.node.stage.settings.config.regime_steps == 0
     finally:
         default.close()
     context = Context()
-    rclpy.init(context=context, domain_id=68)
+    rclpy.init(context=context, domain_id=76)
     try:
         with pytest.raises(Exception, match='regime_steps'):
             Estimator(context=context, parameter_overrides=[Parameter('regime_steps', value=11)])

@@ -18,7 +18,7 @@ from typing import Callable
 
 from lc_predictor.nodes import conversions as conv
 from lc_predictor.traffic.neighbourhood import Neighbourhoods, NUM_SLOTS
-from lc_predictor_msgs.msg import TrackedObject, TrackedObjectArray
+from lc_predictor_msgs.msg import LaneChangePrediction, TrackedObject, TrackedObjectArray
 import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Header
@@ -88,7 +88,7 @@ def bench(n: int, repeat: int) -> list[tuple[str, float, float]]:
     char_msg = conv.characteristics_to_msg(ids, values, header)
     pred_msg = conv.predictions_to_msg(ids, probabilities, history, valid, header)
     obj_msg = objects_message(n)
-    entries: list = []
+    entries: list[LaneChangePrediction] = []
     types = {'nbh': type(nbh_msg), 'char': type(char_msg), 'pred': type(pred_msg),
              'obj': type(obj_msg)}
     raw = {'nbh': serialize_message(nbh_msg), 'char': serialize_message(char_msg),

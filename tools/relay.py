@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import sys
 
-from lc_predictor.nodes.conversions import objects_from_msg, predictions_to_msg
+from lc_predictor.nodes.conversions import header_and_objects, predictions_to_msg
 from lc_predictor_msgs.msg import (LaneChangePrediction, LaneChangePredictionArray,
                                    TrackedObjectArray)
 import numpy as np
@@ -37,16 +37,18 @@ class Relay(Node):
         super().__init__('relay')
         self._publisher = self.create_publisher(LaneChangePredictionArray,
                                                 'lane_change_predictions', OUTPUT_QOS)
-        self.create_subscription(TrackedObjectArray, 'tracked_objects', self.callback, INPUT_QOS)
+        self.create_subscription(TrackedObjectArray, 'tracked_objects', self.callback, INPUT_QOS,
+                                 raw=True)  # read as the nodes read it
         self._entries: list[LaneChangePrediction] = []  # reused, as the nodes' publisher does
 
-    def callback(self, msg: TrackedObjectArray) -> None:
+    def callback(self, msg: bytes) -> None:
         """Publish one entry per object with the input's header."""
-        ids = objects_from_msg(msg).ids
+        header, objects = header_and_objects(msg)
+        ids = objects.ids
         n = ids.shape[0]
         self._publisher.publish(predictions_to_msg(
             ids, np.full((n, 3), 1.0 / 3.0), np.ones(n, dtype=np.int64),
-            np.zeros(n, dtype=bool), msg.header, reuse=self._entries))
+            np.zeros(n, dtype=bool), header, reuse=self._entries))
 
 
 def main(args: list[str] | None = None) -> int:

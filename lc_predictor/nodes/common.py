@@ -10,6 +10,7 @@ import sys
 import threading
 import time
 from typing import Any, TypeVar
+import weakref
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -130,24 +131,24 @@ def from_msg(node: Node, diagnostics: NodeDiagnostics, convert: Callable[[Any], 
         return None
 
 
-_LAST_EVENT_WARNING: dict[tuple[int, str], float] = {}
+# per node (gone with it) and stage: when its last event warning was logged (monotonic s)
+_LAST_EVENT_WARNING: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def warn_events(node: Node, what: str, events: Events) -> None:
     """
-    Log one throttled warning when a step dropped or noted anything.
+    Log one warning per ``WARN_THROTTLE_S`` and stage when a step dropped or noted anything.
 
-    The throttle is checked here first: rclpy's own inspects the caller's stack on every call
-    (0.3-0.8 ms, every frame while an object keeps being dropped).
+    The throttle is kept here, not rclpy's: that one inspects the caller's stack on every call
+    (0.3-0.8 ms, every frame while an object keeps being dropped) and is per call site.
     """
     if not events:
         return
-    key, now = (id(node), what), time.monotonic()
-    if now - _LAST_EVENT_WARNING.get(key, -math.inf) < WARN_THROTTLE_S:
+    last, now = _LAST_EVENT_WARNING.setdefault(node, {}), time.monotonic()
+    if now - last.get(what, -math.inf) < WARN_THROTTLE_S:
         return
-    _LAST_EVENT_WARNING[key] = now
-    node.get_logger().warning(f'{what}: {events.describe()}',
-                              throttle_duration_sec=WARN_THROTTLE_S)
+    last[what] = now
+    node.get_logger().warning(f'{what}: {events.describe()}')
 
 
 class NodeDiagnostics:

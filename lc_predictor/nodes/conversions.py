@@ -125,7 +125,7 @@ def objects_from_serialized(data: bytes) -> tuple[Header, ObjectFrame]:
     """
     Return the header and objects of a serialized TrackedObjectArray (a raw subscription's).
 
-    Read straight into arrays (about 30 times faster than rclpy's deserialisation into 100
+    Read straight into arrays (about 12 times faster than rclpy's deserialisation into 100
     TrackedObject instances and :func:`objects_from_msg`, ``tools/bench_conversions.py``);
     anything but the plain little-endian layout goes through rclpy, so the result is the same.
 
@@ -163,7 +163,7 @@ def _parse_objects(data: memoryview) -> tuple[Header, ObjectFrame] | None:
     if name_size < 1 or at + 4 > len(payload) or payload[start - 1] != 0:
         return None
     try:
-        frame_id = bytes(payload[12:start - 1]).decode('utf-8')
+        frame_id = bytes(payload[12:start - 1]).split(b'\0', 1)[0].decode('utf-8')  # as rclpy
     except UnicodeDecodeError:
         return None
     count = struct.unpack_from('<I', payload, at)[0]
@@ -368,7 +368,7 @@ def predictions_to_msg(vehicle_ids: Sequence[int], probabilities: np.ndarray,
     :param ttlc_spread_s: (N,) its standard deviation (s).
     :param maneuver: (N,) the decided manoeuvre (the alarm decision); None: the argmax. A row
         that is not a distribution keeps the argmax of its uniform replacement.
-    :param reuse: entries to overwrite instead of building new ones (grown as needed; five
+    :param reuse: entries to overwrite instead of building new ones (grown as needed; three
         times faster). For a publisher only: the message it got from the previous call changes.
     """
     ids = np.asarray(vehicle_ids).reshape(-1)

@@ -100,7 +100,7 @@ def declare_estimator(node: Node, prefix: str = '') -> EstimatorSettings:
                                'cycles between fits of a vehicle (it holds its estimate in '
                                'between; 1 = every cycle; below window_steps)'),
         regime_steps=int_param(node, f'{prefix}regime_steps', base.regime_steps, 0, 10,
-                               'newest steps that must all miss a vehicle\'s estimate for its '
+                               "newest steps that must all miss a vehicle's estimate for its "
                                'window to start there (a change of driving style); 0 = off'))
     return EstimatorSettings(
         config,

@@ -39,7 +39,7 @@ the supported range.
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 
 from lc_predictor.traffic.tracked_objects import ObjectFrame
@@ -216,18 +216,18 @@ class GridResampler:
         return out
 
     def _clean(self, frame: ObjectFrame) -> ObjectFrame:
-        """Drop objects with non-finite s, d or v and every repeated id but the first."""
+        """Drop objects with non-finite s, d, v or a repeated id; non-finite vd, a become 0."""
         finite = np.isfinite(frame.s) & np.isfinite(frame.d) & np.isfinite(frame.v)
         _, first = np.unique(frame.ids, return_index=True)
         unique = np.zeros(len(frame), dtype=bool)
         unique[first] = True
         keep = finite & unique
-        if keep.all():
-            return frame
-        self.report.objects_ignored += int(np.count_nonzero(~keep))
-        frame = frame.select(keep)
-        frame.vd = np.where(np.isfinite(frame.vd), frame.vd, 0.0)
-        frame.a = np.where(np.isfinite(frame.a), frame.a, 0.0)
+        if not keep.all():
+            self.report.objects_ignored += int(np.count_nonzero(~keep))
+            frame = frame.select(keep)
+        if not (np.isfinite(frame.vd).all() and np.isfinite(frame.a).all()):
+            frame = replace(frame, vd=np.where(np.isfinite(frame.vd), frame.vd, 0.0),
+                            a=np.where(np.isfinite(frame.a), frame.a, 0.0))
         return frame
 
     def _measure_rate(self, stamp: float) -> None:
