@@ -147,19 +147,20 @@ def run(path: Path, out: Path | None, config: EstimatorConfig, regime_steps: int
     for source, values in REFERENCES:
         print(f'  {source}: {values}')
     if out is not None:
-        plot(results, w, out, path.stem)
+        plot(results, scored, out, path.stem)
     return 0
 
 
-def plot(results: dict[str, ReplayResult], window_steps: int, out: Path, stem: str) -> None:
-    """Write histograms of E and of the parameters to ``out``."""
+def plot(results: dict[str, ReplayResult], scored: dict[str, np.ndarray], out: Path,
+         stem: str) -> None:
+    """Write histograms of E and of the parameters to ``out``, over the table's windows."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     out.mkdir(parents=True, exist_ok=True)
     fig, axes = plt.subplots(1, 4, figsize=(16, 3.5))
     for name, result in results.items():
-        mask = full_windows(result, window_steps)
+        mask = scored[name]
         axes[0].hist(np.minimum(result.fitting_error[mask], 1.0), bins=50, histtype='step',
                      label=name, density=True)
         for j, label in enumerate(('T (s)', 'a (m/s^2)', 'delta')):
