@@ -72,8 +72,10 @@ class ObjectFrame(ColumnTable):
     object. Only the resampler uses it, to interpolate ``vd`` between off-grid samples.
 
     A missing ``vd`` or ``a`` is ``has_vd`` / ``has_a`` false, as the message flags it
-    (:func:`sanitize_objects` sets the value there to 0); ``ad`` has no flag, NaN is its only
-    "unknown" (a map-frame object without an acceleration vector has neither ``a`` nor ``ad``).
+    (:func:`sanitize_objects` sets the value there to 0; :func:`fill_causal_rates` then puts
+    a causal estimate there and leaves the flag, which says what the tracker measured); ``ad``
+    has no flag, NaN is its only "unknown" (a map-frame object without an acceleration vector
+    has neither ``a`` nor ``ad``).
     """
 
     ids: np.ndarray
