@@ -130,3 +130,25 @@ def test_adapter_restarts_its_filters_when_time_goes_back():
     assert len(passes[1]) >= 55 and abs(passes[0][-1] - 0.5) < 0.2
     assert len(adapter.kinematics) == 1  # the restart dropped vehicle 5's state
     np.testing.assert_allclose(passes[1][-10:], passes[0][-10:], atol=1e-12)
+
+
+def test_the_nodes_resampler_keeps_the_causal_rates_of_a_tracker_without_them():
+    """On-grid input without lateral speed or acceleration: the same rates with the resampler."""
+    from lc_predictor.road.resampling import GridResampler
+    frame = np.arange(40)
+    outputs = []
+    for resampler in (None, GridResampler()):
+        adapter = AdapterStage(AdapterSettings(LaneGeometry(lane_count=3, ramp_lanes=0)),
+                               resampler=resampler)
+        rows = []
+        for k in frame:
+            t = 0.1 * k
+            objects = ObjectFrame(ids=[4], is_host=[False], s=[10.0 * t + 0.5 * t * t],
+                                  d=[5.0 + 0.3 * t], v=[10.0 + t], vd=[0.0], has_vd=[False],
+                                  a=[0.0], has_a=[False], length=[4.5], width=[1.8], lane=[0])
+            for out in adapter.step(objects, 100.0 + t).outputs:
+                rows.append((out.objects.vd[0], out.objects.a[0]))
+        outputs.append(np.array(rows))
+    plain, resampled = outputs
+    assert abs(plain[-1, 0] - 0.3) < 0.05 and abs(plain[-1, 1] - 1.0) < 0.1  # filled causally
+    np.testing.assert_allclose(resampled, plain[-len(resampled):], atol=1e-9)
