@@ -89,7 +89,6 @@ from typing import Any, Callable, Sequence
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the source tree, not install/
 
-from lc_predictor.estimation.estimator import EstimatorConfig  # noqa: E402
 from lc_predictor.maneuvers import LANE_KEEP, NUM_CLASSES  # noqa: E402
 from lc_predictor.model.checkpoint import load_checkpoint, LoadedModel  # noqa: E402
 from lc_predictor.model.checkpoint import ModelError, save_checkpoint  # noqa: E402
@@ -107,8 +106,6 @@ from lc_predictor.model.sources import estimator_key  # noqa: E402
 from lc_predictor.model.train import train_model, TrainConfig  # noqa: E402
 from lc_predictor.model.ttlc import ttlc_errors  # noqa: E402
 from lc_predictor.shared_data import PROJECT_ROOT  # noqa: E402
-from lc_predictor.stages.defaults import B_SAFE_MPS2, ESTIMATOR_FORGET_S  # noqa: E402
-from lc_predictor.stages.defaults import POLITENESS  # noqa: E402
 from lc_predictor.traffic.sumo_scenario import ScenarioConfig  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
@@ -116,12 +113,6 @@ import torch  # noqa: E402
 MODELS_DIR = PROJECT_ROOT / 'lc_predictor' / 'models'
 SHIPPED_NAME = 'lane_change_lstm.pt'
 SIM_PNGS = ('time_to_lane_change.png', 'roc_reliability_sim_rule.png')
-_ESTIMATOR = EstimatorConfig()
-ESTIMATOR_SUMMARY = (f'EstimatorConfig() defaults (population {_ESTIMATOR.population}, '
-                     f'generations {_ESTIMATOR.generations}, use_clustering '
-                     f'{_ESTIMATOR.use_clustering}, polish_iterations '
-                     f'{_ESTIMATOR.polish_iterations}, pool_steps {_ESTIMATOR.pool_steps}, '
-                     f'refit_period {_ESTIMATOR.refit_period})')  # for the report
 # every setting of the nodes' estimator (what the dataset cache keys hold), as a checkpoint's
 # training JSON gives it back (tuples as lists), so a loaded model's entry can compare equal
 NODE_ESTIMATOR = json.loads(json.dumps(estimator_key(None), sort_keys=True, default=str))
@@ -129,6 +120,16 @@ DEV_PREDICTIONS = 'dev_predictions.npz'  # dev rows + CV predictions, for tools/
 TUNE_LK_STRIDE = 10  # LK windows kept for fine-tuning (then the every-frame prior correction)
 GOAL = {'macro_f1': 0.80, 'recall_0_1': 0.8, 'recall_1_2': 0.6, 'fa_per_hour': 5.0,
         'ece': 0.05, 'ttlc_rmse': 0.7}
+
+
+def estimator_summary(key: dict) -> str:
+    """Return the report's line of the estimator settings a dataset key holds."""
+    config = key['config']
+    names = ('population', 'generations', 'use_clustering', 'polish_iterations', 'pool_steps',
+             'refit_period')
+    settings = ', '.join(f'{name} {config[name]}' for name in names)
+    return (f"EstimatorConfig() defaults ({settings}), politeness {key['politeness']}, b_safe "
+            f"{key['b_safe_mps2']} m/s², stale after {key['forget_after_s']} s")
 
 
 def _log(message: str) -> None:
@@ -561,9 +562,8 @@ def write_report(out: Path, args: argparse.Namespace, data: WindowDataset, split
         f'- Split by vehicle 75/25 (seed {args.split_seed}): {split["train_vehicles"]} training '
         f'vehicles {split["train_windows"]}, {split["test_vehicles"]} test vehicles '
         f'{split["test_windows"]} (LCL, LCR, LK); no vehicle on both sides (checked).',
-        f'- Estimator: {ESTIMATOR_SUMMARY}, politeness {POLITENESS}, b_safe '
-        f'{B_SAFE_MPS2} m/s², stale after {ESTIMATOR_FORGET_S} s (the settings of the '
-        f'estimator node).',
+        f'- Estimator: {estimator_summary(NODE_ESTIMATOR)} (the settings of the estimator '
+        f'node).',
         f'- Training: LSTM hidden 150 + TTLC head (loss weight {TrainConfig.ttlc_weight}), '
         f'dropout 0.3, AdamW lr 0.001, up to {args.epochs} epochs of {args.epoch_windows} '
         f'windows, early stopping on 20 % held-out training vehicles; P_C with lateral-noise '

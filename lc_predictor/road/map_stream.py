@@ -45,16 +45,21 @@ def _segment(t: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.
     return i, h, (at - t[i]) / h
 
 
-def _interpolate(t: np.ndarray, f: np.ndarray, at: np.ndarray, cubic: bool) -> np.ndarray:
+Segment = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def _interpolate(t: np.ndarray, f: np.ndarray, at: np.ndarray, cubic: bool,
+                 segment: Segment | None = None) -> np.ndarray:
     """
     Return f(at) from samples (t, f): piecewise cubic Hermite or linear, linear beyond the ends.
 
     The cubic takes central-difference slopes (Catmull-Rom): a C1 path through the samples, as
-    a car moves; the linear one has kinks at every sample.
+    a car moves; the linear one has kinks at every sample. ``segment``: :func:`_segment` of
+    (t, at), when the caller has it.
     """
     if t.size < 2:
         return np.full(at.size, f[0])
-    i, h, u = _segment(t, at)
+    i, h, u = _segment(t, at) if segment is None else segment
     linear = f[i] + u * (f[i + 1] - f[i])
     if not cubic or t.size < 3:
         return linear
@@ -68,11 +73,12 @@ def _interpolate(t: np.ndarray, f: np.ndarray, at: np.ndarray, cubic: bool) -> n
                     np.where(after, f[-1] + (at - t[-1]) * slope[-1], hermite))
 
 
-def _rate(t: np.ndarray, f: np.ndarray, at: np.ndarray, cubic: bool) -> np.ndarray:
+def _rate(t: np.ndarray, f: np.ndarray, at: np.ndarray, cubic: bool,
+          segment: Segment | None = None) -> np.ndarray:
     """Return the time derivative at ``at`` of the path that :func:`_interpolate` draws."""
     if t.size < 2:
         return np.zeros(at.size)
-    i, h, u = _segment(t, at)
+    i, h, u = _segment(t, at) if segment is None else segment
     linear = (f[i + 1] - f[i]) / h
     if not cubic or t.size < 3:
         return linear
@@ -117,15 +123,17 @@ def map_stream(traj: Trajectories, road: RoadProjection, rate_hz: float, *,
         seen = np.flatnonzero((nominal >= t[0] - half - _TIE_S)
                               & (nominal <= t[-1] + half + _TIE_S))
         at = stamps[seen]
+        segment = _segment(t, at) if t.size >= 2 else None  # shared by every column
         values = {}
         for name in _POSE_VELOCITY:
             column = getattr(rebuilt, name)[rows]
             values[name] = _interpolate(t, np.unwrap(column) if name == 'yaw' else column, at,
-                                        cubic)
+                                        cubic, segment)
         # the acceleration is the time derivative of the reported velocity's own path (as a
         # tracker estimates it: consistent with the velocities, lateral part included)
         for name in ('x', 'y'):
-            values[f'a{name}'] = _rate(t, getattr(rebuilt, f'v{name}')[rows], at, cubic)
+            values[f'a{name}'] = _rate(t, getattr(rebuilt, f'v{name}')[rows], at, cubic,
+                                       segment)
         for j, m in enumerate(seen):
             rows_of[m].append((int(rows[0]), {k: v[j] for k, v in values.items()}))
     for m, entries in enumerate(rows_of):

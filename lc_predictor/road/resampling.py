@@ -216,7 +216,7 @@ class GridResampler:
         return out
 
     def _clean(self, frame: ObjectFrame) -> ObjectFrame:
-        """Drop objects with non-finite s, d, v or a repeated id; non-finite vd, a become 0."""
+        """Drop objects with non-finite s, d, v or a repeated id; non-finite vd, a are unknown."""
         finite = np.isfinite(frame.s) & np.isfinite(frame.d) & np.isfinite(frame.v)
         _, first = np.unique(frame.ids, return_index=True)
         unique = np.zeros(len(frame), dtype=bool)
@@ -225,9 +225,10 @@ class GridResampler:
         if not keep.all():
             self.report.objects_ignored += int(np.count_nonzero(~keep))
             frame = frame.select(keep)
-        if not (np.isfinite(frame.vd).all() and np.isfinite(frame.a).all()):
-            frame = replace(frame, vd=np.where(np.isfinite(frame.vd), frame.vd, 0.0),
-                            a=np.where(np.isfinite(frame.a), frame.a, 0.0))
+        vd_ok, a_ok = np.isfinite(frame.vd), np.isfinite(frame.a)
+        if not (vd_ok.all() and a_ok.all()):  # unknown, as sanitize_objects writes it
+            frame = replace(frame, vd=np.where(vd_ok, frame.vd, 0.0), has_vd=frame.has_vd & vd_ok,
+                            a=np.where(a_ok, frame.a, 0.0), has_a=frame.has_a & a_ok)
         return frame
 
     def _measure_rate(self, stamp: float) -> None:
