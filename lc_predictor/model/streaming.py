@@ -78,22 +78,13 @@ class WindowStreams:
             return
         self._grow(int(slots.max()) + 1)
         run = self.history.slot_runs(slots)
-        h, c = self._h[slots], self._c[slots]  # (n, K, H) copies, written back below
-        h[started] = 0.0
-        c[started] = 0.0
-        begins = np.flatnonzero((run - 1) % self.restart_steps == 0)
-        state = ((run[begins] - 1) // self.restart_steps) % self.states
-        h[begins, state] = 0.0
-        c[begins, state] = 0.0
-        read = self._read_state(run)
+        for states in (self._h, self._c):  # slots are distinct: paired indices touch each once
+            states[slots[started]] = 0.0
+            begins = np.flatnonzero((run - 1) % self.restart_steps == 0)
+            states[slots[begins], ((run[begins] - 1) // self.restart_steps) % self.states] = 0.0
+        read = self._read_state(run, window_length(run, self.steps, self.restart_steps))
         rows = self.history.newest_rows(slots)
-        vehicles = np.arange(slots.size)
-        read_h, read_c = h[vehicles, read], c[vehicles, read]
-        self.model.advance(rows, read_h, read_c)
-        h[vehicles, read] = read_h
-        c[vehicles, read] = read_c
-        self._h[slots] = h
-        self._c[slots] = c
+        self._advance(slots, read, rows)
         if self.states > 1:
             self._pending = (slots, rows, read)
 
@@ -105,17 +96,18 @@ class WindowStreams:
         self._pending = None
         others = np.ones((slots.size, self.states), dtype=bool)
         others[np.arange(slots.size), read] = False
-        h, c = self._h[slots], self._c[slots]
-        rest_h, rest_c = h[others], c[others]  # (n (K - 1), H), vehicle-major
-        self.model.advance(np.repeat(rows, self.states - 1, axis=0), rest_h, rest_c)
-        h[others] = rest_h
-        c[others] = rest_c
-        self._h[slots] = h
-        self._c[slots] = c
+        vehicle, state = np.nonzero(others)  # vehicle-major, as the push's rows
+        self._advance(slots[vehicle], state, rows[vehicle])
 
-    def _read_state(self, run: np.ndarray) -> np.ndarray:
-        """Return the state holding the window the rule reads after ``run`` rows."""
-        length = window_length(run, self.steps, self.restart_steps)
+    def _advance(self, slots: np.ndarray, state: np.ndarray, rows: np.ndarray) -> None:
+        """Advance the states (slot, state) by one LSTM step each, one matrix product."""
+        h, c = self._h[slots, state], self._c[slots, state]
+        self.model.advance(rows, h, c)
+        self._h[slots, state] = h
+        self._c[slots, state] = c
+
+    def _read_state(self, run: np.ndarray, length: np.ndarray) -> np.ndarray:
+        """Return the state holding the window of ``length`` rows read after ``run`` rows."""
         return ((run - length) // self.restart_steps) % self.states
 
     def _grow(self, slots: int) -> None:
@@ -136,7 +128,7 @@ class WindowStreams:
         slots = self.history.lookup(vehicle_ids)
         run = self.history.slot_runs(slots)
         length = window_length(run, self.steps, self.restart_steps)
-        state = self._read_state(run)
+        state = self._read_state(run, length)
         known = slots >= 0
         hidden = np.zeros((slots.size, self.model.hidden_size), dtype=np.float32)
         hidden[known] = self._h[slots[known], state[known]]
