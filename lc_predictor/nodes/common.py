@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Callable
-import math
 import signal
 import sys
 import threading
@@ -14,6 +13,7 @@ import weakref
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from lc_predictor.nodes.conversions import throttle_due
 from lc_predictor.stages import Events
 from lc_predictor.stages.defaults import FRAME_PERIOD_S
 import numpy as np
@@ -123,32 +123,32 @@ def from_msg(node: Node, diagnostics: NodeDiagnostics, convert: Callable[[Any], 
     try:
         return convert(msg)
     except ValueError as err:
-        node.get_logger().warning(f'{what} message dropped: {err}',
-                                  throttle_duration_sec=WARN_THROTTLE_S)
+        warn_throttled(node, f'malformed {what}', f'{what} message dropped: {err}')
         events = Events()
         events.drop(MALFORMED_MESSAGE)
         diagnostics.count(events)
         return None
 
 
-# per node (gone with it) and stage: when its last event warning was logged (monotonic s)
-_LAST_EVENT_WARNING: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+# per node (gone with it) and key: when its last throttled warning was logged (monotonic s)
+_LAST_WARNING: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def warn_throttled(node: Node, key: str, text: str) -> None:
+    """
+    Log ``text`` at most once per ``WARN_THROTTLE_S`` for each node and key.
+
+    The nodes' throttle, not rclpy's: that one inspects the caller's stack on every call
+    (0.3-0.8 ms, every frame while a warning keeps firing) and is per call site.
+    """
+    if throttle_due(_LAST_WARNING.setdefault(node, {}), key, WARN_THROTTLE_S):
+        node.get_logger().warning(text)
 
 
 def warn_events(node: Node, what: str, events: Events) -> None:
-    """
-    Log one warning per ``WARN_THROTTLE_S`` and stage when a step dropped or noted anything.
-
-    The throttle is kept here, not rclpy's: that one inspects the caller's stack on every call
-    (0.3-0.8 ms, every frame while an object keeps being dropped) and is per call site.
-    """
-    if not events:
-        return
-    last, now = _LAST_EVENT_WARNING.setdefault(node, {}), time.monotonic()
-    if now - last.get(what, -math.inf) < WARN_THROTTLE_S:
-        return
-    last[what] = now
-    node.get_logger().warning(f'{what}: {events.describe()}')
+    """Log one throttled warning (per node and stage) when a step dropped or noted anything."""
+    if events:
+        warn_throttled(node, what, f'{what}: {events.describe()}')
 
 
 class NodeDiagnostics:

@@ -14,12 +14,13 @@ per-column Python lists, never one numpy scalar at a time (``tools/bench_convers
 from __future__ import annotations
 
 import array
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, MutableMapping, Sequence
 import logging
 import math
 from operator import attrgetter
 import struct
 import time
+from typing import Any
 
 from builtin_interfaces.msg import Duration
 from lc_predictor.maneuvers import LANE_NONE
@@ -62,6 +63,20 @@ def id_out_of_range(ids: np.ndarray) -> np.ndarray:
     return (ids < 0) | (ids > _UINT32_MAX)
 
 
+def throttle_due(last: MutableMapping[Any, float], key: Any, period_s: float) -> bool:
+    """
+    Return whether ``key``'s throttled message is due (and note it as sent now).
+
+    :param last: monotonic time each key's message was last sent, updated in place.
+    :param period_s: at most one message per key in this period.
+    """
+    now = time.monotonic()
+    if now - last.get(key, -math.inf) < period_s:
+        return False
+    last[key] = now
+    return True
+
+
 def reject_out_of_range(count: int, what: str,
                         on_rejected: Callable[[int], None] | None) -> None:
     """
@@ -75,9 +90,7 @@ def reject_out_of_range(count: int, what: str,
     if on_rejected is not None:
         on_rejected(count)
         return
-    now = time.monotonic()
-    if now - _LAST_FALLBACK_LOG.get(what, -math.inf) >= _FALLBACK_THROTTLE_S:
-        _LAST_FALLBACK_LOG[what] = now
+    if throttle_due(_LAST_FALLBACK_LOG, what, _FALLBACK_THROTTLE_S):
         _LOG.warning('%d %s(s) with an id outside 0..%d left out (logged at most every %.0f s)',
                      count, what, _UINT32_MAX, _FALLBACK_THROTTLE_S)
 

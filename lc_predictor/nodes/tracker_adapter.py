@@ -19,7 +19,7 @@ import time
 
 from lc_predictor.nodes.common import (from_msg, NodeDiagnostics, ns_to_stamp, OUTPUT_QOS,
                                        overridable, run_node, SENSOR_QOS, stamp_to_ns,
-                                       warn_events, WARN_THROTTLE_S)
+                                       warn_events, warn_throttled)
 from lc_predictor.nodes.conversions import (header_and_objects, map_objects_from_msg,
                                             neighbourhoods_to_msg, stamp_seconds)
 from lc_predictor.nodes.settings import declare_adapter, declare_input, InputSettings
@@ -103,9 +103,9 @@ class TrackerInput:
         :param events: counts a message in the wrong frame and the objects off the road.
         """
         if msg.header.frame_id != self.road.frame_id:
-            self._node.get_logger().warning(
-                f'map objects in frame {msg.header.frame_id!r} dropped: the lane map is in '
-                f'{self.road.frame_id!r}', throttle_duration_sec=WARN_THROTTLE_S)
+            warn_throttled(self._node, WRONG_FRAME,
+                           f'map objects in frame {msg.header.frame_id!r} dropped: the lane map '
+                           f'is in {self.road.frame_id!r}')
             events.drop(WRONG_FRAME)
             return None
         objects = from_msg(self._node, self._diagnostics, map_objects_from_msg, msg,
@@ -153,10 +153,10 @@ class TrackerInput:
         events.note('input: stamps jumped (grid restarted)', report.resets - self._seen.resets)
         if not report.rate_ok:
             events.note(INPUT_RATE)
-            self._node.get_logger().warning(
-                f'input at {report.rate_hz:.1f} Hz, outside the supported '
-                f'{self.resampler.config.min_rate_hz:g}-{self.resampler.config.max_rate_hz:g} Hz',
-                throttle_duration_sec=WARN_THROTTLE_S)
+            config = self.resampler.config
+            warn_throttled(self._node, INPUT_RATE,
+                           f'input at {report.rate_hz:.1f} Hz, outside the supported '
+                           f'{config.min_rate_hz:g}-{config.max_rate_hz:g} Hz')
         self._seen = copy.deepcopy(report)
         self._diagnostics.values.update(
             input_rate_hz=f'{report.rate_hz:.1f}', input_messages=report.messages,
