@@ -109,9 +109,11 @@ class CharacteristicsTracker:
     def fit_pending(self) -> None:
         """Run the fit of the last frame's windows if it has not run (cheap when it has)."""
         if self._pending is not None:
-            ids, windows, observed, frame = self._pending
+            ids, frame = self._pending
             self._pending = None
-            self._last = self._estimator.update(ids, *windows, observed, window_end=frame)
+            self._last = self._estimator.update(
+                ids, *self._history.windows(ids, frame), self._history.observed(ids, frame),
+                window_end=frame)
 
     def step(self, nbh: Neighbourhoods) -> Characteristics:
         """
@@ -134,8 +136,7 @@ class CharacteristicsTracker:
         self._history.push(frame, ids, nbh.v[:, TARGET], None, gap, v_lead, step_valid)
         params, _ = self._estimator.parameters(nbh.ids)
         estimate = self._current(ids, params[:, TARGET])
-        self._pending = (ids.copy(), self._history.windows(ids, frame),
-                         self._history.observed(ids, frame), frame)
+        self._pending = (ids.copy(), frame)  # its windows are read when it runs
         mobil = mobil_incentives(nbh.s, nbh.v, nbh.length, nbh.present, nbh.left_lane_exists,
                                  nbh.right_lane_exists, params, politeness=self.politeness,
                                  b_safe=self.b_safe, fixed=self.config.fixed)

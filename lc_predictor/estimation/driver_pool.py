@@ -154,7 +154,7 @@ class DriverPool:
         self.fit[slots] = fit
         self.pending[slots] = 0
         self.sd[slots] = sd[:, 1]
-        v = windows.steps()[0]
+        v = self.data['v'][slots]  # the pooled speeds as stored
         self.speed_range[slots] = (np.where(mask, v, -np.inf).max(axis=1)
                                    - np.where(mask, v, np.inf).min(axis=1))
 
