@@ -89,22 +89,19 @@ def run(path: Path, out: Path | None, config: EstimatorConfig, regime_steps: int
     print('\nTable I: share of 3 s windows per fitting error E (MAE, m/s^2)')
     print(f'{"estimator":22s} {"windows":>8s} {"E<0.1":>7s} {"0.1-0.3":>8s} {"0.3-0.5":>8s} '
           f'{">=0.5":>7s} {"mean E":>7s} {"valid":>6s} {"cycle ms med/p99":>17s}')
-    whole = None  # the first row's result: which cycles have a full (uncut) window
+    full = None  # the cycles with a full (uncut) window: the first row's, for every row
+    scored = {}
     for name, estimator in estimators.items():
         result = replay(estimator, v, a, gap, v_lead, valid, present, w)
         results[name] = result
-        whole = result if whole is None else whole
-        full = full_windows(replace(result, valid=whole.valid,
-                                    window_length=whole.window_length), w)
-        errors = result.fitting_error[full & result.valid]
+        full = full_windows(result, w) if full is None else full
+        scored[name] = full & result.valid
+        errors = result.fitting_error[scored[name]]
         shares = bin_shares(errors)
         ms = result.cycle_time_s * 1e3
         print(f'{name:22s} {errors.size:8d} ' + ' '.join(f'{s:7.3f}' for s in shares)
               + f' {errors.mean():8.4f} {errors.size / full.sum():6.3f}'
               + f' {np.median(ms):8.2f}/{np.percentile(ms, 99):6.2f}')
-    scored = {name: full_windows(replace(result, window_length=whole.window_length,
-                                         valid=whole.valid), w) & result.valid
-              for name, result in results.items()}
     print('\nEstimated parameters over all full windows: 5 / 25 / 50 / 75 / 95 %')
     for name, result in results.items():
         params = result.parameters[scored[name]]

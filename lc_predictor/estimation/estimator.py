@@ -846,7 +846,8 @@ class OnlineIdmEstimator(EstimatorBase):
                 slots, clock, [v, a, gap, v_lead], np.asarray(valid, dtype=bool),
                 None if observed is None else np.asarray(observed, dtype=bool), mask)
             # like a vehicle without a fit, one without a fit of its new regime is due
-            due |= (self._regime_start[slots] != _NO_CHANGE) & ~self._regime_fitted[slots]
+            new_regime = (self._regime_start[slots] != _NO_CHANGE) & ~self._regime_fitted[slots]
+            due |= new_regime
         fit = usable & due
         run = slots[fit]
         windows = None
@@ -857,16 +858,14 @@ class OnlineIdmEstimator(EstimatorBase):
             lower, upper = self._lower[run], self._upper[run]
             probe = cfg.use_clustering and cfg.ets_probe
             costs = windows.errors(population) if probe or cfg.settle_steps > 1 else None
+            # the hard bounds where the probe's best leaves c*'s, and for a new regime's first
+            # fit (not held to the old one's c*)
+            widen = new_regime[fit] if cfg.regime_steps else np.zeros(run.size, dtype=bool)
             if probe:
                 best = population[np.arange(run.size), costs.argmin(axis=1)]
-                outside = ((best < lower) | (best > upper)).any(axis=1)
-                lower = np.where(outside[:, None], LOWER_BOUNDS, lower)
-                upper = np.where(outside[:, None], UPPER_BOUNDS, upper)
-            if cfg.regime_steps:
-                # a new regime: its first fit is not held to the old one's c*
-                escape = (self._regime_start[run] != _NO_CHANGE) & ~self._regime_fitted[run]
-                lower = np.where(escape[:, None], LOWER_BOUNDS, lower)
-                upper = np.where(escape[:, None], UPPER_BOUNDS, upper)
+                widen = widen | ((best < lower) | (best > upper)).any(axis=1)
+            lower = np.where(widen[:, None], LOWER_BOUNDS, lower)
+            upper = np.where(widen[:, None], UPPER_BOUNDS, upper)
             settled = self._settled(run, costs)
             if not settled.any():
                 result = evolve(windows.errors, population, lower, upper, self._ga, rng)
