@@ -230,12 +230,15 @@ class CutInMonitor(Node):
 
     def match_waiting(self) -> None:
         """Answer the waiting predictions, oldest first, whose tracker frame has come."""
-        while self.waiting and self.frames.reached(stamp_seconds(self.waiting[0].header)):
-            self.answer(self.waiting.popleft())
+        while self.waiting:
+            stamp_s = stamp_seconds(self.waiting[0].header)
+            if not self.frames.reached(stamp_s):
+                return
+            self.answer(self.waiting.popleft(), stamp_s)
 
-    def answer(self, msg: LaneChangePredictionArray) -> None:
-        """Find the cut-ins of one frame, publish them and warn."""
-        found, view = self.frames.nearest(stamp_seconds(msg.header))
+    def answer(self, msg: LaneChangePredictionArray, stamp_s: float) -> None:
+        """Find the cut-ins of one frame (its stamp in s), publish them and warn."""
+        found, view = self.frames.nearest(stamp_s)
         if not found:
             self.get_logger().warning('predictions for a stamp with no tracker frame here; '
                                       'skipped', throttle_duration_sec=5.0)
@@ -266,7 +269,7 @@ class CutInMonitor(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the monitor until Ctrl-C (the package's node runner: clean exit on SIGINT/SIGTERM)."""
-    return run_node(CutInMonitor, sys.argv if args is None else args)
+    return run_node(CutInMonitor, args)
 
 
 if __name__ == '__main__':

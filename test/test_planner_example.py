@@ -95,7 +95,8 @@ class _Logger:
 def test_predictions_wait_for_their_tracker_frame_and_not_forever():
     """Predictions that overtake their tracker frame are answered when it comes, in order."""
     logger, answered = _Logger(), []
-    monitor = SimpleNamespace(frames=RecentFrames(), waiting=deque(), answer=answered.append,
+    monitor = SimpleNamespace(frames=RecentFrames(), waiting=deque(),
+                              answer=lambda msg, stamp_s: answered.append(msg),
                               get_logger=lambda: logger)
     monitor.match_waiting = lambda: CutInMonitor.match_waiting(monitor)
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import sys
 
-from lc_predictor.nodes.conversions import header_and_objects, predictions_to_msg
+from lc_predictor.nodes.conversions import objects_from_serialized, predictions_to_msg
 from lc_predictor_msgs.msg import (LaneChangePrediction, LaneChangePredictionArray,
                                    TrackedObjectArray)
 import numpy as np
@@ -43,7 +43,7 @@ class Relay(Node):
 
     def callback(self, msg: bytes) -> None:
         """Publish one entry per object with the input's header."""
-        header, objects = header_and_objects(msg)
+        header, objects = objects_from_serialized(msg)
         ids = objects.ids
         n = ids.shape[0]
         self._publisher.publish(predictions_to_msg(

@@ -97,7 +97,7 @@ class FusedPipeline(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the fused node until Ctrl-C."""
-    return run_node(FusedPipeline, sys.argv if args is None else args)
+    return run_node(FusedPipeline, args)
 
 
 if __name__ == '__main__':
