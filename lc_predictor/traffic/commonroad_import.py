@@ -38,7 +38,7 @@ numbers repeat between maps) take their own sites there, so no two maps share an
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 import json
 from pathlib import Path
@@ -408,6 +408,17 @@ def _load(path: Path) -> list[Recording]:
             source_files=tuple(item['source_files'])) for i, item in enumerate(header)]
 
 
+def import_cache_path(tarballs: Sequence[Path], tag: str = '') -> Path:
+    """
+    Return the cache file of an import of the tarballs.
+
+    Its name holds the tarballs' names, sizes and mtimes, the caller's ``tag`` (its own
+    version) and these readers' ``_CACHE_VERSION``, so any of them changing rebuilds it.
+    """
+    key = '+'.join(f'{t.name.split(".")[0]}_{_stamp(t)}' for t in tarballs)
+    return cache_dir('commonroad') / f'{key}{tag}_v{_CACHE_VERSION}.npz'
+
+
 def cached_import(path: Path, build: Callable[[], list[Recording]]) -> list[Recording]:
     """
     Return the recordings cached at ``path``, or build and cache them (the key is the caller's).
@@ -432,9 +443,8 @@ def load_tarball(tarball: str | Path, *, smooth: bool = True,
     load.
     """
     tarball = Path(tarball)
-    stem = tarball.name.split('.')[0]
-    cached = cache_dir('commonroad') / f'{stem}_{_stamp(tarball)}_v{_CACHE_VERSION}.npz'
-    recordings = cached_import(cached, lambda: import_recordings(unpack(tarball), smooth=False))
+    recordings = cached_import(import_cache_path([tarball]),
+                               lambda: import_recordings(unpack(tarball), smooth=False))
     for rec in recordings:
         if input_mode is not None:
             rec.trajectories = apply_input_mode(rec.trajectories, input_mode)

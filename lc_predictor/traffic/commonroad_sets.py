@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from lc_predictor.shared_data import cache_dir, shared_file
+from lc_predictor.shared_data import shared_file
 from lc_predictor.traffic import commonroad_import
 from lc_predictor.traffic.causal_kinematics import apply_input_mode, DEFAULT_INPUT_MODE
 
@@ -43,11 +43,9 @@ def load_union(tarballs: list[Path], *, input_mode: str = DEFAULT_INPUT_MODE
     missing = [str(t) for t in tarballs if not t.is_file()]
     if missing:
         raise FileNotFoundError(f'CommonRoad archives not found: {missing}')
-    key = '+'.join(f'{t.name.split(".")[0]}_{commonroad_import._stamp(t)}' for t in tarballs)
-    cached = cache_dir('commonroad') / f'union_{key}_v{_CACHE_VERSION}' \
-        f'_{commonroad_import._CACHE_VERSION}.npz'
     recordings = commonroad_import.cached_import(
-        cached, lambda: commonroad_import.import_recordings(
+        commonroad_import.import_cache_path(tarballs, f'_union_v{_CACHE_VERSION}'),
+        lambda: commonroad_import.import_recordings(
             [commonroad_import.unpack(t) for t in tarballs], smooth=False))
     for rec in recordings:
         rec.trajectories = apply_input_mode(rec.trajectories, input_mode)

@@ -51,7 +51,7 @@ import re
 
 from lc_predictor.road.lane_map import _resample, LaneMap
 from lc_predictor.road.projection import Polyline
-from lc_predictor.shared_data import cache_dir, shared_file
+from lc_predictor.shared_data import shared_file
 from lc_predictor.traffic import commonroad_import as cri
 from lc_predictor.traffic.causal_kinematics import apply_input_mode
 from lc_predictor.traffic.trajectories import LANE_WIDTH_M
@@ -354,9 +354,7 @@ def load_urban(*, input_mode: str = 'tracker') -> list[cri.Recording]:
         tarball = shared_file(*parts)
         if not tarball.is_file():
             raise FileNotFoundError(f'urban CommonRoad archive not found: {tarball}')
-        stem = tarball.name.split('.')[0]
-        cached = cache_dir('commonroad') / (f'{stem}_{cri._stamp(tarball)}'
-                                            f'_urban_v{_CACHE_VERSION}_{cri._CACHE_VERSION}.npz')
+        cached = cri.import_cache_path([tarball], f'_urban_v{_CACHE_VERSION}')
         recordings += cri.cached_import(cached, lambda: import_urban(cri.unpack(tarball)))
     cri.check_unique_vehicle_ids(recordings)
     for rec in recordings:
