@@ -4,7 +4,7 @@ from lc_predictor.estimation.cost import IdmWindows
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
 from lc_predictor.estimation.identifiability import PRIOR_SD
 from lc_predictor.estimation.idm import DEFAULT_PARAMETERS, IdmFixedParameters
-from lc_predictor.estimation.levenberg_marquardt import levenberg_marquardt
+from lc_predictor.estimation.levenberg_marquardt import fit
 from lc_predictor.estimation.replay import replay
 from lc_predictor.estimation.synthetic import simulate, square_wave_parameters
 import numpy as np
@@ -33,7 +33,7 @@ def test_refines_a_nearby_start_to_the_truth(run):
     for step in (60, 100):
         windows = windows_of(run, step)
         start = TRUTH * np.array([[1.3, 0.7, 1.0], [0.7, 1.3, 1.0], [1.3, 1.3, 1.0]])
-        theta = levenberg_marquardt(windows, start, 40)
+        theta = fit(windows, start, 40)[0]
         assert theta[:, :2] == pytest.approx(np.tile(TRUTH[:2], (3, 1)), abs=0.01)
 
 
@@ -45,7 +45,7 @@ def test_prior_decides_what_the_window_cannot_tell():
     a_meas = 1.2 * (1.0 - (v / fixed.v0_mps) ** 4)
     windows = IdmWindows(v, a_meas, gap, v, np.ones((2, 30), bool), fixed)
     start = np.array([[0.3, 1.0, 4.0], [4.5, 1.0, 4.0]])
-    with_prior = levenberg_marquardt(windows, start, 20, DEFAULT_PARAMETERS, PRIOR_SD, 0.03)
+    with_prior = fit(windows, start, 20, DEFAULT_PARAMETERS, PRIOR_SD, 0.03)[0]
     assert with_prior[:, 0] == pytest.approx([DEFAULT_PARAMETERS[0]] * 2, abs=1e-3)
     assert with_prior[:, 1] == pytest.approx([1.2, 1.2], abs=0.02)  # a is told by the data
 
@@ -57,9 +57,9 @@ def test_robust_loss_ignores_a_few_outlier_steps(run):
     bad._a_meas = bad._a_meas.copy()
     bad._a_meas[:, 10:13] += 3.0
     start = np.tile(DEFAULT_PARAMETERS, (3, 1))
-    clean = levenberg_marquardt(windows, start, 30)
-    squares = levenberg_marquardt(bad, start, 30)
-    robust = levenberg_marquardt(bad, start, 30, robust_scale_mps2=0.02)
+    clean = fit(windows, start, 30)[0]
+    squares = fit(bad, start, 30)[0]
+    robust = fit(bad, start, 30, robust_scale_mps2=0.02)[0]
     assert np.abs(robust - clean)[:, :2].max() < 0.5 * np.abs(squares - clean)[:, :2].max()
 
 

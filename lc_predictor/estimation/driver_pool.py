@@ -17,7 +17,7 @@ gap, leader speed) of its OK windows, each step once (a ring buffer, so a slow c
 is followed). Once ``refit_steps`` new steps have come in since its last fit (the pool holds
 many more, so a fit barely moves in fewer), a vehicle's ``[T, a, delta, v0, s0, b]`` is refitted
 to its pool by a few Levenberg-Marquardt iterations
-(:func:`~lc_predictor.estimation.levenberg_marquardt.levenberg_marquardt`, ``joint=True``),
+(:func:`~lc_predictor.estimation.levenberg_marquardt.fit`, ``joint=True``),
 warm-started from its last pooled fit: a Gaussian prior centred on the defaults and the fixed
 set (sds of :mod:`lc_predictor.estimation.identifiability`), the polish's robust loss. The
 sd of a is the joint posterior's at the residual scale of the fit (at least the noise floor);

@@ -160,7 +160,7 @@ from lc_predictor.estimation.identifiability import (data_reasons, fit_reasons,
                                                      VALIDITY_OK)
 from lc_predictor.estimation.idm import (DEFAULT_PARAMETERS, IdmFixedParameters, LOWER_BOUNDS,
                                          MIN_GAP_M, UPPER_BOUNDS)
-from lc_predictor.estimation.levenberg_marquardt import levenberg_marquardt
+from lc_predictor.estimation.levenberg_marquardt import fit as lm_fit
 from lc_predictor.estimation.slots import grow_rows, SlotMap
 import numpy as np
 
@@ -595,7 +595,8 @@ class EstimatorBase:
     def _finish(self, ids: np.ndarray, slots: np.ndarray, count: np.ndarray,
                 usable: np.ndarray, reason: np.ndarray, windows: IdmWindows | None,
                 cluster_index: np.ndarray, cluster_count: np.ndarray,
-                due: np.ndarray | None = None) -> IdmEstimate:
+                due: np.ndarray | None = None,
+                terms: tuple[np.ndarray, np.ndarray] | None = None) -> IdmEstimate:
         """
         Judge the fitted windows, feed the driver memory and assemble the estimate.
 
@@ -608,7 +609,7 @@ class EstimatorBase:
         run = slots[fit]
         reason = reason.copy()
         if windows is not None and run.size:
-            sd = parameter_sd(windows, self._params[run], self._quality.noise_floor_mps2)
+            sd = parameter_sd(windows, self._params[run], self._quality.noise_floor_mps2, terms)
             self._window_sd[run] = sd[:, :2]
             reason[fit] = fit_reasons(reason[fit], self._error[run], sd, self._quality)
         reason[~usable & (reason == VALIDITY_OK)] = VALIDITY_NO_DATA
@@ -794,17 +795,22 @@ class OnlineIdmEstimator(EstimatorBase):
         reason = data_reasons(seen, valid & keep, v, gap, mask, self._quality)
         return mask, count, count >= cfg.min_valid_steps, reason
 
-    def _polish(self, windows: IdmWindows, result: GaResult) -> None:
-        """Refine the GA's best in place (hard bounds); it stays the first individual."""
+    def _polish(self, windows: IdmWindows, result: GaResult) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Refine the GA's best in place (hard bounds); it stays the first individual.
+
+        :return: the windows' residuals and Jacobian at the refined best (for its sd).
+        """
         cfg = self.config
-        best = levenberg_marquardt(windows, result.best, cfg.polish_iterations,
-                                   DEFAULT_PARAMETERS, PRIOR_SD, cfg.polish_noise_mps2,
-                                   cfg.polish_robust_mps2 or None)
+        best, residual, jac = lm_fit(windows, result.best, cfg.polish_iterations,
+                                     DEFAULT_PARAMETERS, PRIOR_SD, cfg.polish_noise_mps2,
+                                     cfg.polish_robust_mps2 or None)
         cost = windows.errors(best[:, None, :])[:, 0]
         result.best[:] = best
         result.best_cost[:] = cost
         result.population[:, 0] = best
         result.costs[:, 0] = cost
+        return residual, jac
 
     def update(self, vehicle_ids: np.ndarray, v: np.ndarray, a: np.ndarray, gap: np.ndarray,
                v_lead: np.ndarray, valid: np.ndarray,
@@ -850,7 +856,7 @@ class OnlineIdmEstimator(EstimatorBase):
             due |= new_regime
         fit = usable & due
         run = slots[fit]
-        windows = None
+        windows = terms = None
         if run.size:
             windows = IdmWindows(v[fit], a[fit], gap[fit], v_lead[fit], mask[fit], cfg.fixed)
             rng = CounterRandom(problem_keys(cfg.seed, ids[fit], cycle[fit]))
@@ -879,7 +885,7 @@ class OnlineIdmEstimator(EstimatorBase):
                         getattr(result, name)[~settled] = getattr(active, name)
             self._skipped[run] = np.where(settled, self._skipped[run] + 1, 0)
             if cfg.polish_iterations:
-                self._polish(windows, result)
+                terms = self._polish(windows, result)
             self._params[run] = result.best
             self._error[run] = result.best_cost
             self._known[run] = True
@@ -895,4 +901,4 @@ class OnlineIdmEstimator(EstimatorBase):
                 self._cluster[run] = chosen
         return self._finish(ids, slots, count, usable, reason, windows,
                             np.where(usable, cluster_used, -1), self._ets.n_centres[slots].copy(),
-                            due)
+                            due, terms)

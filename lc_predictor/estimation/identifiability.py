@@ -129,8 +129,8 @@ def data_reasons(observed: np.ndarray | None, leader: np.ndarray, v: np.ndarray,
     return reason
 
 
-def parameter_sd(windows: IdmWindows, theta: np.ndarray, noise_floor_mps2: float
-                 ) -> np.ndarray:
+def parameter_sd(windows: IdmWindows, theta: np.ndarray, noise_floor_mps2: float,
+                 terms: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """
     Return the (N, 3) standard deviations of [T, a, delta] at the fits ``theta``.
 
@@ -142,8 +142,9 @@ def parameter_sd(windows: IdmWindows, theta: np.ndarray, noise_floor_mps2: float
     :param windows: the prepared windows.
     :param theta: (N, 3) fitted parameters.
     :param noise_floor_mps2: smallest residual scale (m/s^2).
+    :param terms: ``windows.residuals(theta)`` when the caller has them (the fit's last).
     """
-    residual, jac = windows.residuals(theta)
+    residual, jac = windows.residuals(theta) if terms is None else terms
     jac = np.concatenate([jac, windows.nuisance_jacobian(theta)], axis=2)
     return posterior_sd(np.einsum('nwi,nwj->nij', jac, jac), residual, windows.count, 3,
                         _PRIOR_PRECISION, noise_floor_mps2)[:, :3]

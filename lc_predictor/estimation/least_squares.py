@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from lc_predictor.estimation.cost import IdmWindows
 from lc_predictor.estimation.estimator import EstimatorBase, EstimatorConfig, IdmEstimate
-from lc_predictor.estimation.levenberg_marquardt import levenberg_marquardt
+from lc_predictor.estimation.levenberg_marquardt import fit as lm_fit
 import numpy as np
 
 
@@ -37,14 +37,15 @@ class LeastSquaresIdmEstimator(EstimatorBase):
         ids, slots, (v, a, gap, v_lead), mask, count, usable, reason = self._prepare(
             vehicle_ids, v, a, gap, v_lead, valid, observed)
         run = slots[usable]
-        windows = None
+        windows = terms = None
         if run.size:
             windows = IdmWindows(v[usable], a[usable], gap[usable], v_lead[usable],
                                  mask[usable], cfg.fixed)
-            theta = levenberg_marquardt(windows, self._params[run], cfg.lm_iterations)
+            theta, *terms = lm_fit(windows, self._params[run], cfg.lm_iterations)
             self._params[run] = theta
             self._error[run] = windows.errors(theta[:, None, :])[:, 0]
             self._known[run] = True
         n = ids.shape[0]
         return self._finish(ids, slots, count, usable, reason, windows,
-                            np.full(n, -1, dtype=np.int64), np.zeros(n, dtype=np.int64))
+                            np.full(n, -1, dtype=np.int64), np.zeros(n, dtype=np.int64),
+                            terms=None if terms is None else tuple(terms))

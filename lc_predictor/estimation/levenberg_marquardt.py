@@ -30,17 +30,6 @@ JOINT_LOWER = np.r_[LOWER_BOUNDS[:2], 1.0, 5.0, 0.0, 0.3]
 JOINT_UPPER = np.r_[UPPER_BOUNDS[:2], 10.0, 60.0, 10.0, 9.0]
 
 
-def levenberg_marquardt(windows: IdmWindows, start: np.ndarray, iterations: int,
-                        prior_mean: np.ndarray | None = None,
-                        prior_sd: np.ndarray | None = None,
-                        noise_mps2: float = 0.1,
-                        robust_scale_mps2: float | None = None,
-                        joint: bool = False) -> np.ndarray:
-    """Return (N, P) parameters after ``iterations`` projected LM steps (see :func:`fit`)."""
-    return fit(windows, start, iterations, prior_mean, prior_sd, noise_mps2, robust_scale_mps2,
-               joint)[0]
-
-
 def fit(windows: IdmWindows, start: np.ndarray, iterations: int,
         prior_mean: np.ndarray | None = None, prior_sd: np.ndarray | None = None,
         noise_mps2: float = 0.1, robust_scale_mps2: float | None = None,
