@@ -1,6 +1,7 @@
 """Tests of the feature layouts and the normalisation."""
 
-from lc_predictor.model.features import layout_features, LAYOUTS, Normalisation, row_features
+from lc_predictor.model.features import (CHARACTERISTICS, layout_features, LAYOUTS,
+                                         Normalisation, row_features)
 from lc_predictor.model.synthetic import synthetic_scene
 import numpy as np
 import pytest
@@ -23,6 +24,10 @@ def test_layout_sizes_follow_the_paper_with_25_not_24():
     assert len(LAYOUTS['P_C']) == 27
     assert len(LAYOUTS['RAW_A']) == 25
     assert LAYOUTS['P_C'][:25] == LAYOUTS['P_A']
+    # P_D: P_C without the characteristics, in P_C's order
+    assert len(LAYOUTS['P_D']) == 23
+    assert LAYOUTS['P_D'] == tuple(n for n in LAYOUTS['P_C'] if n not in CHARACTERISTICS)
+    assert LAYOUTS['P_D'][:21] == LAYOUTS['P_B']
     with pytest.raises(ValueError):
         layout_features('P_Z')
 
@@ -41,6 +46,19 @@ def test_relative_features_hand_computed():
     assert value['old_following.present'] == 0.0
     assert value['old_following.ds'] == 0.0 and value['old_following.dv'] == 0.0
     assert value['I_lcl'] == pytest.approx(scene.characteristics['incentive_left'][row])
+
+
+def test_p_d_rows_need_no_characteristics_and_are_p_c_rows_without_them():
+    scene, row = _one_row_nbh()
+    p_c, p_d = layout_features('P_C'), layout_features('P_D')
+    with_chars = row_features(scene.nbh, scene.characteristics, p_c)
+    without = row_features(scene.nbh, None, p_d)
+    assert without.shape == (len(scene.nbh), 23)
+    np.testing.assert_array_equal(without, with_chars[:, [p_c.index(n) for n in p_d]])
+    assert np.isfinite(without).all()  # nothing the estimator could mark invalid
+    value = dict(zip(p_d, without[row]))
+    assert value['target.lateral_offset'] == pytest.approx(scene.nbh.lateral_offset[row, 0])
+    assert value['target.vd'] == pytest.approx(scene.nbh.vd[row, 0])
 
 
 def test_raw_layout_keeps_absolute_positions_and_lanes():

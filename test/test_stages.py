@@ -241,3 +241,35 @@ def test_adapter_plug_ins_filter_then_resample_and_the_pipeline_follows(model):
     assert [round(out.time_s, 1) for out in outputs] == [1.0, 1.1, 1.2, 1.3, 1.4, 1.5]
     assert outputs[-1].predictor.history_length.tolist() == [6] * 4  # consecutive grid frames
     assert np.all(outputs[0].adapter.neighbourhoods.v[:, 0] == 10.0)
+
+
+def test_a_p_d_model_predicts_from_neighbourhoods_alone(tmp_path):
+    """P_D (no characteristics) loads, refuses P_C inputs, and the stage feeds it P_D rows."""
+    from lc_predictor.model.checkpoint import LoadedModel, ModelError, save_checkpoint
+    from lc_predictor.model.features import layout_features, Normalisation, row_features
+    from lc_predictor.model.lstm import LaneChangeLSTM, set_deterministic
+    set_deterministic(0)
+    names = layout_features('P_D')
+    rng = np.random.default_rng(1)
+    norm = Normalisation(rng.normal(size=len(names)).astype(np.float32),
+                         rng.uniform(0.5, 2.0, len(names)).astype(np.float32))
+    path = tmp_path / 'p_d.pt'
+    save_checkpoint(path, LoadedModel(LaneChangeLSTM(len(names), hidden_size=16).eval(), norm,
+                                      names, 'P_D', 3.0, 30, {}, {}))
+    with pytest.raises(ModelError, match='P_D'):
+        Predictor.from_checkpoint(path, layout_features('P_C'))
+    model = Predictor.from_checkpoint(path, names)
+    stage = PredictorStage(model, PredictorSettings(min_history_steps=1))
+    assert not stage.needs_characteristics
+    adapter = AdapterStage(AdapterSettings(GEOMETRY))
+    rows = []
+    for k in range(12):
+        t = 5.0 + 0.1 * k
+        nbh = adapter.step(_scene(k), t).outputs[0].neighbourhoods
+        rows.append(row_features(nbh, None, names))
+        assert stage.receive_characteristics(nbh.target_id, {}, t).outputs == []  # not waited for
+        (got,) = stage.receive_neighbourhoods(nbh, t).outputs
+    history = np.stack(rows, axis=1)  # (vehicles, 12 steps, 23), raw: predict normalises
+    assert got.history_length.tolist() == [12] * 4
+    np.testing.assert_allclose(got.probabilities, model.predict(history), atol=1e-5)
+    assert not got.characteristics_valid.any()

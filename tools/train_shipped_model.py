@@ -26,7 +26,12 @@ lateral speed, as a tracker feeds the nodes; labels may look ahead):
    for a choice: CV scores stay on the US-101 dev folds. The
    pooled out-of-fold predictions of "<layout> tuned" are scored beside the same layouts
    without fine-tuning ("<layout> sim"), the model shipped before this run ("old") and the rule,
-   on the same windows.
+   on the same windows. "Characteristics or not" is read on the two pairs that differ only by
+   them: ``P_A`` vs ``P_B`` and ``P_C`` vs ``P_D`` (the pair with the lateral cue, which does
+   not collapse to lane keeping on real data), each with the paired difference of macro-F1 and
+   its paired cluster-bootstrap interval over vehicles. ``--learning-curve F ...`` repeats the
+   ``P_C`` fine-tuning CV on a seeded, nested share ``F`` of each fold's training recordings
+   (dev and urban alike), the test folds unchanged (data limitation evidence, dev only).
 4. Choice: the candidate with the highest CV macro-F1 (lower Brier breaks ties within 0.005);
    a tuned candidate is then fine-tuned once more on all dev (+ urban) recordings. ``--ship``
    replaces ``lc_predictor/models/lane_change_lstm.pt`` only if the choice beats the old
@@ -44,6 +49,7 @@ Usage::
 
     python tools/train_shipped_model.py --acceptance --ship    # what shipped the model
     python tools/train_shipped_model.py --reuse                # reuse the pre-trained models
+    python tools/train_shipped_model.py --reuse --learning-curve 0.25 0.5 1
     python tools/train_shipped_model.py --no-real              # simulation only
 
 Run time. The log gives the CPU seconds of every pool task and the wall time of every stage.
@@ -90,6 +96,7 @@ from typing import Any, Callable, Sequence
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the source tree, not install/
 
 from lc_predictor.maneuvers import LANE_KEEP, NUM_CLASSES  # noqa: E402
+from lc_predictor.model import metrics  # noqa: E402
 from lc_predictor.model.checkpoint import load_checkpoint, LoadedModel  # noqa: E402
 from lc_predictor.model.checkpoint import ModelError, save_checkpoint  # noqa: E402
 from lc_predictor.model.dataset import cached_dataset, split_vehicles  # noqa: E402
@@ -103,6 +110,7 @@ from lc_predictor.model.prior import prior_corrected  # noqa: E402
 from lc_predictor.model.selection import recall_at_false_alarm_rate  # noqa: E402
 from lc_predictor.model.selection import recording_folds  # noqa: E402
 from lc_predictor.model.sources import estimator_key  # noqa: E402
+from lc_predictor.model.sources import RECORDING_VEHICLE_ID_STRIDE  # noqa: E402
 from lc_predictor.model.train import train_model, TrainConfig  # noqa: E402
 from lc_predictor.model.ttlc import ttlc_errors  # noqa: E402
 from lc_predictor.shared_data import PROJECT_ROOT  # noqa: E402
@@ -118,6 +126,7 @@ SIM_PNGS = ('time_to_lane_change.png', 'roc_reliability_sim_rule.png')
 NODE_ESTIMATOR = json.loads(json.dumps(estimator_key(None), sort_keys=True, default=str))
 DEV_PREDICTIONS = 'dev_predictions.npz'  # dev rows + CV predictions, for tools/tune_alarm.py
 TUNE_LK_STRIDE = 10  # LK windows kept for fine-tuning (then the every-frame prior correction)
+LEARNING_CURVE_LAYOUT = 'P_C'  # the layout --learning-curve repeats the fine-tuning CV of
 GOAL = {'macro_f1': 0.80, 'recall_0_1': 0.8, 'recall_1_2': 0.6, 'fa_per_hour': 5.0,
         'ece': 0.05, 'ttlc_rmse': 0.7}
 
@@ -427,57 +436,121 @@ def fine_tune_config(args: argparse.Namespace, seed: int) -> TrainConfig:
                        threads=args.threads)
 
 
-def _tune_task(layout: str, k: int
-               ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, int, float]:
-    """Fine-tune ``layout`` on all folds but ``k``; predict fold ``k`` (a pool task)."""
+def recording_subset(vehicle_id: np.ndarray, fraction: float, seed: int) -> np.ndarray:
+    """
+    Return which windows belong to a seeded draw of ``fraction`` of their recordings.
+
+    The recordings (vehicle id // ``RECORDING_VEHICLE_ID_STRIDE``) are shuffled once with
+    ``seed`` and the first ``ceil(fraction * n)`` (at least one) are kept, so the draws of one
+    seed are nested: a smaller fraction keeps a subset of a larger one's recordings.
+
+    :param vehicle_id: (N,) vehicle ids with the recording offset.
+    :param fraction: share of the recordings to keep, in (0, 1].
+    :param seed: seed of the shuffle.
+    :return: bool (N,) mask of the kept recordings' windows.
+    """
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f'fraction {fraction} is not in (0, 1]')
+    recording = np.asarray(vehicle_id, dtype=np.int64) // RECORDING_VEHICLE_ID_STRIDE
+    ids = np.unique(recording)
+    order = ids[np.random.default_rng(seed).permutation(len(ids))]
+    kept = order[:max(1, int(np.ceil(fraction * len(ids) - 1e-9)))]
+    return np.isin(recording, kept)
+
+
+def training_fraction(data: WindowDataset, fraction: float, seed: int) -> WindowDataset:
+    """Return the windows of a seeded ``fraction`` of the recordings (all for 1.0)."""
+    return data if fraction >= 1.0 else data.select(recording_subset(data.vehicle_id, fraction,
+                                                                     seed))
+
+
+def _tune_task(layout: str, k: int, fraction: float = 1.0
+               ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, int, float, dict]:
+    """
+    Fine-tune ``layout`` on all folds but ``k``; predict fold ``k`` (a pool task).
+
+    With ``fraction < 1`` (the learning curve) only a seeded draw of that share of the training
+    folds' dev recordings and of the urban recordings is fine-tuned on
+    (:func:`recording_subset`, seed ``--learning-curve-seed``); the held-out fold is unchanged.
+    """
     started = _cpu_s()
     dev, fold, args = _SHARED['dev'], _SHARED['fold'], _SHARED['args']
     data = dev.project(layout_features(layout))
     held = fold == k
-    tuned = fine_tune(with_extra(data.select(~held), _SHARED['urban']), layout,
-                      _SHARED['initial'][layout], fine_tune_config(args, k))
+    seed = args.learning_curve_seed
+    train = training_fraction(data.select(~held), fraction, seed)
+    urban = _SHARED['urban']
+    if urban is not None:
+        urban = training_fraction(urban, fraction, seed + 1)
+    tuned = fine_tune(with_extra(train, urban), layout, _SHARED['initial'][layout],
+                      fine_tune_config(args, k))
     p, mean, spread = predict_windows(tuned, data.select(held))
-    return p, mean, spread, int(tuned.training['best_epoch']), _cpu_s() - started
+    used = {'dev_recordings': recording_count(train), 'dev_changes': change_windows(train),
+            'urban_recordings': recording_count(urban) if urban is not None else 0}
+    return p, mean, spread, int(tuned.training['best_epoch']), _cpu_s() - started, used
+
+
+def recording_count(data: WindowDataset) -> int:
+    """Return the number of recordings a dataset's windows come from."""
+    return int(len(np.unique(np.asarray(data.vehicle_id) // RECORDING_VEHICLE_ID_STRIDE)))
+
+
+def change_windows(data: WindowDataset) -> int:
+    """Return the number of lane-change (LCL or LCR) windows."""
+    return int(np.count_nonzero(data.label != LANE_KEEP))
 
 
 def cross_validate(dev: WindowDataset, initial: dict, args: argparse.Namespace,
-                   urban: WindowDataset | None = None) -> tuple[dict, dict]:
+                   urban: WindowDataset | None = None,
+                   curve: dict[str, Sequence[float]] | None = None
+                   ) -> tuple[dict, dict, dict]:
     """
     Fine-tune every initial model on all folds but one (+ ``urban``) and predict the held-out one.
 
-    The (layout, fold) fits are independent and seeded: they run on ``--workers`` cores, with
-    the same results as one after the other.
+    The (layout, fraction, fold) fits are independent and seeded: they run on ``--workers``
+    cores, with the same results as one after the other. Every layout is fitted on all training
+    recordings (fraction 1); ``curve`` adds, per layout, fits on fractions below 1 of them
+    (:func:`_tune_task`: the learning curve), the test folds unchanged.
 
-    :return: per layout the pooled out-of-fold (p, ttlc mean, ttlc spread), and per layout the
-        best epochs of the folds.
+    :return: per (layout, fraction) the pooled out-of-fold (p, ttlc mean, ttlc spread), the best
+        epochs of the folds, and the training data each fold used (recordings, change windows).
     """
     fold = recording_folds(dev.vehicle_id, args.folds)
-    jobs = [(layout, k) for layout in initial for k in range(args.folds)]
+    jobs = [(layout, k, 1.0) for layout in initial for k in range(args.folds)]
+    jobs += [(layout, k, float(fraction)) for layout, fractions in (curve or {}).items()
+             for fraction in sorted(set(fractions)) if fraction < 1.0
+             for k in range(args.folds)]
     results = run_tasks(_tune_task, jobs, args.workers,
                         {'dev': dev, 'fold': fold, 'args': args, 'initial': initial,
                          'urban': urban})
-    out, epochs = {}, {}
-    for (layout, k), (p_k, mean_k, spread_k, best_epoch, seconds) in zip(jobs, results):
+    out, epochs, used = {}, {}, {}
+    for (layout, k, fraction), (p_k, mean_k, spread_k, best_epoch, seconds, used_k) in zip(
+            jobs, results):
         held = fold == k
-        if layout not in out:
-            out[layout] = (np.zeros((len(dev), NUM_CLASSES)), np.zeros(len(dev)),
-                           np.zeros(len(dev)))
-            epochs[layout] = []
-        p, mean, spread = out[layout]
+        key = (layout, fraction)
+        if key not in out:
+            out[key] = (np.zeros((len(dev), NUM_CLASSES)), np.zeros(len(dev)),
+                        np.zeros(len(dev)))
+            epochs[key], used[key] = [], []
+        p, mean, spread = out[key]
         p[held] = p_k
         if mean_k is not None:
             mean[held], spread[held] = mean_k, spread_k
-        epochs[layout].append(best_epoch)
-        _log(f'CV {layout} fold {k}: {int(held.sum())} held-out windows, best epoch '
+        epochs[key].append(best_epoch)
+        used[key].append(used_k)
+        _log(f'CV {layout}{"" if fraction >= 1.0 else f" fraction {fraction:g}"} fold {k}: '
+             f'{int(held.sum())} held-out windows, trained on {used_k}, best epoch '
              f'{best_epoch}, {seconds:.0f} s CPU')
-    return out, epochs
+    return out, epochs, used
 
 
 def write_report(out: Path, args: argparse.Namespace, data: WindowDataset, split: dict,
                  results: dict, sim_rule: dict, dev_scores: dict, dev_counts: str,
                  cv_epochs: dict, chosen: str, acceptance: dict, acc_counts: str,
-                 beats_old: bool, unfair: str = '', urban_counts: str = '') -> str:
+                 beats_old: bool, unfair: str = '', urban_counts: str = '',
+                 comparisons: dict | None = None, curve: list[dict] | None = None) -> str:
     """Write ``REPORT.md`` and ``metrics.json`` to ``out``; return the report."""
+    lateral = [lay for lay in args.layouts if 'target.vd' in layout_features(lay)]
     source = (f'{args.ngsim_txt.name} (lane count {args.lane_count})' if args.ngsim_txt else
               f'{len(args.sim_seeds)} SUMO runs (seeds {args.sim_seeds}) x {args.minutes:g} min')
     lines = [
@@ -526,13 +599,9 @@ def write_report(out: Path, args: argparse.Namespace, data: WindowDataset, split
                   'changes. "recall at the rule FA": change recall of the model with its '
                   'P(change) threshold set so that its false-alarm rate is that of the rule.',
                   '']
-        pa, pb = dev_scores.get('P_A tuned'), dev_scores.get('P_B tuned')
-        if pa and pb:
-            lines += [f'**P_A vs P_B on real data** (characteristics or not, both tuned): '
-                      f'macro-F1 {_f(pa["macro_f1"])} {_ci(pa["ci95"]["macro_f1"])} vs '
-                      f'{_f(pb["macro_f1"])} {_ci(pb["ci95"]["macro_f1"])}; AUC LCL/LCR/LK '
-                      + '/'.join(_f(a) for a in pa['auc']) + ' vs '
-                      + '/'.join(_f(a) for a in pb['auc']) + '.', '']
+        lines += characteristics_lines(dev_scores, comparisons or {})
+    if curve:
+        lines += learning_curve_lines(curve, LEARNING_CURVE_LAYOUT, args)
     lines += [
         '## What limits it', '',
         '- Few real lane changes: the dev recordings hold about 50 events (windows '
@@ -566,8 +635,10 @@ def write_report(out: Path, args: argparse.Namespace, data: WindowDataset, split
         f'node).',
         f'- Training: LSTM hidden 150 + TTLC head (loss weight {TrainConfig.ttlc_weight}), '
         f'dropout 0.3, AdamW lr 0.001, up to {args.epochs} epochs of {args.epoch_windows} '
-        f'windows, early stopping on 20 % held-out training vehicles; P_C with lateral-noise '
-        f'augmentation (`lc_predictor/model/train.py`). Seeds {args.seeds}.', '',
+        f'windows, early stopping on 20 % held-out training vehicles; '
+        + (' and '.join(lateral) + ' with lateral-noise augmentation '
+           '(`lc_predictor/model/train.py`)' if lateral else 'no lateral-noise augmentation')
+        + f'. Seeds {args.seeds}.', '',
         'As trained (stride-sampled test windows, no prior correction), mean ± std over seeds:',
         '']
     lines += ablation_table(results, sim_rule, str(split['test_windows']))
@@ -583,6 +654,7 @@ def write_report(out: Path, args: argparse.Namespace, data: WindowDataset, split
     (out / 'REPORT.md').write_text(report)
     (out / 'metrics.json').write_text(json.dumps(
         {'simulation': results, 'simulation_rule': sim_rule, 'dev_cv': dev_scores,
+         'characteristics': comparisons or {}, 'learning_curve': curve or [],
          'acceptance': acceptance, 'chosen': chosen, 'split': split}, default=float))
     return report
 
@@ -646,6 +718,140 @@ def change_recall(data: WindowDataset, predicted: np.ndarray) -> float:
     return float(np.mean(predicted[lc] == data.label[lc])) if lc.any() else float('nan')
 
 
+# (with, without the characteristics, what both layouts share): pairs of the ablation on real data
+CHARACTERISTIC_PAIRS = (('P_A', 'P_B', 'relative sensing'),
+                        ('P_C', 'P_D', 'relative sensing + the lateral offset and speed'))
+
+
+def macro_f1_difference(y: np.ndarray, predicted_a: np.ndarray, predicted_b: np.ndarray,
+                        cluster: np.ndarray, bootstrap: int, seed: int = 0) -> dict:
+    """
+    Return macro-F1 of a minus that of b on the same windows, with a paired bootstrap interval.
+
+    Paired: each resample draws whole vehicles (``cluster``) once and scores both predictions
+    on them, so what the two share (which vehicles are in the set) cancels in the difference;
+    seed 0 gives the resamples of the candidates' own intervals (:func:`score_real`).
+
+    :return: ``difference`` and, with ``bootstrap`` resamples, its 95 % ``ci95``.
+    """
+    y, predicted_a, predicted_b = (np.asarray(v) for v in (y, predicted_a, predicted_b))
+
+    def difference(idx: np.ndarray) -> float:
+        return (metrics.classification_scores(y[idx], predicted_a[idx])['macro_f1']
+                - metrics.classification_scores(y[idx], predicted_b[idx])['macro_f1'])
+    out: dict = {'difference': difference(np.arange(len(y)))}
+    if bootstrap:
+        out['ci95'] = list(metrics.bootstrap_interval(difference, cluster,
+                                                      n_resamples=bootstrap, seed=seed))
+    return out
+
+
+def characteristics_comparisons(candidates: dict, data: WindowDataset, bootstrap: int) -> dict:
+    """Return the paired macro-F1 difference of every tuned pair of :data:`CHARACTERISTIC_PAIRS`."""
+    out = {}
+    for with_, without, _ in CHARACTERISTIC_PAIRS:
+        a, b = f'{with_} tuned', f'{without} tuned'
+        if a in candidates and b in candidates:
+            out[f'{with_} vs {without}'] = macro_f1_difference(
+                data.label, candidates[a][0].argmax(axis=1), candidates[b][0].argmax(axis=1),
+                data.vehicle_id, bootstrap)
+    return out
+
+
+def collapsed(s: dict) -> bool:
+    """Return whether a scored candidate predicts (almost) only lane keeping."""
+    return max(s['recall'][c] for c in range(NUM_CLASSES) if c != LANE_KEEP) < 0.01
+
+
+def characteristics_lines(dev_scores: dict, comparisons: dict) -> list[str]:
+    """Return the report's "characteristics or not" paragraph of every compared pair."""
+    lines = []
+    for with_, without, shared in CHARACTERISTIC_PAIRS:
+        a, b = dev_scores.get(f'{with_} tuned'), dev_scores.get(f'{without} tuned')
+        if not (a and b):
+            continue
+        text = (f'**{with_} vs {without} on real data** (characteristics or not, both '
+                f'{shared}, tuned, out of fold): macro-F1 {_f(a["macro_f1"])} '
+                f'{_ci(a["ci95"]["macro_f1"])} vs {_f(b["macro_f1"])} '
+                f'{_ci(b["ci95"]["macro_f1"])}')
+        diff = comparisons.get(f'{with_} vs {without}')
+        if diff:
+            text += f'; paired difference {diff["difference"]:+.3f}'
+            ci = diff.get('ci95')
+            if ci:
+                text += (f' {_ci(ci)} (paired cluster bootstrap over vehicles: both scored on '
+                         'the same resamples)')
+                if np.isfinite(ci[0]) and ci[0] > 0:
+                    text += ': the characteristics help'
+                elif np.isfinite(ci[1]) and ci[1] < 0:
+                    text += ': the characteristics hurt'
+                else:
+                    text += ': the interval holds 0, no measurable effect of the characteristics'
+        text += ('; AUC LCL/LCR/LK ' + '/'.join(_f(x) for x in a['auc']) + ' vs '
+                 + '/'.join(_f(x) for x in b['auc']) + '.')
+        gone = [n for n, sc in ((with_, a), (without, b)) if collapsed(sc)]
+        if gone:
+            text += (f' {" and ".join(gone)} {"collapse" if len(gone) > 1 else "collapses"} to '
+                     'lane keeping (change recall < 0.01): this pair cannot show whether the '
+                     'characteristics help.')
+        lines += [text, '']
+    return lines
+
+
+def learning_curve_scores(oof: dict, used: dict, layout: str, fractions: Sequence[float],
+                          data: WindowDataset, bootstrap: int) -> list[dict]:
+    """
+    Score the out-of-fold predictions of every training fraction of ``layout``.
+
+    :param oof: per (layout, fraction) the pooled out-of-fold predictions.
+    :param used: per (layout, fraction) what each fold trained on (:func:`_tune_task`).
+    :return: per fraction (ascending) the training data per fold (mean over folds) and
+        :func:`lc_predictor.evaluation_cli.score_predictions` of its predictions.
+    """
+    from lc_predictor.evaluation_cli import score_predictions
+    rows = []
+    for fraction in sorted(set(fractions) | {1.0}):
+        p = oof[(layout, fraction)][0]
+        per_fold = used[(layout, fraction)]
+        rows.append({
+            'fraction': fraction,
+            'per_fold': {key: float(np.mean([u[key] for u in per_fold]))
+                         for key in per_fold[0]},
+            'scores': score_predictions(data, p, p.argmax(axis=1), bootstrap=bootstrap,
+                                        seed=0)})
+    return rows
+
+
+def _with_ci(value: float, ci: Sequence[float] | None, digits: int = 3) -> str:
+    return _f(value, digits) + (f' [{_f(ci[0], digits)}, {_f(ci[1], digits)}]' if ci else '')
+
+
+def learning_curve_lines(curve: list[dict], layout: str, args: argparse.Namespace) -> list[str]:
+    """Return the report's learning-curve section."""
+    lines = [
+        f'## Learning curve ({layout} tuned, dev cross-validation)', '',
+        f'The {args.folds}-fold cross-validation of "{layout} tuned" repeated with a fraction of '
+        "each fold's training recordings: a seeded draw (seed "
+        f'{args.learning_curve_seed}) of the training folds\' dev recordings and, the same '
+        'fraction, of the urban recordings, nested (a smaller fraction keeps a subset of a '
+        'larger one\'s recordings); the test folds are unchanged, so every row scores the same '
+        'out-of-fold windows. Fraction 1 is the cross-validation above. Dev data only. 95 % '
+        'CIs: cluster bootstrap over vehicles.', '',
+        '| fraction | dev recordings per fold | change windows per fold | urban recordings '
+        '| macro-F1 [95 % CI] | recall 0-1 s | recall 1-2 s | FA/veh-h |', '|---' * 8 + '|']
+    for row in curve:
+        s, used = row['scores'], row['per_fold']
+        bins = s['recall_by_time_to_change']
+        lines.append(
+            f'| {row["fraction"]:g} | {used["dev_recordings"]:.1f} | {used["dev_changes"]:.0f} '
+            f'| {used["urban_recordings"]:.0f} '
+            f'| {_with_ci(s["macro_f1"]["value"], s["macro_f1"]["ci95"])} '
+            f'| {_with_ci(bins[0]["recall"], bins[0]["ci95"])} '
+            f'| {_with_ci(bins[1]["recall"], bins[1]["ci95"])} '
+            f'| {_with_ci(s["false_alarms"]["per_vehicle_hour"], s["false_alarms"]["ci95"], 1)} |')
+    return lines + ['']
+
+
 def score_candidates(candidates: dict, data: WindowDataset, bootstrap: int) -> dict:
     """Score the rule first (its FA rate is the operating point), then every candidate."""
     rule_predicted, rule_p = baseline_prediction(data)
@@ -690,21 +896,47 @@ def _pretrain_task(layout: str, seed: int, config: TrainConfig, path: Path,
                   f'{loaded.training["best_val_loss"]:.4f}, {_cpu_s() - cpu:.0f} s CPU')
 
 
+def reuse_mismatch(path: Path, training: dict) -> str:
+    """
+    Return why a pre-trained checkpoint cannot be reused for this run ('' when it can).
+
+    ``--reuse`` keeps a checkpoint of ``--out`` only if it was trained on this run's simulated
+    split (the same vehicles and window counts), input mode and estimator settings; the
+    training settings (epochs, windows per epoch) are not compared.
+    """
+    try:
+        stored = load_checkpoint(path).training
+    except ModelError as error:
+        return 'missing' if not Path(path).exists() else f'unreadable: {error}'
+    wanted = json.loads(json.dumps(training, sort_keys=True, default=str))
+    differ = [key for key in ('split', 'input_mode', 'estimator')
+              if stored.get(key) != wanted[key]]
+    return f'other {", ".join(differ)}' if differ else ''
+
+
 def pretrain(args: argparse.Namespace, train: WindowDataset, split: dict, out: Path) -> dict:
     """
     Train (or with ``--reuse`` load) every layout x seed on the simulated training vehicles.
 
-    The runs are independent and seeded: they run on ``--workers`` cores (P_C, the longest,
-    first), with the same results as one after the other.
+    ``--reuse`` loads a layout x seed from ``--out`` (``model_<layout>_s<seed>.pt``) when
+    :func:`reuse_mismatch` finds nothing against it; the data are built (or read from the
+    dataset cache) either way, and the fine-tuning CV always runs.
+
+    The runs are independent and seeded: they run on ``--workers`` cores (the layouts with the
+    lateral features, the longest, first), with the same results as one after the other.
     """
     config = TrainConfig(epochs=args.epochs, max_epoch_windows=args.epoch_windows,
                          max_val_windows=args.val_windows, threads=args.threads)
     training = {'split': split, 'estimator': NODE_ESTIMATOR, 'input_mode': args.input_mode}
-    order = sorted(args.layouts, key=lambda lay: lay != 'P_C')
+    order = sorted(args.layouts, key=lambda lay: 'target.vd' not in layout_features(lay))
     jobs = [(layout, seed, config, out / f'model_{layout}_s{seed}.pt', training)
             for layout in order for seed in args.seeds]
     if args.reuse:
-        jobs = [job for job in jobs if not job[3].exists()]
+        stale = {job[3]: reuse_mismatch(job[3], training) for job in jobs}
+        for path, why in stale.items():
+            if why:
+                _log(f'--reuse: training {path.name} again ({why})')
+        jobs = [job for job in jobs if stale[job[3]]]
     for path, line in run_tasks(_pretrain_task, jobs, args.workers, {'train': train}):
         _log(line)
     return {(layout, seed): load_checkpoint(out / f'model_{layout}_s{seed}.pt')
@@ -785,7 +1017,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--lateral-model', default=ScenarioConfig.lateral_model,
                         choices=['lc2013', 'sublane'],
                         help='ScenarioConfig.lateral_model of the SUMO runs')
-    parser.add_argument('--layouts', nargs='+', default=['P_A', 'P_B', 'P_C'])
+    parser.add_argument('--layouts', nargs='+', default=['P_A', 'P_B', 'P_C', 'P_D'])
     parser.add_argument('--seeds', nargs='+', type=int, default=[0, 1])
     parser.add_argument('--ngsim-txt', type=Path,
                         help='pre-train on this NGSIM-format .txt (feet, e.g. I-80 '
@@ -806,17 +1038,30 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help='simulation only: no dev cross-validation, no fine-tuning')
     parser.add_argument('--no-urban', action='store_true',
                         help='fine-tune without the NGSIM urban recordings')
+    parser.add_argument('--learning-curve', nargs='+', type=float, metavar='FRACTION',
+                        help=f'also repeat the {LEARNING_CURVE_LAYOUT} fine-tuning CV with these '
+                             'fractions of each fold\'s training recordings (e.g. 0.25 0.5 1; '
+                             '1 is the CV itself), test folds unchanged')
+    parser.add_argument('--learning-curve-seed', type=int, default=0,
+                        help='seed of the draw of the learning curve\'s training recordings')
     parser.add_argument('--bootstrap', type=int, default=200)
     parser.add_argument('--threads', type=int, default=1)
     parser.add_argument('--acceptance', action='store_true',
                         help='also score ONCE on the acceptance set (final figures)')
     parser.add_argument('--reuse', action='store_true',
-                        help='load the pre-trained checkpoints of --out instead of training')
+                        help='load the pre-trained checkpoints of --out (of this run\'s '
+                             'split, input mode and estimator) instead of training them')
     parser.add_argument('--ship', action='store_true',
                         help=f'copy the chosen model and report into {MODELS_DIR} if it beats '
                              f'the old model on the dev CV')
     parser.add_argument('--out', type=Path, default=PROJECT_ROOT / 'reports' / 'train')
     args = parser.parse_args(argv)
+    if args.learning_curve:
+        if args.no_real or LEARNING_CURVE_LAYOUT not in args.layouts:
+            parser.error(f'--learning-curve needs the dev data and {LEARNING_CURVE_LAYOUT} in '
+                         '--layouts')
+        if not all(0.0 < f <= 1.0 for f in args.learning_curve):
+            parser.error('--learning-curve fractions must be in (0, 1]')
     torch.set_num_threads(args.threads)
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -843,18 +1088,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     stage('simulation scoring')
 
     dev_scores, dev_counts, cv_epochs, chosen_name = {}, '', {}, None
+    comparisons, curve = {}, []
     if dev_built is not None:
         dev, rec_names = dev_built
         dev_counts = str(dev.class_counts().tolist())
         _log(f'dev: {len(rec_names)} recordings, {len(dev)} windows {dev_counts}')
         as_trained = {lay: models[(lay, best_seed[lay])] for lay in args.layouts}
-        oof, cv_epochs = cross_validate(dev, as_trained, args, urban)
+        folds_out, folds_epochs, folds_used = cross_validate(
+            dev, as_trained, args, urban,
+            {LEARNING_CURVE_LAYOUT: args.learning_curve} if args.learning_curve else None)
+        cv_epochs = {lay: folds_epochs[(lay, 1.0)] for lay in args.layouts}
         stage('dev cross-validation')
-        candidates = {f'{lay} tuned': oof[lay] for lay in args.layouts}
+        candidates = {f'{lay} tuned': folds_out[(lay, 1.0)] for lay in args.layouts}
         candidates.update({f'{lay} sim': predict_windows(m, dev)
                            for lay, m in every_frame.items()})
         candidates.update(old_candidate(old, dev))
         dev_scores = score_candidates(candidates, dev, args.bootstrap)
+        comparisons = characteristics_comparisons(candidates, dev, args.bootstrap)
+        if args.learning_curve:
+            curve = learning_curve_scores(folds_out, folds_used, LEARNING_CURVE_LAYOUT,
+                                          args.learning_curve, dev, args.bootstrap)
+            _log('learning curve: ' + ', '.join(
+                f'{row["fraction"]:g} {row["scores"]["macro_f1"]["value"]:.3f}'
+                for row in curve))
         ranked = [n for n in dev_scores if n not in ('rule', 'old')]
         top = max(dev_scores[n]['macro_f1'] for n in ranked)
         chosen_name = min((n for n in ranked if dev_scores[n]['macro_f1'] >= top - 0.005),
@@ -904,7 +1160,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     report = write_report(out, args, data, split, results, sim_rule, dev_scores, dev_counts,
                           cv_epochs, chosen_name, acceptance_scores, acc_counts, beats_old,
                           unfair,
-                          str(urban.class_counts().tolist()) if urban is not None else '')
+                          str(urban.class_counts().tolist()) if urban is not None else '',
+                          comparisons, curve)
     print(report)
     if args.ship:
         if dev_scores and 'old' in dev_scores and not beats_old and not unfair:

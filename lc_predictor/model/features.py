@@ -15,6 +15,9 @@ refuses inputs of another layout. Layouts:
   speed difference 0 and presence 0: the mask, not a magic distance, says it is absent).
 - ``P_B`` (relative sensing only, 21).
 - ``P_C`` (``P_A`` + the target's lateral offset in its lane and its lateral speed, 27).
+- ``P_D`` (``P_C`` without the characteristics: relative sensing + lateral offset and speed,
+  23). ``P_C`` vs ``P_D`` asks "do the characteristics help" of two layouts that do not collapse
+  to lane keeping on real data (``P_A`` and ``P_B``, without the lateral cue, do).
 - ``RAW_A`` (the paper's encoding: absolute s, v, lane of the seven slots + characteristics, 25).
 
 Characteristics that the estimator marks invalid (or that are not finite) become NaN here and
@@ -64,6 +67,7 @@ LAYOUTS: dict[str, tuple[str, ...]] = {
     'P_A': _RELATIVE_SENSING + CHARACTERISTICS,
     'P_B': _RELATIVE_SENSING,
     'P_C': _RELATIVE_SENSING + CHARACTERISTICS + _LATERAL,
+    'P_D': _RELATIVE_SENSING + _LATERAL,
     'RAW_A': _RAW_SENSING + CHARACTERISTICS,
 }
 

@@ -10,7 +10,7 @@ training batches is cut to a random history of ``min_history``..30 steps (the LS
 state over the last h steps, as the node runs a vehicle seen for less than 3 s), so that short
 histories are in-distribution.
 
-Lateral-noise augmentation (layouts with ``target.lateral_offset`` and ``target.vd``: P_C):
+Lateral-noise augmentation (layouts with ``target.lateral_offset`` and ``target.vd``: P_C, P_D):
 SUMO vehicles keep their lane exactly on its centre line (offset and lateral speed 0 in over 90 %
 of lane-keeping rows), real vehicles do not (CommonRoad US-101 dev: per-vehicle mean offset
 spread 0.5 m, median |v_d| 0.12 m/s), so a model trained on raw SUMO reads any offset as a
