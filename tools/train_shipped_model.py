@@ -54,9 +54,10 @@ Usage::
 
 Run time. The log gives the CPU seconds of every pool task and the wall time of every stage.
 The run before the pool (serial pre-training and CV, load 10-15 from other jobs) took 50 min:
-data 19, pre-training 21, CV + scoring 10. Estimate of the defaults on two free cores, from CPU
-seconds measured with small runs (``--minutes 3 --sim-seeds 0 1`` and one 10-min run) and
-scaled to the default sizes; a pool keeps both cores busy, so wall = CPU / 2 per stage:
+data 19, pre-training 21, CV + scoring 10. Estimate of the defaults of three layouts (P_A, P_B,
+P_C) on two free cores, from CPU seconds measured with small runs (``--minutes 3 --sim-seeds 0
+1`` and one 10-min run) and scaled to the default sizes; a pool keeps both cores busy, so wall =
+CPU / 2 per stage:
 
 ========================  ==========  =========================================================
 stage                     wall (min)  how
@@ -78,6 +79,15 @@ Other jobs on the machine stretch every stage by about (load / 2) once the load 
 small runs above took 2.5-4.5 times their CPU time at load 5-10 (``--minutes 3 --sim-seeds 0
 1``: 13.5 min at load 9). ``--seeds 0`` cuts the pre-training by about 40 %, ``--minutes 5``
 the data by about 40 %; the 30-minute budget holds up to a load of about 7.
+
+P_D (a default layout since) and ``--learning-curve``, estimated, not measured in a full run:
+P_D adds two pre-training fits as long as P_C's (its lateral-noise augmentation and early
+stopping are P_C's), four CV fits, two candidates scored and the two paired differences (3 s CPU
+each with 200 draws, measured on the dev windows): about + 2.5 min on two free cores.
+``--learning-curve 0.25 0.5 1`` adds four CV fits per fraction below 1 (a fit draws the same
+windows per epoch whatever its share of the recordings, so a small share is not much faster)
+and one :func:`lc_predictor.evaluation_cli.score_predictions` per fraction (9 s CPU with 200
+draws, measured): about + 1.5 min; fraction 1 is the CV itself, not fitted again.
 """
 
 from __future__ import annotations
