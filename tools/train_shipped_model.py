@@ -847,7 +847,7 @@ def learning_curve_lines(curve: list[dict], layout: str, args: argparse.Namespac
         'larger one\'s recordings); the test folds are unchanged, so every row scores the same '
         'out-of-fold windows. Fraction 1 is the cross-validation above. Dev data only. 95 % '
         'CIs: cluster bootstrap over vehicles.', '',
-        '| fraction | dev recordings per fold | change windows per fold | urban recordings '
+        '| fraction | dev recordings per fold | dev change windows per fold | urban recordings '
         '| macro-F1 [95 % CI] | recall 0-1 s | recall 1-2 s | FA/veh-h |', '|---' * 8 + '|']
     for row in curve:
         s, used = row['scores'], row['per_fold']
