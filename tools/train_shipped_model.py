@@ -83,7 +83,7 @@ the data by about 40 %; the 30-minute budget holds up to a load of about 7.
 P_D (a default layout since) and ``--learning-curve``, estimated, not measured in a full run:
 P_D adds two pre-training fits as long as P_C's (its lateral-noise augmentation and early
 stopping are P_C's), four CV fits, two candidates scored and the two paired differences (3 s CPU
-each with 200 draws, measured on the dev windows): about + 2.5 min on two free cores.
+each with 200 draws, measured on the dev windows): about + 3 min on two free cores.
 ``--learning-curve 0.25 0.5 1`` adds four CV fits per fraction below 1 (a fit draws the same
 windows per epoch whatever its share of the recordings, so a small share is not much faster)
 and one :func:`lc_predictor.evaluation_cli.score_predictions` per fraction (9 s CPU with 200
