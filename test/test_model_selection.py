@@ -1,10 +1,10 @@
-"""Tests of recording folds and of the common false-alarm operating point."""
+"""Tests of recording folds, nested draws and of the common false-alarm operating point."""
 
 from types import SimpleNamespace
 
 from lc_predictor.maneuvers import LANE_CHANGE_LEFT, LANE_CHANGE_RIGHT, LANE_KEEP
 from lc_predictor.model.selection import change_decision, recall_at_false_alarm_rate
-from lc_predictor.model.selection import recording_folds
+from lc_predictor.model.selection import nested_subset, recording_folds, recording_of
 from lc_predictor.model.sources import RECORDING_VEHICLE_ID_STRIDE
 import numpy as np
 import pytest
@@ -55,3 +55,24 @@ def test_recall_at_false_alarm_rate_moves_the_threshold_above_the_alarms():
     assert 0.4 < two['threshold'] <= 0.6 + 1e-6 and two['recall'] == pytest.approx(0.75)
     everything = recall_at_false_alarm_rate(p, data, rate=1e9)
     assert everything['threshold'] == 0.0 and everything['recall'] == 1.0
+
+
+def test_nested_subset_is_seeded_nested_and_keeps_whole_recordings():
+    vehicle_id = np.repeat(np.arange(20) * RECORDING_VEHICLE_ID_STRIDE, 3) + np.tile([1, 2, 3], 20)
+    recording = recording_of(vehicle_id)
+    np.testing.assert_array_equal(recording, np.repeat(np.arange(20), 3))
+    quarter = nested_subset(recording, 0.25, seed=4)
+    half = nested_subset(recording, 0.5, seed=4)
+    assert len(np.unique(recording[quarter])) == 5 and len(np.unique(recording[half])) == 10
+    assert not (quarter & ~half).any()  # nested: the quarter's recordings are in the half
+    assert all(quarter[recording == r].all() or not quarter[recording == r].any()
+               for r in range(20))  # whole recordings, never part of one
+    np.testing.assert_array_equal(quarter, nested_subset(recording, 0.25, seed=4))
+    assert not np.array_equal(quarter, nested_subset(recording, 0.25, seed=5))
+    assert nested_subset(recording, 1.0, seed=4).all()
+    assert len(np.unique(recording[nested_subset(recording, 0.01, seed=4)])) == 1
+    by_vehicle = nested_subset(vehicle_id, 0.5, seed=4)  # vehicles: recordings may be split
+    assert len(np.unique(vehicle_id[by_vehicle])) == 30
+    assert any(0 < by_vehicle[recording == r].sum() < 3 for r in range(20))
+    with pytest.raises(ValueError):
+        nested_subset(recording, 0.0, seed=4)

@@ -8,6 +8,7 @@ from lc_predictor.estimation.estimator import EstimatorConfig
 from lc_predictor.model.checkpoint import load_checkpoint, LoadedModel, save_checkpoint
 from lc_predictor.model.features import layout_features, Normalisation
 from lc_predictor.model.lstm import LaneChangeLSTM
+from lc_predictor.model.sources import RECORDING_VEHICLE_ID_STRIDE
 import numpy as np
 import pytest
 
@@ -59,24 +60,6 @@ def test_a_saved_model_of_the_node_settings_is_a_bar_once_loaded(tool, tmp_path)
     assert tool.old_model_unfair(load_checkpoint(tmp_path / 'model.pt')) == ''
     # every GA setting is in the key, not a hand-picked few
     assert set(tool.NODE_ESTIMATOR['config']) == {f.name for f in fields(EstimatorConfig)}
-
-
-def test_recording_subset_is_seeded_nested_and_keeps_whole_recordings(tool):
-    stride = tool.RECORDING_VEHICLE_ID_STRIDE
-    vehicle_id = np.repeat(np.arange(20) * stride, 3) + np.tile([1, 2, 3], 20)  # 20 recordings
-    recording = vehicle_id // stride
-    quarter = tool.recording_subset(vehicle_id, 0.25, seed=4)
-    half = tool.recording_subset(vehicle_id, 0.5, seed=4)
-    assert len(np.unique(recording[quarter])) == 5 and len(np.unique(recording[half])) == 10
-    assert not (quarter & ~half).any()  # nested: the quarter's recordings are in the half
-    assert all(quarter[recording == r].all() or not quarter[recording == r].any()
-               for r in range(20))  # whole recordings, never part of one
-    np.testing.assert_array_equal(quarter, tool.recording_subset(vehicle_id, 0.25, seed=4))
-    assert not np.array_equal(quarter, tool.recording_subset(vehicle_id, 0.25, seed=5))
-    assert tool.recording_subset(vehicle_id, 1.0, seed=4).all()
-    assert len(np.unique(recording[tool.recording_subset(vehicle_id, 0.01, seed=4)])) == 1
-    with pytest.raises(ValueError):
-        tool.recording_subset(vehicle_id, 0.0, seed=4)
 
 
 def test_paired_macro_f1_difference(tool):
@@ -139,7 +122,7 @@ def test_learning_curve_trains_on_fewer_recordings_and_scores_every_window(tool)
 
     from lc_predictor.model.train import synthetic_dataset, train_model, TrainConfig
     data = synthetic_dataset(48, 'P_C', seed=5, frames=60, lk_stride=5)
-    data.vehicle_id = data.vehicle_id + (data.vehicle_id % 8) * tool.RECORDING_VEHICLE_ID_STRIDE
+    data.vehicle_id = data.vehicle_id + (data.vehicle_id % 8) * RECORDING_VEHICLE_ID_STRIDE
     initial, _ = train_model(data, 'P_C', TrainConfig(epochs=1, hidden_size=8,
                                                       max_epoch_windows=64), progress=False)
     args = Namespace(folds=2, tune_epochs=1, tune_lr=3e-4, tune_epoch_windows=64, threads=1,

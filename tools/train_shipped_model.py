@@ -27,11 +27,12 @@ lateral speed, as a tracker feeds the nodes; labels may look ahead):
    pooled out-of-fold predictions of "<layout> tuned" are scored beside the same layouts
    without fine-tuning ("<layout> sim"), the model shipped before this run ("old") and the rule,
    on the same windows. "Characteristics or not" is read on the two pairs that differ only by
-   them: ``P_A`` vs ``P_B`` and ``P_C`` vs ``P_D`` (the pair with the lateral cue, which does
-   not collapse to lane keeping on real data), each with the paired difference of macro-F1 and
-   its paired cluster-bootstrap interval over vehicles. ``--learning-curve F ...`` repeats the
-   ``P_C`` fine-tuning CV on a seeded, nested share ``F`` of each fold's training recordings
-   (dev and urban alike), the test folds unchanged (data limitation evidence, dev only).
+   them: ``P_A`` vs ``P_B`` and ``P_C`` vs ``P_D`` (the pair with the lateral cue: ``P_A`` and
+   ``P_B`` collapsed to lane keeping on real data in earlier runs, ``P_C`` did not), each
+   with the paired difference of macro-F1 and its paired cluster-bootstrap interval over
+   vehicles. ``--learning-curve F ...`` repeats the ``P_C`` fine-tuning CV on a seeded, nested
+   share ``F`` of each fold's training recordings and of the urban vehicles, the test folds
+   unchanged (data limitation evidence, dev only).
 4. Choice: the candidate with the highest CV macro-F1 (lower Brier breaks ties within 0.005);
    a tuned candidate is then fine-tuned once more on all dev (+ urban) recordings. ``--ship``
    replaces ``lc_predictor/models/lane_change_lstm.pt`` only if the choice beats the old
@@ -114,13 +115,12 @@ from lc_predictor.model.dataset import WINDOW_RESTART_STEPS  # noqa: E402
 from lc_predictor.model.dataset import WindowDataset  # noqa: E402
 from lc_predictor.model.evaluate import baseline_prediction, plot_roc_reliability  # noqa: E402
 from lc_predictor.model.evaluate import predict_dataset_with_ttlc, score  # noqa: E402
-from lc_predictor.model.features import layout_features  # noqa: E402
+from lc_predictor.model.features import has_lateral, layout_features  # noqa: E402
 from lc_predictor.model.inference import Predictor  # noqa: E402
 from lc_predictor.model.prior import prior_corrected  # noqa: E402
-from lc_predictor.model.selection import recall_at_false_alarm_rate  # noqa: E402
-from lc_predictor.model.selection import recording_folds  # noqa: E402
+from lc_predictor.model.selection import nested_subset, recall_at_false_alarm_rate  # noqa: E402
+from lc_predictor.model.selection import recording_folds, recording_of  # noqa: E402
 from lc_predictor.model.sources import estimator_key  # noqa: E402
-from lc_predictor.model.sources import RECORDING_VEHICLE_ID_STRIDE  # noqa: E402
 from lc_predictor.model.train import train_model, TrainConfig  # noqa: E402
 from lc_predictor.model.ttlc import ttlc_errors  # noqa: E402
 from lc_predictor.shared_data import PROJECT_ROOT  # noqa: E402
@@ -167,8 +167,8 @@ def _f(x: float | None, digits: int = 3) -> str:
     return 'n/a' if x is None or not np.isfinite(x) else f'{x:.{digits}f}'
 
 
-def _ci(pair: Sequence[float]) -> str:
-    return f'[{_f(pair[0])}, {_f(pair[1])}]'
+def _ci(pair: Sequence[float] | None, digits: int = 3) -> str:
+    return '' if pair is None else f'[{_f(pair[0], digits)}, {_f(pair[1], digits)}]'
 
 
 def _cpu_s() -> float:
@@ -446,32 +446,19 @@ def fine_tune_config(args: argparse.Namespace, seed: int) -> TrainConfig:
                        threads=args.threads)
 
 
-def recording_subset(vehicle_id: np.ndarray, fraction: float, seed: int) -> np.ndarray:
+def training_fraction(data: WindowDataset, fraction: float, seed: int,
+                      by_vehicle: bool = False) -> WindowDataset:
     """
-    Return which windows belong to a seeded draw of ``fraction`` of their recordings.
+    Return the windows of a seeded, nested ``fraction`` of the recordings (all for 1.0).
 
-    The recordings (vehicle id // ``RECORDING_VEHICLE_ID_STRIDE``) are shuffled once with
-    ``seed`` and the first ``ceil(fraction * n)`` (at least one) are kept, so the draws of one
-    seed are nested: a smaller fraction keeps a subset of a larger one's recordings.
-
-    :param vehicle_id: (N,) vehicle ids with the recording offset.
-    :param fraction: share of the recordings to keep, in (0, 1].
-    :param seed: seed of the shuffle.
-    :return: bool (N,) mask of the kept recordings' windows.
+    ``by_vehicle`` draws vehicles instead: for the urban windows, which are never scored, so a
+    recording may be split, and whose few recordings differ too much in lane changes for a
+    draw of recordings to keep about ``fraction`` of them.
     """
-    if not 0.0 < fraction <= 1.0:
-        raise ValueError(f'fraction {fraction} is not in (0, 1]')
-    recording = np.asarray(vehicle_id, dtype=np.int64) // RECORDING_VEHICLE_ID_STRIDE
-    ids = np.unique(recording)
-    order = ids[np.random.default_rng(seed).permutation(len(ids))]
-    kept = order[:max(1, int(np.ceil(fraction * len(ids) - 1e-9)))]
-    return np.isin(recording, kept)
-
-
-def training_fraction(data: WindowDataset, fraction: float, seed: int) -> WindowDataset:
-    """Return the windows of a seeded ``fraction`` of the recordings (all for 1.0)."""
-    return data if fraction >= 1.0 else data.select(recording_subset(data.vehicle_id, fraction,
-                                                                     seed))
+    if fraction >= 1.0:
+        return data
+    groups = data.vehicle_id if by_vehicle else recording_of(data.vehicle_id)
+    return data.select(nested_subset(groups, fraction, seed))
 
 
 def _tune_task(layout: str, k: int, fraction: float = 1.0
@@ -480,8 +467,8 @@ def _tune_task(layout: str, k: int, fraction: float = 1.0
     Fine-tune ``layout`` on all folds but ``k``; predict fold ``k`` (a pool task).
 
     With ``fraction < 1`` (the learning curve) only a seeded draw of that share of the training
-    folds' dev recordings and of the urban recordings is fine-tuned on
-    (:func:`recording_subset`, seed ``--learning-curve-seed``); the held-out fold is unchanged.
+    folds' dev recordings and of the urban vehicles is fine-tuned on
+    (:func:`training_fraction`, seed ``--learning-curve-seed``); the held-out fold is unchanged.
     """
     started = _cpu_s()
     dev, fold, args = _SHARED['dev'], _SHARED['fold'], _SHARED['args']
@@ -491,18 +478,18 @@ def _tune_task(layout: str, k: int, fraction: float = 1.0
     train = training_fraction(data.select(~held), fraction, seed)
     urban = _SHARED['urban']
     if urban is not None:
-        urban = training_fraction(urban, fraction, seed + 1)
+        urban = training_fraction(urban, fraction, seed + 1, by_vehicle=True)
     tuned = fine_tune(with_extra(train, urban), layout, _SHARED['initial'][layout],
                       fine_tune_config(args, k))
     p, mean, spread = predict_windows(tuned, data.select(held))
     used = {'dev_recordings': recording_count(train), 'dev_changes': change_windows(train),
-            'urban_recordings': recording_count(urban) if urban is not None else 0}
+            'urban_changes': change_windows(urban) if urban is not None else 0}
     return p, mean, spread, int(tuned.training['best_epoch']), _cpu_s() - started, used
 
 
 def recording_count(data: WindowDataset) -> int:
     """Return the number of recordings a dataset's windows come from."""
-    return int(len(np.unique(np.asarray(data.vehicle_id) // RECORDING_VEHICLE_ID_STRIDE)))
+    return int(len(np.unique(recording_of(data.vehicle_id))))
 
 
 def change_windows(data: WindowDataset) -> int:
@@ -560,7 +547,7 @@ def write_report(out: Path, args: argparse.Namespace, data: WindowDataset, split
                  beats_old: bool, unfair: str = '', urban_counts: str = '',
                  comparisons: dict | None = None, curve: list[dict] | None = None) -> str:
     """Write ``REPORT.md`` and ``metrics.json`` to ``out``; return the report."""
-    lateral = [lay for lay in args.layouts if 'target.vd' in layout_features(lay)]
+    lateral = [lay for lay in args.layouts if has_lateral(layout_features(lay))]
     source = (f'{args.ngsim_txt.name} (lane count {args.lane_count})' if args.ngsim_txt else
               f'{len(args.sim_seeds)} SUMO runs (seeds {args.sim_seeds}) x {args.minutes:g} min')
     lines = [
@@ -757,7 +744,7 @@ def macro_f1_difference(y: np.ndarray, predicted_a: np.ndarray, predicted_b: np.
 
 
 def characteristics_comparisons(candidates: dict, data: WindowDataset, bootstrap: int) -> dict:
-    """Return the paired macro-F1 difference of every tuned pair of :data:`CHARACTERISTIC_PAIRS`."""
+    """Return the paired macro-F1 difference of each tuned pair of :data:`CHARACTERISTIC_PAIRS`."""
     out = {}
     for with_, without, _ in CHARACTERISTIC_PAIRS:
         a, b = f'{with_} tuned', f'{without} tuned'
@@ -784,6 +771,7 @@ def characteristics_lines(dev_scores: dict, comparisons: dict) -> list[str]:
                 f'{shared}, tuned, out of fold): macro-F1 {_f(a["macro_f1"])} '
                 f'{_ci(a["ci95"]["macro_f1"])} vs {_f(b["macro_f1"])} '
                 f'{_ci(b["ci95"]["macro_f1"])}')
+        gone = [n for n, sc in ((with_, a), (without, b)) if collapsed(sc)]
         diff = comparisons.get(f'{with_} vs {without}')
         if diff:
             text += f'; paired difference {diff["difference"]:+.3f}'
@@ -791,15 +779,15 @@ def characteristics_lines(dev_scores: dict, comparisons: dict) -> list[str]:
             if ci:
                 text += (f' {_ci(ci)} (paired cluster bootstrap over vehicles: both scored on '
                          'the same resamples)')
-                if np.isfinite(ci[0]) and ci[0] > 0:
-                    text += ': the characteristics help'
-                elif np.isfinite(ci[1]) and ci[1] < 0:
-                    text += ': the characteristics hurt'
-                else:
+                excludes_zero = (np.isfinite(ci[0]) and ci[0] > 0) or (
+                    np.isfinite(ci[1]) and ci[1] < 0)
+                if not excludes_zero:
                     text += ': the interval holds 0, no measurable effect of the characteristics'
+                elif not gone:  # a collapsed layout's difference says nothing (below)
+                    text += (': the characteristics help' if ci[0] > 0 else
+                             ': the characteristics hurt')
         text += ('; AUC LCL/LCR/LK ' + '/'.join(_f(x) for x in a['auc']) + ' vs '
                  + '/'.join(_f(x) for x in b['auc']) + '.')
-        gone = [n for n, sc in ((with_, a), (without, b)) if collapsed(sc)]
         if gone:
             text += (f' {" and ".join(gone)} {"collapse" if len(gone) > 1 else "collapses"} to '
                      'lane keeping (change recall < 0.01): this pair cannot show whether the '
@@ -832,33 +820,31 @@ def learning_curve_scores(oof: dict, used: dict, layout: str, fractions: Sequenc
     return rows
 
 
-def _with_ci(value: float, ci: Sequence[float] | None, digits: int = 3) -> str:
-    return _f(value, digits) + (f' [{_f(ci[0], digits)}, {_f(ci[1], digits)}]' if ci else '')
-
-
 def learning_curve_lines(curve: list[dict], layout: str, args: argparse.Namespace) -> list[str]:
     """Return the report's learning-curve section."""
     lines = [
         f'## Learning curve ({layout} tuned, dev cross-validation)', '',
         f'The {args.folds}-fold cross-validation of "{layout} tuned" repeated with a fraction of '
         "each fold's training recordings: a seeded draw (seed "
-        f'{args.learning_curve_seed}) of the training folds\' dev recordings and, the same '
-        'fraction, of the urban recordings, nested (a smaller fraction keeps a subset of a '
-        'larger one\'s recordings); the test folds are unchanged, so every row scores the same '
-        'out-of-fold windows. Fraction 1 is the cross-validation above. Dev data only. 95 % '
-        'CIs: cluster bootstrap over vehicles.', '',
-        '| fraction | dev recordings per fold | dev change windows per fold | urban recordings '
-        '| macro-F1 [95 % CI] | recall 0-1 s | recall 1-2 s | FA/veh-h |', '|---' * 8 + '|']
+        f"{args.learning_curve_seed}) of the training folds' dev recordings and, the same "
+        'fraction, of the urban vehicles (never scored, so a recording may be split), nested '
+        "(a smaller fraction keeps a subset of a larger one's); the test folds are unchanged, "
+        'so every row scores the same out-of-fold windows. Fraction 1 is the cross-validation '
+        'above. Dev data only. 95 % CIs: cluster bootstrap over vehicles.', '',
+        '| fraction | dev recordings per fold | dev change windows per fold '
+        '| urban change windows | macro-F1 [95 % CI] | recall 0-1 s | recall 1-2 s | FA/veh-h |',
+        '|---' * 8 + '|']
     for row in curve:
         s, used = row['scores'], row['per_fold']
         bins = s['recall_by_time_to_change']
         lines.append(
             f'| {row["fraction"]:g} | {used["dev_recordings"]:.1f} | {used["dev_changes"]:.0f} '
-            f'| {used["urban_recordings"]:.0f} '
-            f'| {_with_ci(s["macro_f1"]["value"], s["macro_f1"]["ci95"])} '
-            f'| {_with_ci(bins[0]["recall"], bins[0]["ci95"])} '
-            f'| {_with_ci(bins[1]["recall"], bins[1]["ci95"])} '
-            f'| {_with_ci(s["false_alarms"]["per_vehicle_hour"], s["false_alarms"]["ci95"], 1)} |')
+            f'| {used["urban_changes"]:.0f} '
+            f'| {_f(s["macro_f1"]["value"])} {_ci(s["macro_f1"]["ci95"])} '
+            f'| {_f(bins[0]["recall"])} {_ci(bins[0]["ci95"])} '
+            f'| {_f(bins[1]["recall"])} {_ci(bins[1]["ci95"])} '
+            f'| {_f(s["false_alarms"]["per_vehicle_hour"], 1)} '
+            f'{_ci(s["false_alarms"]["ci95"], 1)} |')
     return lines + ['']
 
 
@@ -938,7 +924,7 @@ def pretrain(args: argparse.Namespace, train: WindowDataset, split: dict, out: P
     config = TrainConfig(epochs=args.epochs, max_epoch_windows=args.epoch_windows,
                          max_val_windows=args.val_windows, threads=args.threads)
     training = {'split': split, 'estimator': NODE_ESTIMATOR, 'input_mode': args.input_mode}
-    order = sorted(args.layouts, key=lambda lay: 'target.vd' not in layout_features(lay))
+    order = sorted(args.layouts, key=lambda lay: not has_lateral(layout_features(lay)))
     jobs = [(layout, seed, config, out / f'model_{layout}_s{seed}.pt', training)
             for layout in order for seed in args.seeds]
     if args.reuse:
@@ -1050,16 +1036,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help='fine-tune without the NGSIM urban recordings')
     parser.add_argument('--learning-curve', nargs='+', type=float, metavar='FRACTION',
                         help=f'also repeat the {LEARNING_CURVE_LAYOUT} fine-tuning CV with these '
-                             'fractions of each fold\'s training recordings (e.g. 0.25 0.5 1; '
+                             "fractions of each fold's training recordings (e.g. 0.25 0.5 1; "
                              '1 is the CV itself), test folds unchanged')
     parser.add_argument('--learning-curve-seed', type=int, default=0,
-                        help='seed of the draw of the learning curve\'s training recordings')
+                        help="seed of the draw of the learning curve's training recordings")
     parser.add_argument('--bootstrap', type=int, default=200)
     parser.add_argument('--threads', type=int, default=1)
     parser.add_argument('--acceptance', action='store_true',
                         help='also score ONCE on the acceptance set (final figures)')
     parser.add_argument('--reuse', action='store_true',
-                        help='load the pre-trained checkpoints of --out (of this run\'s '
+                        help="load the pre-trained checkpoints of --out (of this run's "
                              'split, input mode and estimator) instead of training them')
     parser.add_argument('--ship', action='store_true',
                         help=f'copy the chosen model and report into {MODELS_DIR} if it beats '

@@ -16,8 +16,8 @@ refuses inputs of another layout. Layouts:
 - ``P_B`` (relative sensing only, 21).
 - ``P_C`` (``P_A`` + the target's lateral offset in its lane and its lateral speed, 27).
 - ``P_D`` (``P_C`` without the characteristics: relative sensing + lateral offset and speed,
-  23). ``P_C`` vs ``P_D`` asks "do the characteristics help" of two layouts that do not collapse
-  to lane keeping on real data (``P_A`` and ``P_B``, without the lateral cue, do).
+  23). ``P_C`` vs ``P_D`` asks "do the characteristics help" of two layouts with the lateral cue
+  (``P_A`` and ``P_B``, without it, collapsed to lane keeping on real data in earlier runs).
 - ``RAW_A`` (the paper's encoding: absolute s, v, lane of the seven slots + characteristics, 25).
 
 Characteristics that the estimator marks invalid (or that are not finite) become NaN here and
@@ -31,7 +31,7 @@ All inputs are SI (m, m/s, m/s^2); the NGSIM feet conversion happens in the read
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -61,15 +61,20 @@ _RELATIVE_SENSING = (
     ('target.v', 'target.left_lane_exists', 'target.right_lane_exists')
     + tuple(f'{slot}.{q}' for slot in NEIGHBOUR_SLOTS for q in ('ds', 'dv', 'present')))
 _RAW_SENSING = tuple(f'{slot}.{q}' for slot in SLOTS for q in ('s', 'v', 'lane'))
-_LATERAL = ('target.lateral_offset', 'target.vd')
+LATERAL = ('target.lateral_offset', 'target.vd')  # the target's lateral cue
 
 LAYOUTS: dict[str, tuple[str, ...]] = {
     'P_A': _RELATIVE_SENSING + CHARACTERISTICS,
     'P_B': _RELATIVE_SENSING,
-    'P_C': _RELATIVE_SENSING + CHARACTERISTICS + _LATERAL,
-    'P_D': _RELATIVE_SENSING + _LATERAL,
+    'P_C': _RELATIVE_SENSING + CHARACTERISTICS + LATERAL,
+    'P_D': _RELATIVE_SENSING + LATERAL,
     'RAW_A': _RAW_SENSING + CHARACTERISTICS,
 }
+
+
+def has_lateral(features: Sequence[str]) -> bool:
+    """Return whether a feature list holds the target's whole lateral cue (:data:`LATERAL`)."""
+    return all(name in features for name in LATERAL)
 
 
 def layout_features(layout: str) -> tuple[str, ...]:

@@ -18,6 +18,37 @@ from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
 import numpy as np
 
 
+def recording_of(vehicle_id: np.ndarray) -> np.ndarray:
+    """Return each window's recording index (its vehicle id // ``RECORDING_VEHICLE_ID_STRIDE``)."""
+    return np.asarray(vehicle_id, dtype=np.int64) // RECORDING_VEHICLE_ID_STRIDE
+
+
+def _shuffled(groups: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Return the distinct groups (sorted) and the same groups in a ``seed``-shuffled order."""
+    ids = np.unique(groups)
+    return ids, ids[np.random.default_rng(seed).permutation(len(ids))]
+
+
+def nested_subset(groups: np.ndarray, fraction: float, seed: int) -> np.ndarray:
+    """
+    Return which rows belong to a seeded draw of ``fraction`` of their groups.
+
+    The groups are shuffled once with ``seed`` and the first ``ceil(fraction * n)`` (at least
+    one) are kept, so the draws of one seed are nested: a smaller fraction keeps a subset of a
+    larger one's groups.
+
+    :param groups: (N,) group of each row (a recording, a vehicle).
+    :param fraction: share of the groups to keep, in (0, 1].
+    :param seed: seed of the shuffle.
+    :return: bool (N,) mask of the kept groups' rows.
+    :raises ValueError: for a fraction outside (0, 1].
+    """
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f'fraction {fraction} is not in (0, 1]')
+    _, order = _shuffled(groups, seed)
+    return np.isin(groups, order[:max(1, int(np.ceil(fraction * len(order) - 1e-9)))])
+
+
 def recording_folds(vehicle_id: np.ndarray, folds: int, seed: int = 0) -> np.ndarray:
     """
     Return each window's fold: the recordings, shuffled with ``seed``, dealt round-robin.
@@ -28,11 +59,10 @@ def recording_folds(vehicle_id: np.ndarray, folds: int, seed: int = 0) -> np.nda
     :return: int64 (N,) fold index in 0..folds - 1.
     :raises ValueError: when there are fewer recordings than folds.
     """
-    recording = np.asarray(vehicle_id, dtype=np.int64) // RECORDING_VEHICLE_ID_STRIDE
-    ids = np.unique(recording)
+    recording = recording_of(vehicle_id)
+    ids, order = _shuffled(recording, seed)
     if len(ids) < folds:
         raise ValueError(f'{len(ids)} recordings cannot fill {folds} folds')
-    order = ids[np.random.default_rng(seed).permutation(len(ids))]
     fold_of_recording = np.empty(len(ids), dtype=np.int64)
     fold_of_recording[np.searchsorted(ids, order)] = np.arange(len(ids)) % folds
     return fold_of_recording[np.searchsorted(ids, recording)]

@@ -55,7 +55,8 @@ from lc_predictor.maneuvers import NUM_CLASSES
 from lc_predictor.model.checkpoint import LoadedModel, save_checkpoint
 from lc_predictor.model.dataset import build_windows, class_weights, split_vehicles
 from lc_predictor.model.dataset import WindowDataset
-from lc_predictor.model.features import layout_features, LAYOUTS, Normalisation
+from lc_predictor.model.features import has_lateral, LATERAL, layout_features, LAYOUTS
+from lc_predictor.model.features import Normalisation
 from lc_predictor.model.lstm import HIDDEN_SIZE, LaneChangeLSTM, set_deterministic
 from lc_predictor.model.synthetic import synthetic_scene
 from lc_predictor.model.ttlc import bin_edges, bin_targets, TTLC_BIN_S
@@ -65,8 +66,6 @@ import numpy as np
 import torch
 from torch import nn
 from tqdm import tqdm
-
-_LATERAL_FEATURES = ('target.lateral_offset', 'target.vd')
 
 
 @dataclass
@@ -239,10 +238,9 @@ def train_model(data: WindowDataset, layout: str, config: TrainConfig | None = N
     optimiser = torch.optim.AdamW(model.parameters(), lr=config.learning_rate,
                                   weight_decay=config.weight_decay)
     rng = np.random.default_rng(config.seed)
-    columns = [data.feature_names.index(n) for n in _LATERAL_FEATURES
-               if n in data.feature_names]
-    noisy = len(columns) == len(_LATERAL_FEATURES) and config.lateral_bias_m + \
+    noisy = has_lateral(data.feature_names) and config.lateral_bias_m + \
         config.lateral_wobble_m + config.lateral_speed_noise_mps > 0
+    columns = [data.feature_names.index(n) for n in LATERAL] if noisy else []
     val_noise = lateral_noise(np.random.default_rng(config.seed + 3), len(val), data.steps,
                               config) if noisy else None
     best_loss, best_state, best_epoch, stale = float('inf'), None, -1, 0
