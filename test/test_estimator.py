@@ -237,7 +237,7 @@ def test_fit_after_output_gives_the_same_characteristics_called_or_not(constant_
             keep = [g is not None for g in got]
             np.testing.assert_array_equal(a.time_headway[keep], np.array(got)[keep])
         fits[int(f)] = direct.update(ids, *history.windows(ids, int(f)),
-                                     history.observed(ids, int(f)))
+                                     history.observed(ids, int(f)), frame=int(f))
     assert any(e.driver_valid.any() for e in fits.values())
 
 

@@ -134,7 +134,7 @@ def test_change_point_stays_at_its_frame_when_the_vehicle_misses_frames():
             continue  # absent for a while right after its change point
         history.push(k, ids, run.v[k], None, run.gap[k], run.v_lead[k], np.ones(4, bool))
         windows = history.windows(ids, k)
-        estimate = estimator.update(ids, *windows, history.observed(ids, k), window_end=k)
+        estimate = estimator.update(ids, *windows, history.observed(ids, k), frame=k)
         if change is None and estimator._regime_start[0] != _NO_CHANGE:
             change = int(estimator._regime_start[0])
             assert change <= k  # a frame of the past

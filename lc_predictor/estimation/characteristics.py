@@ -113,7 +113,7 @@ class CharacteristicsTracker:
             self._pending = None
             self._last = self._estimator.update(
                 ids, *self._history.windows(ids, frame), self._history.observed(ids, frame),
-                window_end=frame)
+                frame=frame)
 
     def step(self, nbh: Neighbourhoods) -> Characteristics:
         """

@@ -815,8 +815,7 @@ class OnlineIdmEstimator(EstimatorBase):
     def update(self, vehicle_ids: np.ndarray, v: np.ndarray, a: np.ndarray, gap: np.ndarray,
                v_lead: np.ndarray, valid: np.ndarray,
                observed: np.ndarray | None = None,
-               frame: int | np.ndarray | None = None,
-               window_end: int | np.ndarray | None = None) -> IdmEstimate:
+               frame: int | np.ndarray | None = None) -> IdmEstimate:
         """
         Run one estimation cycle for the given vehicles.
 
@@ -828,12 +827,11 @@ class OnlineIdmEstimator(EstimatorBase):
         :param valid: (N, W) bool, False where there was no leader or bad data.
         :param observed: (N, W) bool, samples that exist (tells a short track from a missing
             leader); None: unknown.
-        :param frame: the frame index of this cycle (scalar or (N,)); it keys the vehicles'
-            random numbers with seed and id. None: each vehicle's own count of cycles since it
-            appeared (a vehicle that joins a frame late in one run then differs from another).
-        :param window_end: the frame of the windows' newest step (scalar or (N,)), the clock of
-            the change points of ``regime_steps`` (a vehicle missing frames keeps its change
-            point at its step); None: ``frame``, else the vehicle's count of cycles.
+        :param frame: the frame index of this cycle, i.e. of the windows' newest step (scalar
+            or (N,)); the one clock of the vehicles' random numbers (with seed and id), their
+            refit phase and their change points (``regime_steps``: a vehicle missing frames
+            keeps its change point at its step). None: each vehicle's own count of cycles since
+            it appeared (a vehicle that joins a frame late in one run then differs from another).
         :return: the estimates of this cycle, aligned with ``vehicle_ids``.
         :raises ValueError: on shapes that do not match (N, window_steps) or repeated ids.
         """
@@ -846,10 +844,8 @@ class OnlineIdmEstimator(EstimatorBase):
         self._cycles[slots] += 1
         due = refit_due(ids, cycle, cfg.refit_period) | ~self._known[slots]
         if cfg.regime_steps:
-            clock = cycle if window_end is None else np.broadcast_to(
-                np.asarray(window_end, dtype=np.int64), ids.shape)
             mask, count, usable, reason = self._current_regime(
-                slots, clock, [v, a, gap, v_lead], np.asarray(valid, dtype=bool),
+                slots, cycle, [v, a, gap, v_lead], np.asarray(valid, dtype=bool),
                 None if observed is None else np.asarray(observed, dtype=bool), mask)
             # like a vehicle without a fit, one without a fit of its new regime is due
             new_regime = (self._regime_start[slots] != _NO_CHANGE) & ~self._regime_fitted[slots]

@@ -27,11 +27,12 @@ class LeastSquaresIdmEstimator(EstimatorBase):
     def update(self, vehicle_ids: np.ndarray, v: np.ndarray, a: np.ndarray, gap: np.ndarray,
                v_lead: np.ndarray, valid: np.ndarray,
                observed: np.ndarray | None = None,
-               window_end: int | np.ndarray | None = None) -> IdmEstimate:
+               frame: int | np.ndarray | None = None) -> IdmEstimate:
         """
         Run one estimation cycle; arguments and result as ``OnlineIdmEstimator.update``.
 
-        ``window_end`` is taken for the same calls and not used (no regime detection here).
+        ``frame`` is taken for the same calls and not used (no random numbers, refit period or
+        regime detection here).
         """
         cfg = self.config
         ids, slots, (v, a, gap, v_lead), mask, count, usable, reason = self._prepare(

@@ -86,7 +86,7 @@ def replay(estimator: OnlineEstimator, v: np.ndarray, a: np.ndarray | None, gap:
         history.push(k, ids, v[k, ids], None if a is None else a[k, ids], gap[k, ids],
                      v_lead[k, ids], valid[k, ids])
         estimate = estimator.update(ids, *history.windows(ids, k), history.observed(ids, k),
-                                    window_end=k)
+                                    frame=k)
         out.cycle_time_s[k] = time.perf_counter() - start
         out.parameters[k, ids] = estimate.parameters()
         out.fitting_error[k, ids] = estimate.fitting_error
