@@ -29,7 +29,7 @@ pipeline:
       seed: 0
       use_clustering: true        # eTS-guided bounds (the paper's method)
       refit_period: 2             # cycles between a vehicle's fits (its estimate held between)
-      regime_steps: 0             # > 0: a window starts at a detected change of driving style
+      regime_steps: 3             # a window starts at a detected change of driving style; 0 = off
       politeness: 0.35            # MOBIL p
       b_safe_mps2: 4.0            # MOBIL safety: new follower's deceleration limit
       forget_after_s: 1.0         # drop a vehicle unseen for this long
@@ -63,7 +63,7 @@ estimator:
     seed: 0
     use_clustering: true
     refit_period: 2
-    regime_steps: 0
+    regime_steps: 3
     politeness: 0.35
     b_safe_mps2: 4.0
     forget_after_s: 1.0

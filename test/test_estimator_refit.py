@@ -89,8 +89,9 @@ def test_each_vehicle_is_fitted_once_per_period_and_held_values_repeat(
         polish(self, windows, result)
 
     monkeypatch.setattr(OnlineIdmEstimator, '_polish', spy)
-    out = run_outputs(noisy_run, EstimatorConfig(seed=2, refit_period=period), frame_given,
-                      lambda k: fitted.append(0))
+    # without regime-change detection, whose new change points are due off their phase
+    config = EstimatorConfig(seed=2, refit_period=period, regime_steps=0)
+    out = run_outputs(noisy_run, config, frame_given, lambda k: fitted.append(0))
     start = next(k for k, e in enumerate(out) if e.valid.all())  # every vehicle has a fit
     # every vehicle is present from step 0: its own cycle count is the frame
     due = np.array([refit_due(IDS, np.full(VEHICLES, k), period) for k in range(STEPS)])

@@ -14,7 +14,7 @@ import pytest
 
 SWITCH = 200  # step at which T jumps from 1.0 to 2.0 s
 STEPS = 400
-CUT = EstimatorConfig(regime_steps=3, seed=3)
+CUT = EstimatorConfig(seed=3)  # the default detects regime changes
 
 
 def run_of(truth):
@@ -54,8 +54,9 @@ def test_regime_change_places_the_change_at_the_first_outlying_step():
 
 
 def test_switch_is_detected_within_a_few_steps_and_the_fit_after_it_is_exact(square_step):
-    """Noiseless step of T: cut within 4 steps, TOO_SHORT until 10 steps, then exact again."""
+    """Noiseless step of T, default settings: cut within 4 steps, TOO_SHORT, then exact again."""
     cut, whole = square_step
+    assert CUT.regime_steps == 3
     # the cycle-k window ends with step k - 1 (the newest has no acceleration yet)
     length = cut.window_length[SWITCH:SWITCH + 10]
     first_cut = SWITCH + int(np.argmax((length < 5).all(axis=1)))
@@ -69,11 +70,12 @@ def test_switch_is_detected_within_a_few_steps_and_the_fit_after_it_is_exact(squ
     np.testing.assert_allclose(cut.parameters[after][..., 0], 2.0, atol=0.02)
     # whole windows straddle the switch for 3 s: no single parameter set fits them
     assert whole.fitting_error[after].mean() > 10 * cut.fitting_error[after].mean()
-    # the driver memory restarts on the new regime instead of waiting for outlying fits
-    ok = cut.validity[first_cut + 12:first_cut + 60] == VALIDITY_OK
-    assert ok.any()
-    restarted = cut.driver[first_cut + 12:first_cut + 60, :, 0][ok]
-    np.testing.assert_allclose(restarted, 2.0, atol=0.05)
+    # the driver memory takes no cut window: it holds the old T through the OK fits of the
+    # new regime's short windows, then restarts by its own rule on the whole ones
+    short = slice(first_cut + 12, first_cut + 25)
+    assert (cut.validity[short] == VALIDITY_OK).any()
+    np.testing.assert_allclose(cut.driver[short][..., 0], 1.0, atol=0.05)
+    np.testing.assert_allclose(cut.driver[first_cut + 80:first_cut + 100, :, 0], 2.0, atol=0.05)
 
 
 @pytest.mark.parametrize('given_acceleration, most', [(False, 1), (True, 10)])

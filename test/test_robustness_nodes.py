@@ -635,15 +635,15 @@ def test_event_warnings_are_throttled_per_node_and_stage_here():
 
 
 def test_regime_detection_is_a_parameter_of_the_estimator_node():
-    """regime_steps reaches the estimator (0, off, by default); out of range refuses the start."""
-    node = InProcess(Estimator, 74, {'regime_steps': 3})
+    """regime_steps reaches the estimator (default 3, 0 = off); out of range refuses the start."""
+    node = InProcess(Estimator, 74, {'regime_steps': 0})
     try:
-        assert node.node.stage.settings.config.regime_steps == 3
+        assert node.node.stage.settings.config.regime_steps == 0
     finally:
         node.close()
     default = InProcess(Estimator, 75)
     try:
-        assert default.node.stage.settings.config.regime_steps == 0
+        assert default.node.stage.settings.config.regime_steps == 3
     finally:
         default.close()
     context = Context()

@@ -9,8 +9,9 @@ acceleration over the window (m/s^2). Printed: share of windows per E bin (E < 0
 clustering) against the batched Levenberg-Marquardt estimator, with cycle times; then the
 window reasons (issue 11) and the per-driver estimates with their standard deviations.
 ``--acceptance`` runs the same on the acceptance file (evaluation only, nothing tuned on it).
-``--regime-steps m`` adds the GA variants with regime-change detection
-(``EstimatorConfig.regime_steps``; 0, the default, adds none): their windows start at a
+The first rows fit whole windows (``regime_steps`` 0); ``--regime-steps m`` (default: the
+configuration's, 3; 0 adds none) adds the GA variants with regime-change detection
+(``EstimatorConfig.regime_steps``, the estimator's default): their windows start at a
 detected change point, so their Table I rows take the cycles whose uncut window is full (as
 the rows without) and E over the steps each fit; "valid" is the share of those cycles the
 variant rates valid (a window cut short is not).
@@ -180,8 +181,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--out', type=Path, default=Path('reports/estimator'),
                         help='folder for PNGs')
     parser.add_argument('--no-plots', action='store_true')
-    parser.add_argument('--regime-steps', type=int, default=0,
-                        help='also the GA variants with this EstimatorConfig.regime_steps')
+    parser.add_argument('--regime-steps', type=int, default=EstimatorConfig.regime_steps,
+                        help='also the GA variants with this EstimatorConfig.regime_steps '
+                        '(default: as configured; 0: none)')
     args = parser.parse_args(argv)
     if args.csv is not None:
         path = args.csv

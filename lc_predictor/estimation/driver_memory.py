@@ -14,8 +14,9 @@ fit but a running combination of the identifiable ones (reason ``OK``,
   (another driver behind the same id, a new mood) shows as innovations
   ``|x - m| > change_sigma sqrt(P + sd^2)``; after ``change_steps`` of them in a row the state
   restarts from the new window. A change point the estimator detects in the data
-  (``regime_steps``, :meth:`DriverMemory.expect_change`) counts as that run but its last: the
-  next OK window restarts the state if it is outlying too.
+  (``regime_steps``) only shortens the windows: this rule alone restarts the state (counting
+  each detected change as a run but its last cost T's r on SUMO drivers, whose parameters never
+  change; :mod:`lc_predictor.estimation.estimator`).
 - A driver fitted only every ``refit_period`` = k cycles (the estimator's ``refit_period``)
   gets successive windows that share ``W - k`` steps: the overlap factor is ``W / k`` (at
   least 1), the drift stays per cycle (every cycle ages the state, fitted or not) and a restart
@@ -112,16 +113,6 @@ class DriverMemory:
         self.variance[slots] = 0.0
         self.windows[slots] = 0
         self._outliers[slots] = 0
-
-    def expect_change(self, slots: np.ndarray) -> None:
-        """
-        Count a regime change found elsewhere as a run of outlying innovations but its last.
-
-        The estimator's change point: the next identifiable window restarts the Kalman state
-        if it is outlying too, and one that agrees ends the run as any would. The EWMA has no
-        restart and is left as it is.
-        """
-        self._outliers[slots] = self.settings.change_fits() - 1
 
     def known(self, slots: np.ndarray) -> np.ndarray:
         """Return (N, 2) whether each slot has a combined estimate of T, resp. a."""

@@ -28,10 +28,11 @@ Mean fitting error E (m/s^2; synthetic noiseless / NGSIM-like noise of
     memory 7 + probe (default)   0.0395     0.3531  0.1756
     no clustering                0.0383     0.3523  0.1724
 
-So the default closes most of the gap, but clustering still does not beat the plain GA (the
-paper reports 0.0015 with against 0.0032 without). The old variant's steadier estimates on I-80
-(within-pair spread of T 0.269 s against 0.898 s without clustering) were the trap itself; the
-default's spread is 0.844 s.
+So the default closes most of the gap, but on whole windows clustering still does not beat
+the plain GA (the paper reports 0.0015 with against 0.0032 without); with the regime-change
+detection below (on by default) E is 0.0011 with and 0.0012 without. The old variant's
+steadier estimates on I-80 (within-pair spread of T 0.269 s against 0.898 s without
+clustering) were the trap itself; the default's spread is 0.844 s.
 
 Defined behaviour on bad input: steps that are marked invalid, are not finite, have a gap
 below ``MIN_GAP_M``, a speed below ``min_speed_mps`` (stopped traffic, where IDM says nothing
@@ -91,7 +92,8 @@ seed and the frame. Successive fits share ``W - k`` steps: the memory's overlap 
 (``tools/bench_estimator.py``, median / p99 ms per cycle, median of 4 interleaved runs), on
 the SUMO drivers (``tools/verify_estimator_sumo.py --refit-periods 2,3,4``, seeds 11 and 12,
 exact input, all scenarios: T median absolute error, Pearson r, share of the followers valid;
-ranges over GA seeds 0-2, for period 2 over 0-1) and on the square waves
+ranges over GA seeds 0-2, for period 2 over 0-1; measured with ``regime_steps`` 0 and before
+the one frame clock of replay and the tracker) and on the square waves
 (``tools/verify_estimator_synthetic.py --refit-period k``: mean E with / without clustering)::
 
     period  ms/cycle      T medAE      r            valid      E noiseless    E noisy
@@ -106,41 +108,54 @@ followers). What remains per cycle is mostly the fixed cost of the batched numpy
 polish for the due share, pooled refits, which come every ``pool_refit_steps`` steps whatever
 the period), so the cost does not fall as 1 / k.
 
-Regime changes inside the window (issue 11; ``regime_steps``, off by default). On the square
-waves all of the error above is the 20 % of windows that straddle a switch of the parameters
-(E 0.0003 on the others): no single parameter set fits them. With ``regime_steps`` m a vehicle's
-window starts at a detected change point instead (:func:`regime_change`, causal): where each of
-the newest m usable steps misses the vehicle's current estimate by more than ``regime_sigma``
-times the robust residual scale of the window's older steps (median absolute residual as a
-normal sd, at least ``regime_floor_mps2``), the change point is the first of them and the
-following fits take only steps from it on, until it is ``W`` steps old. The short window after a
-change is judged by the usual rules (TOO_SHORT below ``min_valid_steps``, NOT_IDENTIFIABLE by
-sd(T)); E is over the steps a fit takes. The vehicle is due until its first fit after the change,
-which searches the hard bounds (the probe's escape); for the driver memory the change point is
-the run of outlying innovations but its last (:meth:`DriverMemory.expect_change`); the pool keeps
-its steps. Measured on the square waves (``tools/verify_estimator_synthetic.py``, 20 x 180 s,
-seed 0: mean E with / without clustering, share of the cycles valid), the I-80 development
-file (``tools/verify_estimator_ngsim.py --regime-steps 3``: mean E over the full windows rated
-valid, that share, OK cycles) and the SUMO drivers (``tools/verify_estimator_sumo.py
---regime-steps 3``, exact input, all scenarios: T medAE, r, share of the followers valid; GA
-seeds 0-2 on SUMO seeds 1-2, then seeds 11-12 once, GA seed 0)::
+Regime changes inside the window (issue 11; ``regime_steps``, on by default). On the square
+waves all of the error of whole windows is the 20 % of them that straddle a switch of the
+parameters (E 0.0003 on the others): no single parameter set fits them. With ``regime_steps``
+m (default 3) a vehicle's window starts at a detected change point instead
+(:func:`regime_change`, causal): where each of the newest m usable steps misses the vehicle's
+current estimate by more than ``regime_sigma`` times the robust residual scale of the window's
+older steps (median absolute residual as a normal sd, at least ``regime_floor_mps2``), the
+change point is the first of them and the following fits take only steps from it on, until it
+is ``W`` steps old. The short window after a change is judged by the usual rules (TOO_SHORT
+below ``min_valid_steps``, NOT_IDENTIFIABLE by sd(T)); E is over the steps a fit takes. The
+vehicle is due until its first fit after the change, which searches the hard bounds (the
+probe's escape). The cut windows' fits are the published window fits (parameters, E, reason)
+but feed neither the driver memory nor the pool: those take a vehicle's windows again once they
+are whole, and the memory restarts by its own innovation rule. Measured on the square waves
+(``tools/verify_estimator_synthetic.py``, 20 x 180 s, seed 0: mean E with / without
+clustering, share of the cycles valid), the I-80 development file
+(``tools/verify_estimator_ngsim.py``: mean E over the full windows rated valid, that share, OK
+cycles) and the SUMO drivers (``tools/verify_estimator_sumo.py --regime-steps 0``, exact
+input, all scenarios: T medAE, r, share of the followers valid; ranges over GA seeds 0-2 on
+SUMO seeds 1-2 and 3-4, then seeds 11-12 once, GA seed 0), all with the one frame clock::
 
-    setting               E noiseless       E noisy        I-80
-    off (default)         0.0374/0.0372 1   0.3508/0.3507  0.1696 1.00 29.0 %
-    m 3, sigma 6, .01     0.0011/0.0012 .96 0.3401/0.3396  0.1551 0.95 29.1 %
+    setting                 E noiseless       E noisy        I-80
+    off (regime_steps 0)    0.0374/0.0372 1   0.3508/0.3507  0.1696 1.00 29.0 %
+    m 3, sigma 6, .01 (def) 0.0011/0.0012 .96 0.3401/0.3396  0.1551 0.95 29.1 %
 
-    setting               SUMO seeds 1-2           SUMO seeds 11-12
-    off (default)         0.081-0.082 0.832-0.836 0.54     0.097 0.823 0.54
-    m 3, sigma 6, .01     0.081-0.084 0.817-0.824 0.54-0.55 0.101 0.805 0.55
+    setting        SUMO seeds 1-2            SUMO seeds 3-4           SUMO seeds 11-12
+    off            0.082-0.083 0.828-0.830 0.53-0.54 0.081-0.083 0.840-0.851 0.57 0.097 0.814 0.54
+    m 3 (default)  0.082       0.834-0.837 0.54-0.55 0.081-0.084 0.861-0.863 0.57 0.101 0.813 0.55
 
-With m 2, sigma 4, floor 0.02 the square waves reach 0.0009, but I-80 windows are cut so often
-that OK falls to 25.6 %. The SUMO drivers (constant parameters) lose r: cuts at lane changes and
-model misfits shorten their windows. A cut that restarted the memory at once and emptied the
-pool (tried first; m 2, sigma 4, floor 0.02, seeds 1-2) cost more: T medAE 0.096, a medAE 0.108
-against 0.081 and 0.061 off, and 0.086, 0.057 with the change counted as above.
-Steady noisy followers: no cut in 0.7 vehicle-hours with the forward-difference acceleration
-of the noisy speeds, about 35 per vehicle-hour with the 1 s correlated acceleration noise given
-as the measurement. Off by default because the SUMO r drops beyond the GA-seed spread.
+Why the memory takes no cut window. On the SUMO drivers (constant parameters: every detection
+is a false positive) detection fires about 2.05 times per driver-minute (seeds 1-2; in half of
+those windows the leader changed or appeared, in 17 % the speed fell below 5 m/s: lane
+changes, cut-ins and SUMO's own departures from the IDM that no single parameter set fits). A
+whole-window refit from the current estimate (4 Levenberg-Marquardt steps) that must still miss
+the newest steps, as a confirmation, removed only 11 % of them. Where they cost T (seeds 1-2,
+GA seed 0, T medAE / r): counting each as a run of outlying innovations but its last (the
+first design, the memory restarting at the next outlying window) 0.083 / 0.818 against 0.082
+/ 0.830 off; without that restart 0.082 / 0.829, but the short windows' fits still fed the
+memory, which cost T on seeds 3-4 (T medAE 0.085-0.087 against 0.081-0.083 off); the first
+fit's hard-bounds search cost nothing (0.818 with the restart, either way). Keeping the cut
+windows out of the memory and pool gives the table above. The price: after a real switch the
+driver's T follows once the windows are whole again (square waves, mean |dT| of the memory on
+the clean cycles 0.092 s against 0.089 off, noisy 0.311 against 0.306). Measured before the
+one clock: with m 2, sigma 4, floor 0.02 the square waves reach 0.0009, but I-80 windows are
+cut so often that OK falls to 25.6 %; a cut that restarted the memory at once and emptied the
+pool cost T medAE 0.096 and a medAE 0.108 on SUMO seeds 1-2. Steady noisy followers: no cut in
+0.7 vehicle-hours with the forward-difference acceleration of the noisy speeds, about 35 per
+vehicle-hour with the 1 s correlated acceleration noise given as the measurement.
 """
 
 from __future__ import annotations
@@ -232,7 +247,8 @@ class EstimatorConfig:
         docstring): where the newest m usable steps of a vehicle's window all miss its current
         estimate by more than ``regime_sigma`` times the window's robust residual scale, a
         change point is marked at the first of them and the following fits use only steps
-        from it on. 0 = off (every fit spans the whole window).
+        from it on (their fits feed neither the driver memory nor the pool). 0 = off (every
+        fit spans the whole window).
     :param regime_sigma: residual, in robust residual scales, that counts as outlying.
     :param regime_floor_mps2: smallest residual scale of the detection (m/s^2), so that a
         near-exact fit does not flag the noise of the next steps.
@@ -281,7 +297,7 @@ class EstimatorConfig:
     pool_refit_steps: int = 20
     pool_min_speed_range_mps: float = 3.0
     refit_period: int = 2
-    regime_steps: int = 0
+    regime_steps: int = 3
     regime_sigma: float = 6.0
     regime_floor_mps2: float = 0.01
     fixed: IdmFixedParameters = field(default_factory=IdmFixedParameters)
@@ -596,13 +612,15 @@ class EstimatorBase:
                 usable: np.ndarray, reason: np.ndarray, windows: IdmWindows | None,
                 cluster_index: np.ndarray, cluster_count: np.ndarray,
                 due: np.ndarray | None = None,
-                terms: tuple[np.ndarray, np.ndarray] | None = None) -> IdmEstimate:
+                terms: tuple[np.ndarray, np.ndarray] | None = None,
+                whole: np.ndarray | None = None) -> IdmEstimate:
         """
         Judge the fitted windows, feed the driver memory and assemble the estimate.
 
         ``windows`` are the rows ``usable & due`` (``due`` None: every row is due); the rows
         not due repeat their last due cycle's validity, reason and cluster index, and their
-        memory and pool only age.
+        memory and pool only age. Only the OK fits of ``whole`` rows (windows not cut at a
+        change point; None: every row) enter the driver memory and pool.
         """
         due = np.ones(ids.shape, dtype=bool) if due is None else due
         fit = usable & due
@@ -614,6 +632,7 @@ class EstimatorBase:
             reason[fit] = fit_reasons(reason[fit], self._error[run], sd, self._quality)
         reason[~usable & (reason == VALIDITY_OK)] = VALIDITY_NO_DATA
         ok = fit & (reason == VALIDITY_OK)
+        remember = ok if whole is None else ok & whole
         held = ~due
         if held.any():
             reason[held] = self._held_reason[slots[held]]
@@ -621,14 +640,15 @@ class EstimatorBase:
             cluster_index = np.where(held, self._held_cluster[slots], cluster_index)
         cfg = self.config
         pooled = cfg.pool_steps > 0
-        ok_a = ok & (self._window_sd[slots, 1] <= cfg.max_acceleration_sd) & (not pooled)
+        ok_a = remember & (self._window_sd[slots, 1] <= cfg.max_acceleration_sd) & (not pooled)
         self._memory.update(slots, self._params[slots, :2], self._window_sd[slots],
-                            np.stack([ok, ok_a], axis=1))
+                            np.stack([remember, ok_a], axis=1))
         if pooled:
             self._pool.age(slots)
-            if windows is not None and ok.any():
-                self._pool.add(slots[ok], *windows.subset(ok[fit]).steps())
-                refit = self._pool.due(slots[ok], cfg.pool_min_steps, cfg.pool_refit_steps)
+            if windows is not None and remember.any():
+                self._pool.add(slots[remember], *windows.subset(remember[fit]).steps())
+                refit = self._pool.due(slots[remember], cfg.pool_min_steps,
+                                       cfg.pool_refit_steps)
                 self._pool.refit(refit, cfg.pool_iterations, cfg.polish_noise_mps2,
                                  cfg.polish_robust_mps2 or None, cfg.noise_floor_mps2)
                 publish = self._pool.identified(refit, cfg.max_acceleration_sd,
@@ -758,10 +778,11 @@ class OnlineIdmEstimator(EstimatorBase):
         Cut each window to the steps since its vehicle's change point; detect new ones.
 
         Detection (:func:`regime_change`) runs on vehicles whose current estimate was fitted
-        after their last change point. A new change point counts for the driver memory as a run
-        of outlying innovations but its last (:meth:`DriverMemory.expect_change`); the first fit
-        after it searches the hard bounds (:meth:`update`, as the eTS probe does where a fit
-        leaves ``c*``'s bounds). The driver pool keeps its steps, as on a memory restart.
+        after their last change point. The first fit after a new change point searches the hard
+        bounds (:meth:`update`, as the eTS probe does where a fit leaves ``c*``'s bounds). The
+        driver memory and pool are not told and take no fit of a cut window (``whole`` of
+        :meth:`_finish`): they see the vehicle's windows again once whole, and the memory
+        restarts by its own innovation rule (see the module docstring for why).
         The reasons are those of the cut window (a short one is TOO_SHORT).
 
         :return: the cut mask, usable-step count, usable flag and data reason per vehicle.
@@ -787,7 +808,6 @@ class OnlineIdmEstimator(EstimatorBase):
                 moved = slots[changed]
                 self._regime_start[moved] = cycle[changed] - (w - 1) + column
                 self._regime_fitted[moved] = False
-                self._memory.expect_change(moved)
                 keep[changed] &= np.arange(w)[None, :] >= column[:, None]
                 mask[changed] &= keep[changed]
         count = mask.sum(axis=1)
@@ -843,6 +863,7 @@ class OnlineIdmEstimator(EstimatorBase):
             np.asarray(frame, dtype=np.int64), ids.shape)
         self._cycles[slots] += 1
         due = refit_due(ids, cycle, cfg.refit_period) | ~self._known[slots]
+        whole = None
         if cfg.regime_steps:
             mask, count, usable, reason = self._current_regime(
                 slots, cycle, [v, a, gap, v_lead], np.asarray(valid, dtype=bool),
@@ -850,6 +871,7 @@ class OnlineIdmEstimator(EstimatorBase):
             # like a vehicle without a fit, one without a fit of its new regime is due
             new_regime = (self._regime_start[slots] != _NO_CHANGE) & ~self._regime_fitted[slots]
             due |= new_regime
+            whole = self._regime_start[slots] <= cycle - (cfg.window_steps - 1)
         fit = usable & due
         run = slots[fit]
         windows = terms = None
@@ -897,4 +919,4 @@ class OnlineIdmEstimator(EstimatorBase):
                 self._cluster[run] = chosen
         return self._finish(ids, slots, count, usable, reason, windows,
                             np.where(usable, cluster_used, -1), self._ets.n_centres[slots].copy(),
-                            due, terms)
+                            due, terms, whole)
