@@ -68,8 +68,14 @@ def bin_shares(errors: np.ndarray) -> list[float]:
     return list(counts / max(errors.size, 1))
 
 
-def run(path: Path, out: Path | None, config: EstimatorConfig, regime_steps: int = 0) -> int:
-    """Print Table I, parameter distributions and the estimator comparison for one file."""
+def run(path: Path, out: Path | None, config: EstimatorConfig) -> int:
+    """
+    Print Table I, parameter distributions and the estimator comparison for one file.
+
+    The first rows take ``config`` with whole windows; ``config.regime_steps`` (if any) adds
+    the GA variants with that detection.
+    """
+    regime_steps = config.regime_steps
     pairs = read_car_following_pairs(path)
     v, a, gap, v_lead, valid, present = time_major(pairs)
     print(f'{path.name}: {pairs.pair_count} pairs, {len(pairs)} rows, '
@@ -194,8 +200,8 @@ def main(argv: list[str] | None = None) -> int:
     if not path.exists():
         print(f'not found: {path}')
         return 1
-    return run(path, None if args.no_plots else args.out, EstimatorConfig(),
-               args.regime_steps)
+    return run(path, None if args.no_plots else args.out,
+               replace(EstimatorConfig(), regime_steps=args.regime_steps))
 
 
 if __name__ == '__main__':

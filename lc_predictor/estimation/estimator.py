@@ -32,7 +32,8 @@ So the default closes most of the gap, but on whole windows clustering still doe
 the plain GA (the paper reports 0.0015 with against 0.0032 without); with the regime-change
 detection below (on by default) E is 0.0011 with and 0.0012 without. The old variant's
 steadier estimates on I-80 (within-pair spread of T 0.269 s against 0.898 s without
-clustering) were the trap itself; the default's spread is 0.844 s.
+clustering) were the trap itself; the default's spread was 0.844 s in that table's
+measurement (0.82 s with the current defaults, README).
 
 Defined behaviour on bad input: steps that are marked invalid, are not finite, have a gap
 below ``MIN_GAP_M``, a speed below ``min_speed_mps`` (stopped traffic, where IDM says nothing
@@ -586,8 +587,8 @@ class EstimatorBase:
         return params.reshape(ids.shape + (3,)), known.reshape(ids.shape)
 
     def _prepare(self, vehicle_ids: np.ndarray, v: np.ndarray, a: np.ndarray, gap: np.ndarray,
-                 v_lead: np.ndarray, valid: np.ndarray, observed: np.ndarray | None
-                 ) -> tuple[np.ndarray, ...]:
+                 v_lead: np.ndarray, valid: np.ndarray, observed: np.ndarray | None,
+                 reasons: bool = True) -> tuple[np.ndarray, ...]:
         ids = np.asarray(vehicle_ids, dtype=np.int64).reshape(-1)
         arrays = [np.asarray(x, dtype=np.float64) for x in (v, a, gap, v_lead)]
         valid = np.asarray(valid, dtype=bool)
@@ -605,7 +606,8 @@ class EstimatorBase:
         slots, _ = self._acquire(ids)
         count = mask.sum(axis=1)
         usable = count >= self.config.min_valid_steps
-        reason = data_reasons(observed, valid, arrays[0], arrays[2], mask, self._quality)
+        reason = data_reasons(observed, valid, arrays[0], arrays[2], mask,
+                              self._quality) if reasons else None  # None: the caller's
         return ids, slots, arrays, mask, count, usable, reason
 
     def _finish(self, ids: np.ndarray, slots: np.ndarray, count: np.ndarray,
@@ -785,7 +787,8 @@ class OnlineIdmEstimator(EstimatorBase):
         restarts by its own innovation rule (see the module docstring for why).
         The reasons are those of the cut window (a short one is TOO_SHORT).
 
-        :return: the cut mask, usable-step count, usable flag and data reason per vehicle.
+        :return: the cut mask, usable-step count, usable flag, data reason and whether the
+            window is whole (not cut) per vehicle.
         """
         cfg = self.config
         v, a, gap, v_lead = arrays
@@ -813,7 +816,7 @@ class OnlineIdmEstimator(EstimatorBase):
         count = mask.sum(axis=1)
         seen = keep if observed is None else observed & keep
         reason = data_reasons(seen, valid & keep, v, gap, mask, self._quality)
-        return mask, count, count >= cfg.min_valid_steps, reason
+        return mask, count, count >= cfg.min_valid_steps, reason, keep[:, 0]
 
     def _polish(self, windows: IdmWindows, result: GaResult) -> tuple[np.ndarray, np.ndarray]:
         """
@@ -857,7 +860,7 @@ class OnlineIdmEstimator(EstimatorBase):
         """
         cfg = self.config
         ids, slots, (v, a, gap, v_lead), mask, count, usable, reason = self._prepare(
-            vehicle_ids, v, a, gap, v_lead, valid, observed)
+            vehicle_ids, v, a, gap, v_lead, valid, observed, reasons=not cfg.regime_steps)
         cluster_used = self._cluster[slots].copy()
         cycle = self._cycles[slots] if frame is None else np.broadcast_to(
             np.asarray(frame, dtype=np.int64), ids.shape)
@@ -865,13 +868,12 @@ class OnlineIdmEstimator(EstimatorBase):
         due = refit_due(ids, cycle, cfg.refit_period) | ~self._known[slots]
         whole = None
         if cfg.regime_steps:
-            mask, count, usable, reason = self._current_regime(
+            mask, count, usable, reason, whole = self._current_regime(
                 slots, cycle, [v, a, gap, v_lead], np.asarray(valid, dtype=bool),
                 None if observed is None else np.asarray(observed, dtype=bool), mask)
             # like a vehicle without a fit, one without a fit of its new regime is due
             new_regime = (self._regime_start[slots] != _NO_CHANGE) & ~self._regime_fitted[slots]
             due |= new_regime
-            whole = self._regime_start[slots] <= cycle - (cfg.window_steps - 1)
         fit = usable & due
         run = slots[fit]
         windows = terms = None

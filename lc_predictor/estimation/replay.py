@@ -27,8 +27,9 @@ class OnlineEstimator(Protocol):
 
     def update(self, vehicle_ids: np.ndarray, v: np.ndarray, a: np.ndarray, gap: np.ndarray,
                v_lead: np.ndarray, valid: np.ndarray,
-               observed: np.ndarray | None = None) -> IdmEstimate:
-        """Run one cycle."""
+               observed: np.ndarray | None = None,
+               frame: int | np.ndarray | None = None) -> IdmEstimate:
+        """Run one cycle (``frame``: the cycle's frame index, the estimator's clock)."""
 
 
 @dataclass
