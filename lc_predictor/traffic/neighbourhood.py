@@ -81,7 +81,8 @@ def gap_to_preceding(nbh: Neighbourhoods, slot: int) -> np.ndarray:
     """
     if slot not in _PRECEDING_SLOTS:
         raise ValueError(f'slot {slot} is not a preceding slot')
-    gap = nbh.s[:, slot] - nbh.length[:, slot] - nbh.s[:, TARGET]
+    with np.errstate(invalid='ignore', over='ignore'):  # inf - inf of bad input: NaN, judged later
+        gap = nbh.s[:, slot] - nbh.length[:, slot] - nbh.s[:, TARGET]
     return np.where(nbh.present[:, slot], gap, np.nan)
 
 
