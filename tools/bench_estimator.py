@@ -5,9 +5,9 @@ Synthetic IDM car-following (:mod:`lc_predictor.estimation.synthetic`) is replay
 estimators; after the windows have filled, each cycle's wall time is recorded. Printed: median
 and p99 per cycle for 100 vehicles with the default GA settings, as a ratio to the 100 ms
 real-time budget (target: median <= 25 ms, p99 < 100 ms), the same against ``refit_period``
-(each vehicle fitted every k-th cycle; ``--refit-only`` stops there), then the cost against the
-number of vehicles and against GA population and generations, settling (``settle_steps``) and
-the least-squares estimator. ``--profile`` prints a cProfile summary of the default 100-vehicle
+(each vehicle fitted every k-th cycle) and with regime-change detection off (``--refit-only``
+stops there), then the cost against the number of vehicles and against GA population and
+generations, settling (``settle_steps``) and the least-squares estimator. ``--profile`` prints a cProfile summary of the default 100-vehicle
 run instead. The process is pinned to one CPU. Nothing here reads the real data.
 """
 
@@ -75,6 +75,12 @@ def main(argv: list[str] | None = None) -> int:
         median, p99, error = default if period == base.refit_period else time_cycles(
             OnlineIdmEstimator(config), 100, args.cycles)
         print(f'  {period:3d}: {median:7.2f} {p99:7.2f} {error:8.4f}')
+    print(f'\n100 vehicles: regime_steps -> median ms, p99 ms, mean E (m/s^2); default '
+          f'{base.regime_steps} (0: whole windows)')
+    for steps in sorted({0, base.regime_steps}):
+        median, p99, error = default if steps == base.regime_steps else time_cycles(
+            OnlineIdmEstimator(replace(base, regime_steps=steps)), 100, args.cycles)
+        print(f'  {steps:3d}: {median:7.2f} {p99:7.2f} {error:8.4f}')
     if args.refit_only:
         return 0
     no_clustering = EstimatorConfig(use_clustering=False)
