@@ -7,8 +7,9 @@ and p99 per cycle for 100 vehicles with the default GA settings, as a ratio to t
 real-time budget (target: median <= 25 ms, p99 < 100 ms), the same against ``refit_period``
 (each vehicle fitted every k-th cycle) and with regime-change detection off (``--refit-only``
 stops there), then the cost against the number of vehicles and against GA population and
-generations, settling (``settle_steps``) and the least-squares estimator. ``--profile`` prints a cProfile summary of the default 100-vehicle
-run instead. The process is pinned to one CPU. Nothing here reads the real data.
+generations, settling (``settle_steps``) and the least-squares estimator. ``--profile`` prints
+a cProfile summary of the default 100-vehicle run instead. The process is pinned to one CPU.
+Nothing here reads the real data.
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--cpu', type=int, default=None, help='CPU to pin to (default: first)')
     parser.add_argument('--profile', action='store_true', help='cProfile the default run')
     parser.add_argument('--refit-only', action='store_true',
-                        help='only the default and the refit_period rows')
+                        help='only the default, refit_period and regime_steps rows')
     args = parser.parse_args(argv)
     if hasattr(os, 'sched_setaffinity'):
         cpu = args.cpu if args.cpu is not None else min(os.sched_getaffinity(0))

@@ -145,7 +145,7 @@ def estimator_summary(key: dict) -> str:
     """Return the report's line of the estimator settings a dataset key holds."""
     config = key['config']
     names = ('population', 'generations', 'use_clustering', 'polish_iterations', 'pool_steps',
-             'refit_period')
+             'refit_period', 'regime_steps')
     settings = ', '.join(f'{name} {config[name]}' for name in names)
     return (f"EstimatorConfig() defaults ({settings}), politeness {key['politeness']}, b_safe "
             f"{key['b_safe_mps2']} m/s², stale after {key['forget_after_s']} s")
