@@ -96,7 +96,7 @@ def run(path: Path, out: Path | None, config: EstimatorConfig) -> int:
     print('\nTable I: share of 3 s windows per fitting error E (MAE, m/s^2)')
     print(f'{"estimator":22s} {"windows":>8s} {"E<0.1":>7s} {"0.1-0.3":>8s} {"0.3-0.5":>8s} '
           f'{">=0.5":>7s} {"mean E":>7s} {"valid":>6s} {"cycle ms med/p99":>17s}')
-    full = None  # the cycles with a full (uncut) window: the first row's, for every row
+    full = None  # cycles the first row (whole windows) fits in full and rates valid: every row's
     scored = {}
     for name, estimator in estimators.items():
         result = replay(estimator, v, a, gap, v_lead, valid, present, w)

@@ -12,8 +12,8 @@ mean E (no single parameter set fits them: they set "E all"), and the mean |dT| 
 per-driver memory on clean cycles. ``--refit-period k`` fits each vehicle every k-th cycle
 (``EstimatorConfig.refit_period``; held cycles report the last fit's error and parameters).
 Each GA variant runs twice: with the configured regime-change detection
-(``EstimatorConfig.regime_steps``) and with the other setting (``--regime-steps``, default 3
-where the configuration has it off), rows marked ``whole`` (windows span the last W steps) and
+(``EstimatorConfig.regime_steps``) and with ``--regime-steps`` (default 0: whole windows), rows
+marked ``whole`` (windows span the last W steps) and
 ``cut m`` (windows start at a detected change point). "scored" is the share of cycles after the
 warm-up with a valid estimate (those E is taken over; a window cut short is not valid).
 """
@@ -122,9 +122,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--no-plots', action='store_true')
     parser.add_argument('--refit-period', type=int, default=EstimatorConfig.refit_period,
                         help='cycles between fits of a vehicle (EstimatorConfig.refit_period)')
-    parser.add_argument('--regime-steps', type=int, default=None,
-                        help='regime_steps of the rows beside the configured ones (default: '
-                        '3 if the configuration has it off, else 0)')
+    parser.add_argument('--regime-steps', type=int, default=0,
+                        help='regime_steps of the rows beside the configured ones (default 0: '
+                        'whole windows)')
     parser.add_argument('--regime-sigma', type=float, default=EstimatorConfig.regime_sigma)
     parser.add_argument('--regime-floor', type=float, default=EstimatorConfig.regime_floor_mps2)
     args = parser.parse_args(argv)
@@ -132,8 +132,6 @@ def main(argv: list[str] | None = None) -> int:
                              regime_sigma=args.regime_sigma,
                              regime_floor_mps2=args.regime_floor)
     other = args.regime_steps
-    if other is None:
-        other = 0 if config.regime_steps else 3
     steps = int(round(args.duration_s / 0.1))
     truth = square_wave_parameters(steps, args.followers, seed=args.seed)
     clean_run = simulate(truth, config.fixed, seed=args.seed)

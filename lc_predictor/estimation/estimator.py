@@ -700,9 +700,9 @@ class OnlineIdmEstimator(EstimatorBase):
         self._cluster = np.full(capacity, -1, dtype=np.int64)
         self._skipped = np.zeros(capacity, dtype=np.int64)
         self._cycles = np.zeros(capacity, dtype=np.int64)
-        # change point (in the clock of update's cycle) and whether a fit has followed it
+        # change point (in the clock of update's cycle) and whether it still awaits its first fit
         self._regime_start = np.full(capacity, _NO_CHANGE, dtype=np.int64)
-        self._regime_fitted = np.zeros(capacity, dtype=bool)
+        self._regime_pending = np.zeros(capacity, dtype=bool)
 
     def _resize(self, capacity: int) -> None:
         old = self._population.shape[0] if hasattr(self, '_population') else None
@@ -717,7 +717,7 @@ class OnlineIdmEstimator(EstimatorBase):
         self._skipped = grow_rows(self._skipped, capacity)
         self._cycles = grow_rows(self._cycles, capacity)
         self._regime_start = grow_rows(self._regime_start, capacity, _NO_CHANGE)
-        self._regime_fitted = grow_rows(self._regime_fitted, capacity, False)
+        self._regime_pending = grow_rows(self._regime_pending, capacity, False)
         self._ets.resize(capacity)
 
     def _reset(self, slots: np.ndarray) -> None:
@@ -731,7 +731,7 @@ class OnlineIdmEstimator(EstimatorBase):
         self._skipped[slots] = 0
         self._cycles[slots] = 0
         self._regime_start[slots] = _NO_CHANGE
-        self._regime_fitted[slots] = False
+        self._regime_pending[slots] = False
         self._ets.reset(slots)
 
     def _initial_population(self, slots: np.ndarray, rng: CounterRandom) -> np.ndarray:
@@ -795,10 +795,11 @@ class OnlineIdmEstimator(EstimatorBase):
         w = cfg.window_steps
         ahead = self._regime_start[slots] > cycle  # the clock went back (a replayed bag)
         self._regime_start[slots[ahead]] = _NO_CHANGE
+        self._regime_pending[slots[ahead]] = False
         step = cycle[:, None] - (w - 1) + np.arange(w)[None, :]
         keep = step >= self._regime_start[slots][:, None]
         mask = mask & keep
-        rows = np.flatnonzero(self._regime_fitted[slots] & (
+        rows = np.flatnonzero(self._known[slots] & ~self._regime_pending[slots] & (
             mask.sum(axis=1) >= cfg.min_valid_steps + cfg.regime_steps))
         if rows.size:
             windows = IdmWindows(v[rows], a[rows], gap[rows], v_lead[rows], mask[rows],
@@ -810,7 +811,7 @@ class OnlineIdmEstimator(EstimatorBase):
             if changed.size:
                 moved = slots[changed]
                 self._regime_start[moved] = cycle[changed] - (w - 1) + column
-                self._regime_fitted[moved] = False
+                self._regime_pending[moved] = True
                 keep[changed] &= np.arange(w)[None, :] >= column[:, None]
                 mask[changed] &= keep[changed]
         count = mask.sum(axis=1)
@@ -867,12 +868,13 @@ class OnlineIdmEstimator(EstimatorBase):
         self._cycles[slots] += 1
         due = refit_due(ids, cycle, cfg.refit_period) | ~self._known[slots]
         whole = None
+        new_regime = np.zeros(ids.shape, dtype=bool)
         if cfg.regime_steps:
             mask, count, usable, reason, whole = self._current_regime(
                 slots, cycle, [v, a, gap, v_lead], np.asarray(valid, dtype=bool),
                 None if observed is None else np.asarray(observed, dtype=bool), mask)
             # like a vehicle without a fit, one without a fit of its new regime is due
-            new_regime = (self._regime_start[slots] != _NO_CHANGE) & ~self._regime_fitted[slots]
+            new_regime = self._regime_pending[slots]
             due |= new_regime
         fit = usable & due
         run = slots[fit]
@@ -886,7 +888,7 @@ class OnlineIdmEstimator(EstimatorBase):
             costs = windows.errors(population) if probe or cfg.settle_steps > 1 else None
             # the hard bounds where the probe's best leaves c*'s, and for a new regime's first
             # fit (not held to the old one's c*)
-            widen = new_regime[fit] if cfg.regime_steps else np.zeros(run.size, dtype=bool)
+            widen = new_regime[fit]
             if probe:
                 best = population[np.arange(run.size), costs.argmin(axis=1)]
                 widen = widen | ((best < lower) | (best > upper)).any(axis=1)
@@ -909,7 +911,7 @@ class OnlineIdmEstimator(EstimatorBase):
             self._params[run] = result.best
             self._error[run] = result.best_cost
             self._known[run] = True
-            self._regime_fitted[run] = True
+            self._regime_pending[run] = False
             self._population[run] = result.population
             self._has_population[run] = True
             if cfg.use_clustering:

@@ -42,11 +42,12 @@ class LeastSquaresIdmEstimator(EstimatorBase):
         if run.size:
             windows = IdmWindows(v[usable], a[usable], gap[usable], v_lead[usable],
                                  mask[usable], cfg.fixed)
-            theta, *terms = lm_fit(windows, self._params[run], cfg.lm_iterations)
+            theta, residual, jac = lm_fit(windows, self._params[run], cfg.lm_iterations)
+            terms = (residual, jac)
             self._params[run] = theta
             self._error[run] = windows.errors(theta[:, None, :])[:, 0]
             self._known[run] = True
         n = ids.shape[0]
         return self._finish(ids, slots, count, usable, reason, windows,
                             np.full(n, -1, dtype=np.int64), np.zeros(n, dtype=np.int64),
-                            terms=None if terms is None else tuple(terms))
+                            terms=terms)
