@@ -81,14 +81,12 @@ small runs above took 2.5-4.5 times their CPU time at load 5-10 (``--minutes 3 -
 1``: 13.5 min at load 9). ``--seeds 0`` cuts the pre-training by about 40 %, ``--minutes 5``
 the data by about 40 %; the 30-minute budget holds up to a load of about 7.
 
-P_D (a default layout since) and ``--learning-curve``, estimated, not measured in a full run:
-P_D adds two pre-training fits as long as P_C's (its lateral-noise augmentation and early
-stopping are P_C's), four CV fits, two candidates scored and the two paired differences (3 s CPU
-each with 200 draws, measured on the dev windows): about + 3 min on two free cores.
-``--learning-curve 0.25 0.5 1`` adds four CV fits per fraction below 1 (a fit draws the same
-windows per epoch whatever its share of the recordings, so a small share is not much faster)
-and one :func:`lc_predictor.evaluation_cli.score_predictions` per fraction (9 s CPU with 200
-draws, measured): about + 1.5 min; fraction 1 is the CV itself, not fitted again.
+P_D (a default layout since) and ``--learning-curve 0.25 0.5 1``, measured in the shipped run
+(``--acceptance --ship --learning-curve 0.25 0.5 1``, load under 1): 13.8 min, data 105 s,
+pre-training of the four layouts 457 s, simulation scoring 43 s, cross-validation with the
+curve 141 s, dev scoring 62 s, final fine-tuning 9 s, acceptance 10 s. A curve fit draws the
+same windows per epoch whatever its share of the recordings, so a small share is not much
+faster; fraction 1 is the CV itself, not fitted again.
 """
 
 from __future__ import annotations
@@ -779,11 +777,11 @@ def characteristics_lines(dev_scores: dict, comparisons: dict) -> list[str]:
             if ci:
                 text += (f' {_ci(ci)} (paired cluster bootstrap over vehicles: both scored on '
                          'the same resamples)')
-                excludes_zero = (np.isfinite(ci[0]) and ci[0] > 0) or (
-                    np.isfinite(ci[1]) and ci[1] < 0)
-                if not excludes_zero:
-                    text += ': the interval holds 0, no measurable effect of the characteristics'
-                elif not gone:  # a collapsed layout's difference says nothing (below)
+                # a collapsed layout's difference says nothing of the characteristics (below)
+                if not (ci[0] > 0 or ci[1] < 0):
+                    text += ': the interval holds 0' + (
+                        '' if gone else ', no measurable effect of the characteristics')
+                elif not gone:
                     text += (': the characteristics help' if ci[0] > 0 else
                              ': the characteristics hurt')
         text += ('; AUC LCL/LCR/LK ' + '/'.join(_f(x) for x in a['auc']) + ' vs '
