@@ -310,6 +310,12 @@ def build_windows(nbh: Any, characteristics: Any,
     )
 
 
+def shuffled_groups(groups: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Return the distinct groups (sorted) and the same groups in a ``seed``-shuffled order."""
+    ids = np.unique(groups)
+    return ids, ids[np.random.default_rng(seed).permutation(len(ids))]
+
+
 def split_vehicles(vehicle_id: np.ndarray, fraction: float = 0.75,
                    seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """
@@ -321,9 +327,7 @@ def split_vehicles(vehicle_id: np.ndarray, fraction: float = 0.75,
     :param seed: seed of the permutation of the sorted vehicle ids.
     :return: boolean masks (first, second) over the windows.
     """
-    ids = np.unique(vehicle_id)
-    rng = np.random.default_rng(seed)
-    shuffled = ids[rng.permutation(len(ids))]
+    ids, shuffled = shuffled_groups(vehicle_id, seed)
     n_first = int(round(fraction * len(ids)))
     if len(ids) >= 2:
         n_first = min(max(n_first, 1), len(ids) - 1)

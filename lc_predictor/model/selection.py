@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from lc_predictor.maneuvers import LANE_CHANGE_LEFT, LANE_CHANGE_RIGHT, LANE_KEEP
 from lc_predictor.model import metrics
-from lc_predictor.model.dataset import WindowDataset
+from lc_predictor.model.dataset import shuffled_groups, WindowDataset
 from lc_predictor.model.sources import RECORDING_VEHICLE_ID_STRIDE
 from lc_predictor.traffic.trajectories import FRAME_PERIOD_S
 import numpy as np
@@ -21,12 +21,6 @@ import numpy as np
 def recording_of(vehicle_id: np.ndarray) -> np.ndarray:
     """Return each window's recording index (its vehicle id // ``RECORDING_VEHICLE_ID_STRIDE``)."""
     return np.asarray(vehicle_id, dtype=np.int64) // RECORDING_VEHICLE_ID_STRIDE
-
-
-def _shuffled(groups: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Return the distinct groups (sorted) and the same groups in a ``seed``-shuffled order."""
-    ids = np.unique(groups)
-    return ids, ids[np.random.default_rng(seed).permutation(len(ids))]
 
 
 def nested_subset(groups: np.ndarray, fraction: float, seed: int) -> np.ndarray:
@@ -45,7 +39,7 @@ def nested_subset(groups: np.ndarray, fraction: float, seed: int) -> np.ndarray:
     """
     if not 0.0 < fraction <= 1.0:
         raise ValueError(f'fraction {fraction} is not in (0, 1]')
-    _, order = _shuffled(groups, seed)
+    _, order = shuffled_groups(groups, seed)
     return np.isin(groups, order[:max(1, int(np.ceil(fraction * len(order) - 1e-9)))])
 
 
@@ -60,7 +54,7 @@ def recording_folds(vehicle_id: np.ndarray, folds: int, seed: int = 0) -> np.nda
     :raises ValueError: when there are fewer recordings than folds.
     """
     recording = recording_of(vehicle_id)
-    ids, order = _shuffled(recording, seed)
+    ids, order = shuffled_groups(recording, seed)
     if len(ids) < folds:
         raise ValueError(f'{len(ids)} recordings cannot fill {folds} folds')
     fold_of_recording = np.empty(len(ids), dtype=np.int64)

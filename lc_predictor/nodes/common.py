@@ -134,21 +134,22 @@ def from_msg(node: Node, diagnostics: NodeDiagnostics, convert: Callable[[Any], 
 _LAST_WARNING: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def warn_throttled(node: Node, key: str, text: str) -> None:
+def warn_throttled(node: Node, key: str, text: str | Callable[[], str]) -> None:
     """
     Log ``text`` at most once per ``WARN_THROTTLE_S`` for each node and key.
 
     The nodes' throttle, not rclpy's: that one inspects the caller's stack on every call
-    (0.3-0.8 ms, every frame while a warning keeps firing) and is per call site.
+    (0.3-0.8 ms, every frame while a warning keeps firing) and is per call site. A callable
+    ``text`` is only built when the warning is due.
     """
     if throttle_due(_LAST_WARNING.setdefault(node, {}), key, WARN_THROTTLE_S):
-        node.get_logger().warning(text)
+        node.get_logger().warning(text() if callable(text) else text)
 
 
 def warn_events(node: Node, what: str, events: Events) -> None:
     """Log one throttled warning (per node and stage) when a step dropped or noted anything."""
     if events:
-        warn_throttled(node, what, f'{what}: {events.describe()}')
+        warn_throttled(node, what, lambda: f'{what}: {events.describe()}')
 
 
 class NodeDiagnostics:
