@@ -1,4 +1,4 @@
-"""The pooled a of a driver (issue 11): joint residuals, the ring of steps, recovery."""
+"""The pooled T and a of a driver (issue 11): joint residuals, the ring of steps, recovery."""
 
 from dataclasses import replace
 
@@ -90,9 +90,9 @@ def follow(a_true: float, delta: float, v0: float, s0: float, b: float, steps: i
     return v[:, None], gap[:, None], v_lead[:, None]
 
 
-def test_pooled_a_recovers_a_driver_whose_v0_s0_b_delta_differ_from_the_fixed_set():
-    a_true = 1.6
-    v, gap, v_lead = follow(a_true, delta=2.0, v0=28.0, s0=3.0, b=2.5)
+def test_pooled_fit_recovers_a_driver_whose_v0_s0_b_delta_differ_from_the_fixed_set():
+    a_true, t_true = 1.6, 1.3
+    v, gap, v_lead = follow(a_true, delta=2.0, v0=28.0, s0=3.0, b=2.5, time_headway=t_true)
     valid = np.ones_like(v, dtype=bool)
     config = EstimatorConfig()
     pooled = replay(OnlineIdmEstimator(config), v, None, gap, v_lead, valid)
@@ -101,10 +101,55 @@ def test_pooled_a_recovers_a_driver_whose_v0_s0_b_delta_differ_from_the_fixed_se
     assert (pooled.validity[:, 0] == 0).sum() > 100  # the windows tell T
     assert pooled.driver_std[-1, 0, 1] < 0.3 < PRIOR_SD[1]  # a published, with a small sd
     assert abs(pooled.driver[-1, 0, 1] - a_true) < 0.1 * a_true
-    # T is the same path as before
-    assert np.array_equal(pooled.driver[:, 0, 0], old.driver[:, 0, 0])
     # the window fits' a, with delta near 4 and the fixed set, is far off for this driver
     assert abs(old.driver[-1, 0, 1] - a_true) > 0.2 * a_true
+    # so is their T (s0 3 m read as 2 m: T absorbs 1 m / v); the pooled fit's is not
+    assert abs(old.driver[-1, 0, 0] - t_true) > 0.05
+    assert abs(pooled.driver[-1, 0, 0] - t_true) < 0.02
+    assert pooled.driver_std[-1, 0, 0] <= config.max_time_headway_sd_s
+
+
+def test_a_change_of_driver_restarts_the_pool_and_the_new_t_follows():
+    """
+    Another driver behind the id: the memory restarts, and the pooled fit fails its windows.
+
+    The pool then starts anew, so the published T reaches the new driver's within seconds
+    instead of staying with a fit of both drivers' steps until the old ones leave the ring.
+    """
+    first = follow(1.6, delta=2.0, v0=28.0, s0=3.0, b=2.5, time_headway=1.3, steps=900)
+    second = follow(1.0, delta=4.0, v0=32.0, s0=1.5, b=2.0, time_headway=2.2, steps=900,
+                    v_start=float(first[0][-1, 0]), gap_start=float(first[1][-1, 0]))
+    v, gap, v_lead = (np.concatenate([a, b]) for a, b in zip(first, second))
+    result = replay(OnlineIdmEstimator(EstimatorConfig()), v, None, gap, v_lead,
+                    np.ones_like(v, dtype=bool))
+    assert abs(result.driver[890, 0, 0] - 1.3) < 0.05
+    # 15 s after the change (a pool of both drivers' steps: about 1.76 s)
+    assert np.abs(result.driver[1000:1050, 0, 0] - 2.2).max() < 0.05
+    assert abs(result.driver[-1, 0, 0] - 2.2) < 0.05
+
+
+def test_a_memory_restart_the_pooled_fit_explains_keeps_the_pool():
+    """The window memory restarts (its fits moved); the pooled fit still fits: kept."""
+    config = EstimatorConfig()
+    pool = DriverPool(2, config.pool_steps, FIXED)
+    v, gap, v_lead = follow(1.6, delta=2.0, v0=28.0, s0=3.0, b=2.5, steps=400)
+    acc = np.diff(v[:, 0]) / 0.1
+    slots = np.arange(2)
+    rows = slice(100, 300)
+    pool.add(slots, *(np.tile(x[rows].T if x.ndim == 2 else x[rows][None], (2, 1))
+                      for x in (v, acc, gap, v_lead)), np.ones((2, 200), dtype=bool))
+    for _ in range(5):
+        pool.refit(slots, config.pool_iterations, config.polish_noise_mps2,
+                   config.polish_robust_mps2, config.noise_floor_mps2)
+    window = slice(330, 360)
+    windows = IdmWindows(v[window].T, acc[window][None], gap[window].T, v_lead[window].T,
+                         np.ones((1, 30), dtype=bool), FIXED)
+    both = windows.subset(np.zeros(2, dtype=int))
+    own_error = np.full(2, 0.01)  # the window's own fit (fixed set) errs 0.01 m/s^2
+    assert pool.misfits(slots, both, own_error, 1.2).tolist() == [False, False]
+    assert pool.misfits(slots, both, np.full(2, 1e-5), 1.2).all()  # a much better own fit
+    pool.reset(slots[:1])
+    assert pool.misfits(slots, both, own_error, 1.2).tolist() == [True, False]  # not fitted
 
 
 def test_pooled_a_is_published_only_where_the_pooled_speeds_spread():
@@ -135,10 +180,11 @@ def test_pooled_a_is_published_only_where_the_pooled_speeds_spread():
     assert np.allclose(pool.speed_range, np.ptp(v[:, :-1], axis=1))
     assert pool.speed_range[0] < 1.0 < config.pool_min_speed_range_mps < pool.speed_range[1]
     # both fits look certain, but the steady one is far off
-    assert (pool.sd <= config.max_acceleration_sd).all()
+    assert (pool.sd[:, 1] <= config.max_acceleration_sd).all()
     assert abs(pool.fit[0, 1] - a_true) > 1.0
     assert abs(pool.fit[1, 1] - a_true) < 0.2
-    identified = pool.identified(slots, config.max_acceleration_sd,
-                                 config.pool_min_speed_range_mps)
-    assert identified.tolist() == [1]
-    assert pool.identified(slots, config.max_acceleration_sd, 0.0).tolist() == [0, 1]
+    limits = (config.max_time_headway_sd_s, config.max_acceleration_sd)
+    identified = pool.identified(slots, limits, config.pool_min_speed_range_mps)
+    assert identified[:, 1].tolist() == [False, True]
+    assert pool.identified(slots, limits, 0.0)[:, 1].tolist() == [True, True]
+    assert not identified[0].any()  # nor T, in the narrow band

@@ -47,24 +47,30 @@ def test_period_one_gives_the_results_of_the_estimator_before_the_refit_period(n
 
     Recorded from the commit before it (0b2faad); a deliberate change of the estimator's
     results must record them anew. The pooled a's speed-range rule came later: it is off here
-    (``pool_min_speed_range_mps`` 0), and with it on only the driver's a differs.
+    (``pool_min_speed_range_mps`` 0), and with it on only the driver's a differs. The driver's
+    T from the pooled fit came later still: the driver columns' sums are recorded anew there
+    (its a column is the same as before it).
     """
     out = run_outputs(noisy_run, EstimatorConfig(seed=2, refit_period=1,
                                                  pool_min_speed_range_mps=0.0))
     floats = {'time_headway': 1297.3727096189466, 'max_acceleration': 1458.0384527290166,
               'exponent': 3599.3952565254035, 'fitting_error': 264.46557391026914,
-              'window_sd': 1179.0611643882055, 'driver': 2725.9795246209283,
-              'driver_std': 2271.806844417485}
+              'window_sd': 1179.0611643882055}
     ints = {'validity': 4030, 'valid': 840, 'cluster_index': 113, 'driver_valid': 638}
     for name, total in floats.items():
         assert sum(np.sum(getattr(e, name)) for e in out) == pytest.approx(total, rel=1e-12)
     for name, total in ints.items():
         assert int(sum(np.sum(getattr(e, name)) for e in out)) == total, name
+    driver = {'driver': [1477.6309057548526, 1253.0171607585332],
+              'driver_std': [476.53805933052246, 1793.5367011248122]}
+    for name, totals in driver.items():
+        sums = np.sum([np.sum(getattr(e, name), axis=0) for e in out], axis=0)
+        assert sums == pytest.approx(totals, rel=1e-12), name
     assert sum(int((e.validity == 0).sum()) for e in out) == 279  # the memory is exercised
     ruled = run_outputs(noisy_run, EstimatorConfig(seed=2, refit_period=1))
     for before, after in zip(out, ruled):
-        assert np.array_equal(before.driver[:, 0], after.driver[:, 0])
         assert np.array_equal(before.time_headway, after.time_headway)
+        assert np.array_equal(before.driver[:, 0], after.driver[:, 0])
     assert any(not np.array_equal(e.driver[:, 1], r.driver[:, 1]) for e, r in zip(out, ruled))
 
 

@@ -123,7 +123,7 @@ class DriverMemory:
         return np.sqrt(self.variance[slots])
 
     def update(self, slots: np.ndarray, estimate: np.ndarray, sd: np.ndarray,
-               ok: np.ndarray) -> None:
+               ok: np.ndarray) -> np.ndarray:
         """
         Feed one cycle: every slot ages, the ``ok`` ones take their window estimate.
 
@@ -134,11 +134,14 @@ class DriverMemory:
         :param estimate: (N, 2) window [T, a].
         :param sd: (N, 2) window standard deviations (> 0).
         :param ok: (N, 2) windows identifiable for T, resp. a.
+        :return: (N,) whether each slot's T restarted at a change of regime (Kalman only; a
+            first window is no restart).
         """
         cfg = self.settings
         drift = np.square(np.asarray(cfg.drift))
         if cfg.kind == 'kalman':
             self.variance[slots] += np.where(self.known(slots), drift, 0.0)
+        changed = np.zeros(slots.shape, dtype=bool)
         for j in range(2):
             take = slots[ok[:, j]]
             x, s2 = estimate[ok[:, j], j], np.square(sd[ok[:, j], j])
@@ -153,6 +156,8 @@ class DriverMemory:
                 mean = np.where(restart, x, mean + np.where(change, 0.0, gain) * (x - mean))
                 var = np.where(restart, r, np.where(change, var, (1.0 - gain) * var))
                 self._outliers[take, j] = np.where(restart, 0, outliers)
+                if j == 0:
+                    changed[np.flatnonzero(ok[:, 0])[restart & ~first]] = True
             else:
                 lam = cfg.fit_rate()
                 delta = x - mean
@@ -161,6 +166,7 @@ class DriverMemory:
             self.mean[take, j] = mean
             self.variance[take, j] = var
             self.windows[take, j] += 1
+        return changed
 
     def assign(self, slots: np.ndarray, column: int, mean: np.ndarray, sd: np.ndarray) -> None:
         """Set parameter ``column`` of the slots to an estimate made elsewhere (pooled a)."""

@@ -49,6 +49,8 @@ import numpy as np
 # Prior of the pooled fit [T, a, delta, v0, s0, b]: the sds of the window uncertainty.
 POOL_PRIOR_SD = np.r_[PRIOR_SD[:2], DELTA_SD, NUISANCE_SD]
 _FIELDS = ('v', 'a', 'gap', 'v_lead')
+# a pooled fit that errs this many times more than a window's own fails it (see misfits)
+CHANGE_ERROR_RATIO = 1.2
 
 
 class DriverPool:
@@ -65,8 +67,9 @@ class DriverPool:
         self.since = np.full(slots, -1, dtype=np.int64)  # cycles since the last add, -1 never
         self.pending = np.zeros(slots, dtype=np.int64)  # steps added since the last refit
         self.fit = np.tile(self.prior_mean, (slots, 1))
-        self.sd = np.tile(POOL_PRIOR_SD[1], slots)
+        self.sd = np.tile(POOL_PRIOR_SD[:2], (slots, 1))  # sd of the pooled [T, a]
         self.speed_range = np.zeros(slots)  # max - min pooled speed at the last refit, m/s
+        self.fitted = np.zeros(slots, dtype=bool)  # refitted since the last reset
 
     def resize(self, slots: int) -> None:
         """Grow to ``slots`` slots."""
@@ -80,8 +83,9 @@ class DriverPool:
         self.since = grow_rows(self.since, slots, -1)
         self.pending = grow_rows(self.pending, slots)
         self.fit = np.concatenate([self.fit, np.tile(self.prior_mean, (slots - old, 1))])
-        self.sd = grow_rows(self.sd, slots, POOL_PRIOR_SD[1])
+        self.sd = np.concatenate([self.sd, np.tile(POOL_PRIOR_SD[:2], (slots - old, 1))])
         self.speed_range = grow_rows(self.speed_range, slots)
+        self.fitted = grow_rows(self.fitted, slots, False)
 
     def reset(self, slots: np.ndarray) -> None:
         """Forget the given slots."""
@@ -90,8 +94,9 @@ class DriverPool:
         self.since[slots] = -1
         self.pending[slots] = 0
         self.fit[slots] = self.prior_mean
-        self.sd[slots] = POOL_PRIOR_SD[1]
+        self.sd[slots] = POOL_PRIOR_SD[:2]
         self.speed_range[slots] = 0.0
+        self.fitted[slots] = False
 
     def age(self, slots: np.ndarray) -> None:
         """Count one more cycle for the slots of this cycle."""
@@ -134,7 +139,7 @@ class DriverPool:
     def refit(self, slots: np.ndarray, iterations: int, noise_mps2: float,
               robust_mps2: float | None, noise_floor_mps2: float) -> None:
         """
-        Refit the pooled [T, a, delta, v0, s0, b] of the slots, the sd of a and the speed range.
+        Refit the pooled [T, a, delta, v0, s0, b] of the slots, the sd of T and a, the speed range.
 
         :param slots: (N,) distinct slots to refit.
         :param iterations: Levenberg-Marquardt iterations (warm start from the last fit).
@@ -153,25 +158,53 @@ class DriverPool:
                           1.0 / POOL_PRIOR_SD ** 2, noise_floor_mps2)
         self.fit[slots] = fit
         self.pending[slots] = 0
-        self.sd[slots] = sd[:, 1]
+        self.sd[slots] = sd[:, :2]
         v = self.data['v'][slots]  # the pooled speeds as stored
         self.speed_range[slots] = (np.where(mask, v, -np.inf).max(axis=1)
                                    - np.where(mask, v, np.inf).min(axis=1))
+        self.fitted[slots] = True
 
-    def identified(self, slots: np.ndarray, max_sd_mps2: float, min_speed_range_mps: float
-                   ) -> np.ndarray:
+    def misfits(self, slots: np.ndarray, windows: IdmWindows, window_error: np.ndarray,
+                ratio: float) -> np.ndarray:
         """
-        Return the slots whose last pooled fit tells a: sd(a) small and the speeds spread.
+        Return (N,) whether each slot's pooled fit fails its vehicle's current window.
 
-        Within a narrow speed band ``a (1 - (v / v0)^delta - (s* / s)^2)`` is one number the
-        data cannot split into a and the bracket: a small a with a large bracket fits as well
-        as the driver's own, and the Gauss-Newton sd, taken at the small a where the other
-        parameters barely act, is small too (over-confident). A spread of the pooled speeds
-        makes the bracket vary, which is what tells a from it.
+        Failing: the pooled fit's mean absolute error over the window exceeds ``ratio`` times
+        the window's own fit's (``window_error``, fixed v0, s0, b); a slot never refitted
+        fails. Told apart so that a restart of the driver memory (its window fits, biased by
+        the fixed v0, s0 and b, moved with the traffic) empties the pool only where the driver
+        really changed. Measured (``tools/verify_estimator_sumo.py`` on SUMO seeds 1-2, exact
+        input; ``tools/verify_estimator_synthetic.py``): with :data:`CHANGE_ERROR_RATIO` 1.2
+        and with 2 no SUMO driver's pool restarts (their T as without restarts), while on the
+        square waves the driver's mean |dT| on clean cycles is 0.118 / 0.328 s (noiseless /
+        noisy) at 1.2, as with a restart at every memory restart, against 0.118 / 0.418 at 2;
+        without a restart 0.606 / 0.663 (the pool mixes the regimes).
+
+        :param slots: (N,) slots.
+        :param windows: their vehicles' current windows (N rows).
+        :param window_error: (N,) mean absolute error of the windows' own fits (m/s^2).
+        :param ratio: failing error as a multiple of ``window_error``.
+        """
+        residual = np.abs(windows.joint_residuals(self.fit[slots])[0])
+        error = residual.sum(axis=1) / np.maximum(windows.count, 1)
+        return ~(error <= ratio * window_error) | ~self.fitted[slots]
+
+    def identified(self, slots: np.ndarray, max_sd: tuple[float, float],
+                   min_speed_range_mps: float) -> np.ndarray:
+        """
+        Return (N, 2) whether each slot's last pooled fit tells T, resp. a.
+
+        A parameter is told where its sd is at most ``max_sd`` and the pooled speeds spread.
+        Within a narrow speed band the data cannot split the terms: ``s* = s0 + v T`` is one
+        number (a larger s0 with a smaller T fits as well), and ``a (1 - (v / v0)^delta -
+        (s* / s)^2)`` is one number a small a with a large bracket fits as well as the
+        driver's own; the Gauss-Newton sd, taken at such a point, can be small too
+        (over-confident). A spread of the pooled speeds makes ``v T`` and the bracket vary
+        against ``s0`` and ``a``, which is what tells them apart.
 
         :param slots: (N,) slots just refitted.
-        :param max_sd_mps2: largest sd(a) (m/s^2).
+        :param max_sd: largest sd of [T (s), a (m/s^2)].
         :param min_speed_range_mps: smallest max - min of the pooled speeds (m/s).
         """
-        return slots[(self.sd[slots] <= max_sd_mps2)
-                     & (self.speed_range[slots] >= min_speed_range_mps)]
+        spread = self.speed_range[slots] >= min_speed_range_mps
+        return (self.sd[slots] <= np.asarray(max_sd)[None, :]) & spread[:, None]

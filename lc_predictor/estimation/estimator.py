@@ -166,7 +166,7 @@ from dataclasses import dataclass, field, replace
 from lc_predictor.estimation.cost import IdmWindows
 from lc_predictor.estimation.counter_rng import CounterRandom, mix64, problem_keys
 from lc_predictor.estimation.driver_memory import DriverMemory, MemorySettings
-from lc_predictor.estimation.driver_pool import DriverPool
+from lc_predictor.estimation.driver_pool import CHANGE_ERROR_RATIO, DriverPool
 from lc_predictor.estimation.ets_clustering import EtsClusters
 from lc_predictor.estimation.ga import (evolve, GaResult, GaSettings, random_population,
                                         ranked)
@@ -643,9 +643,15 @@ class EstimatorBase:
         cfg = self.config
         pooled = cfg.pool_steps > 0
         ok_a = remember & (self._window_sd[slots, 1] <= cfg.max_acceleration_sd) & (not pooled)
-        self._memory.update(slots, self._params[slots, :2], self._window_sd[slots],
-                            np.stack([remember, ok_a], axis=1))
+        changed = self._memory.update(slots, self._params[slots, :2], self._window_sd[slots],
+                                      np.stack([remember, ok_a], axis=1))
+        told_by = (cfg.max_time_headway_sd_s, cfg.max_acceleration_sd)
         if pooled:
+            if changed.any():  # the memory saw a change of regime: pool anew if the fit fails
+                restart = slots[changed]
+                self._pool.reset(restart[self._pool.misfits(
+                    restart, windows.subset(changed[fit]), self._error[restart],
+                    CHANGE_ERROR_RATIO)])
             self._pool.age(slots)
             if windows is not None and remember.any():
                 self._pool.add(slots[remember], *windows.subset(remember[fit]).steps())
@@ -653,14 +659,18 @@ class EstimatorBase:
                                        cfg.pool_refit_steps)
                 self._pool.refit(refit, cfg.pool_iterations, cfg.polish_noise_mps2,
                                  cfg.polish_robust_mps2 or None, cfg.noise_floor_mps2)
-                publish = self._pool.identified(refit, cfg.max_acceleration_sd,
-                                                cfg.pool_min_speed_range_mps)
+                publish = refit[self._pool.identified(refit, told_by,
+                                                      cfg.pool_min_speed_range_mps)[:, 1]]
                 self._memory.assign(publish, 1, self._pool.fit[publish, 1],
-                                    self._pool.sd[publish])
+                                    self._pool.sd[publish, 1])
         params = self._params[slots]
         remembered = self._memory.known(slots)
         driver = np.where(remembered, self._memory.mean[slots], params[:, :2])
         driver_std = np.where(remembered, self._memory.std(slots), PRIOR_SD[:2])
+        if pooled:  # T where the pooled fit tells it, which also estimates v0, s0 and b
+            told = self._pool.identified(slots, told_by, cfg.pool_min_speed_range_mps)[:, 0]
+            driver[told, 0] = self._pool.fit[slots[told], 0]
+            driver_std[told, 0] = self._pool.sd[slots[told], 0]
         window_sd = np.where(usable[:, None], self._window_sd[slots], PRIOR_SD[:2])
         self._held_valid[slots[due]] = usable[due]
         self._held_reason[slots[due]] = reason[due]
