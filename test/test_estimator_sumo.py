@@ -1,8 +1,11 @@
-"""Recovery of SUMO drivers' T and a by the online estimator (node path, driver memory)."""
+"""Recovery of SUMO drivers' T and a by the online estimator (node path, pool and memory)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from lc_predictor.estimation.characteristics import estimate_characteristics
+from lc_predictor.estimation.estimator import EstimatorConfig
 from lc_predictor.estimation.identifiability import PRIOR_SD, VALIDITY_OK
 from lc_predictor.traffic.neighbourhood import build_neighbourhoods, TARGET
 from lc_predictor.traffic.sumo_scenario import ScenarioConfig
@@ -82,3 +85,30 @@ def test_driver_a_beats_a_constant(congested_characteristics):
     print(f'drivers {truth.size}, median |da| {error:.3f} m/s^2 (constant {constant:.3f})')
     assert truth.size >= 8
     assert error < 0.8 * constant
+
+
+def test_pooled_t_beats_the_memory_of_window_fits_in_congested_traffic(
+        congested_characteristics):
+    """
+    The pooled fit's T (it estimates each driver's v0, s0, b) errs less than the window fits'.
+
+    The window fits hold v0, s0 and b fixed, and their T absorbs a driver's own s0 (1 m / v
+    more or less); measured on this run: median |dT| 0.043 s with the pool, 0.080 s without,
+    r 0.88 / 0.87 over 68 drivers.
+    """
+    nbh, ground_truth, ch = congested_characteristics
+    memory_only = estimate_characteristics(nbh, replace(EstimatorConfig(), pool_steps=0))
+    ids = nbh.ids[:, TARGET]
+    truth_of = dict(zip(ground_truth['vehicle_id'].tolist(), ground_truth['T_s'].tolist()))
+    order = np.argsort(nbh.frame, kind='stable')
+    truth, pooled, windows = [], [], []
+    for vehicle in np.unique(ids):
+        rows = order[ids[order] == vehicle]
+        if (ch.validity[rows] == VALIDITY_OK).sum() >= 10:
+            truth.append(truth_of[int(vehicle)])
+            pooled.append(ch.time_headway[rows[-1]])
+            windows.append(memory_only.time_headway[rows[-1]])
+    truth, pooled, windows = np.array(truth), np.array(pooled), np.array(windows)
+    assert truth.size >= 40
+    assert np.median(np.abs(pooled - truth)) < 0.7 * np.median(np.abs(windows - truth))
+    assert np.corrcoef(truth, pooled)[0, 1] > 0.8

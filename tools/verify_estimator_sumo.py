@@ -8,7 +8,8 @@ into neighbourhoods and estimated as the node does it
 ``free`` (the default demand, near capacity to free flow) and ``congested`` (the lane-drop
 option ``exit_lanes = 4``: stop-and-go backs up through the observed area).
 
-Scored per driver is the published estimate (the per-driver memory,
+Scored per driver is the published estimate (the pooled joint fit where it tells T or a,
+:mod:`lc_predictor.estimation.driver_pool`, else the per-driver memory,
 :mod:`lc_predictor.estimation.driver_memory`) at the driver's last frame, over the drivers with
 at least ``--min-windows`` windows of validity OK. Printed per scenario and estimator variant:
 T and a median absolute error and Pearson r against the truth, next to the constant guess
@@ -17,9 +18,11 @@ leader closer than ``--follow-gap-m`` for at least ``--follow-s`` that get a val
 (any OK window, and enough for scoring); and the window reasons. ``a`` is scored over the
 drivers whose a was updated at least once (its std below the prior's).
 
-Variants: the default (GA + eTS, Kalman memory), GA without clustering, GA + eTS with the EWMA
-memory, and the median of the OK window fits (no memory). ``--refit-periods 2,3`` repeats the
-default with those ``refit_period`` values (``--refit-period`` sets the default's own),
+Variants: the default (GA + eTS, pooled fit and Kalman memory), GA without clustering, GA +
+eTS with the EWMA memory, without the pool (T and a from the memory of the window fits) and
+the median of the OK window fits (no memory).
+``--refit-periods 2,3`` repeats the default with those ``refit_period`` values
+(``--refit-period`` sets the default's own),
 ``--regime-steps m`` with that ``regime_steps`` (regime-change detection).
 ``--nuisance`` repeats the default
 with other fixed v0 / s0 (the effect of the nuisance defaults on T); ``--true-fixed`` replays
@@ -234,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--follow-gap-m', type=float, default=50.0)
     parser.add_argument('--noise', action='store_true', help='AR(1) noise on s and v')
     parser.add_argument('--variants', action='store_true',
-                        help='also no clustering, EWMA memory and window medians')
+                        help='also no clustering, EWMA memory, no pool and window medians')
     parser.add_argument('--refit-period', type=int, default=EstimatorConfig.refit_period,
                         help='refit_period of the default variant')
     parser.add_argument('--refit-periods', default='',
@@ -248,14 +251,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--no-plots', action='store_true')
     args = parser.parse_args(argv)
     base = EstimatorConfig(refit_period=args.refit_period)
-    variants = {'GA + eTS, Kalman (default)': base}
+    variants = {'GA + eTS, pool + Kalman (default)': base}
     for period in (int(k) for k in args.refit_periods.split(',') if k):
         variants[f'default, refit_period {period}'] = replace(base, refit_period=period)
     for steps in (int(k) for k in args.regime_steps.split(',') if k):
         variants[f'default, regime_steps {steps}'] = replace(base, regime_steps=steps)
     if args.variants:
         variants.update({'GA, no clustering': replace(base, use_clustering=False),
-                         'GA + eTS, EWMA memory': replace(base, memory_kind='ewma')})
+                         'GA + eTS, EWMA memory': replace(base, memory_kind='ewma'),
+                         'no pool (pool_steps 0)': replace(base, pool_steps=0)})
     if args.nuisance:
         for v0, s0 in ((25.0, 2.0), (40.0, 2.0), (33.3, 1.0), (33.3, 3.0)):
             variants[f'fixed v0 {v0:g}, s0 {s0:g}'] = replace(

@@ -29,7 +29,9 @@ fit but a running combination of the identifiable ones (reason ``OK``,
 The published standard deviation is ``sqrt(P)`` (Kalman) or the weighted spread (EWMA); it
 covers the noise of the windows, not the bias from the fixed v0, s0, b. With the estimator's
 driver pool on (default) the a column is not updated here but set by :meth:`DriverMemory.assign`
-from the pooled joint fit (:mod:`lc_predictor.estimation.driver_pool`).
+from the pooled joint fit (:mod:`lc_predictor.estimation.driver_pool`), and where that fit
+tells T the estimator publishes its T instead of this memory's; :meth:`DriverMemory.update`
+reports the restarts, so that the estimator can empty the pool at a change of regime.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """
-A driver's a from a joint fit over the steps of all its identifiable windows (issue 11).
+A driver's T and a from a joint fit over the steps of all its identifiable windows (issue 11).
 
 Why. Within one 3 s window the speed barely changes, so the free-road term ``(v / v0)^delta``
 is a constant the window cannot tell from ``a``: IDM's acceleration is then
@@ -20,9 +20,33 @@ to its pool by a few Levenberg-Marquardt iterations
 (:func:`~lc_predictor.estimation.levenberg_marquardt.fit`, ``joint=True``),
 warm-started from its last pooled fit: a Gaussian prior centred on the defaults and the fixed
 set (sds of :mod:`lc_predictor.estimation.identifiability`), the polish's robust loss. The
-sd of a is the joint posterior's at the residual scale of the fit (at least the noise floor);
-the estimator publishes the pooled a where that sd is at most ``max_acceleration_sd`` and the
-pooled speeds span at least ``pool_min_speed_range_mps`` (:meth:`DriverPool.identified`).
+sds of T and a are the joint posterior's at the residual scale of the fit (at least the noise
+floor); the estimator publishes the pooled a where its sd is at most ``max_acceleration_sd``,
+the pooled T where its sd is at most ``max_time_headway_sd_s`` (the window rule's limit), each
+only where the pooled speeds span at least ``pool_min_speed_range_mps``
+(:meth:`DriverPool.identified`).
+
+The driver's T (issue 11, the nuisance parameters). A window fit's T absorbs the driver's own
+s0 and b (``s* = s0 + v T + ...``: a driver with s0 3 m read with the fixed 2 m gets 1 m / v
+more T, 0.2 s at 5 m/s), so the Kalman memory of the window fits carries that bias, and it
+moves with the speed. The pooled fit estimates s0, v0 and b beside T where the speeds spread.
+Measured on SUMO drivers (``tools/verify_estimator_sumo.py``, exact input, T medAE / Pearson r
+over the drivers with 10 OK windows): replaying each vehicle with its own true v0, s0 and b
+instead of the fixed set took congested T from 0.084 to 0.025 s (seeds 1-2), so most of the
+error was the fixed set. Publishing the pooled T where told: seeds 1-2 0.082 / 0.834 -> 0.048 /
+0.874 (congested 0.084 -> 0.038, free flow 0.076 -> 0.072); seeds 3-4 0.081-0.084 / 0.861 ->
+0.051 / 0.885; with the AR(1) noise of ``--noise`` (seeds 1-2) 0.122 / 0.819 -> 0.115 / 0.814.
+The thresholds are the window rule's and the a rule's, not tuned: sd(T) 0.1 and 1 m/s of
+speed range gave 0.048 / 0.872 exact and 0.115 / 0.825 noisy, 0.3 and none 0.042 / 0.873
+exact but 0.136 / 0.817 noisy.
+
+A change of regime. The pool holds the last ``capacity`` steps, so after another driver takes
+the id (or a style changes) its fit mixes both for as long. Where the driver memory restarts
+(its innovation rule, :mod:`lc_predictor.estimation.driver_memory`) the estimator asks
+:meth:`DriverPool.misfits` whether the pooled fit still explains the current window and
+empties the pool where it does not, so the pooled T follows within seconds
+(``test_driver_pool``); where it does explain it, the restart came from the window fits' bias
+moving with the traffic, and the pool is kept.
 
 Why the speed range. A free-flow pool of steady following spans a metre or two per second;
 there ``a`` times IDM's bracket is one number, and the fit may split it into a small a with a

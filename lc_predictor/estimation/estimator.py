@@ -52,7 +52,11 @@ of the window fits' a, which a window cannot tell from the driver's own v0, s0, 
 pooled steps of the driver's OK windows (:mod:`lc_predictor.estimation.driver_pool`,
 ``pool_steps``), published where its sd(a) is at most ``max_acceleration_sd`` and the pooled
 speeds span at least ``pool_min_speed_range_mps`` (the sd alone is over-confident on steady
-free-flow pools, see there); T is unchanged.
+free-flow pools, see there). The driver's T is that pooled fit's too where its sd(T) is at
+most ``max_time_headway_sd_s`` under the same speed-range rule (the pooled fit estimates the
+v0, s0 and b the window fits hold fixed; on SUMO drivers T medAE 0.082 -> 0.048 s, see
+there), else the memory of the window fits. A restart of the memory empties the pool where
+the pooled fit no longer explains the driver's current window (a change of regime).
 
 Polish (issues 11, 13 and 14). After the GA, ``polish_iterations`` Levenberg-Marquardt steps
 refine each vehicle's best (:mod:`lc_predictor.estimation.levenberg_marquardt`): a pseudo-Huber
@@ -209,7 +213,8 @@ class EstimatorConfig:
     :param lm_iterations: Levenberg-Marquardt iterations per cycle (least-squares estimator).
     :param max_time_gap_s: median time gap above which a window is free road.
     :param max_fitting_error_mps2: mean fitting error above which a window is a poor fit.
-    :param max_time_headway_sd_s: sd(T) of a window above which T is not identifiable.
+    :param max_time_headway_sd_s: sd(T) of a window above which T is not identifiable; of the
+        pooled fit, above which its T is not published.
     :param max_acceleration_sd: sd(a) of the pooled fit (with ``pool_steps`` 0: of an OK
         window) above which it does not update the driver's a (m/s^2).
     :param noise_floor_mps2: smallest residual scale of the window uncertainty.
@@ -230,14 +235,14 @@ class EstimatorConfig:
         levenberg_marquardt`); 0 = the GA's best as it is.
     :param polish_noise_mps2: residual scale that weighs the polish's prior against the data.
     :param polish_robust_mps2: scale of the polish's pseudo-Huber loss; 0 = squared residuals.
-    :param pool_steps: steps of a driver's OK windows pooled for its a
-        (:mod:`lc_predictor.estimation.driver_pool`); 0 = the driver's a is the Kalman memory
-        of the window fits' a (fixed v0, s0, b, delta near 4; biased, see there).
-    :param pool_min_steps: fewest pooled steps before the pooled a is published.
+    :param pool_steps: steps of a driver's OK windows pooled for its T and a
+        (:mod:`lc_predictor.estimation.driver_pool`); 0 = the driver's T and a are the Kalman
+        memory of the window fits' (fixed v0, s0, b, delta near 4; biased, see there).
+    :param pool_min_steps: fewest pooled steps before the pooled T and a are published.
     :param pool_iterations: Levenberg-Marquardt iterations of a refit of the pooled fit.
     :param pool_refit_steps: new pooled steps before a driver's pooled fit is refitted.
     :param pool_min_speed_range_mps: smallest spread (max - min, m/s) of the pooled speeds
-        for the pooled a to be published
+        for the pooled T and a to be published
         (:meth:`~lc_predictor.estimation.driver_pool.DriverPool.identified`).
     :param refit_period: cycles between a vehicle's fits (GA, polish, window sd, driver memory,
         eTS, pool); in the cycles between, it repeats its last estimate. 1 = every cycle.
@@ -403,10 +408,11 @@ class IdmEstimate:
     Estimates of one cycle, one entry per vehicle of the call; all values finite.
 
     ``time_headway``, ``max_acceleration``, ``exponent`` are the fit of this cycle's window (the
-    last fit where ``valid`` is False); ``driver`` and ``driver_std`` the per-driver memory
-    (:mod:`lc_predictor.estimation.driver_memory`), usable where ``driver_valid``. A vehicle
-    not due for a fit this cycle (``refit_period``) repeats its last due cycle's parameters,
-    error, ``valid``, ``validity``, ``window_sd`` and ``cluster_index``.
+    last fit where ``valid`` is False); ``driver`` and ``driver_std`` the per-driver estimate
+    (the pooled fit where it tells a column, :mod:`lc_predictor.estimation.driver_pool`, else
+    the memory, :mod:`lc_predictor.estimation.driver_memory`), usable where ``driver_valid``.
+    A vehicle not due for a fit this cycle (``refit_period``) repeats its last due cycle's
+    parameters, error, ``valid``, ``validity``, ``window_sd`` and ``cluster_index``.
     """
 
     vehicle_id: np.ndarray  # (N,) int64

@@ -41,7 +41,7 @@ MIN_GAP_M = 0.1  # gaps are clipped to this before dividing, so that overlaps st
 @dataclass(frozen=True)
 class IdmFixedParameters:
     """
-    IDM parameters that are not estimated.
+    IDM parameters that a window fit holds fixed.
 
     Defaults are Treiber & Kesting, *Traffic Flow Dynamics* (2013), Table 11.2 (highway):
     desired speed 120 km/h, minimum gap 2 m, comfortable deceleration 1.5 m/s^2. On the
@@ -49,10 +49,13 @@ class IdmFixedParameters:
     ``b`` lie within published NGSIM calibrations (Punzo, Montanino & Ciuffo 2015: s0 about
     1-3 m, b 1-2 m/s^2) is unverified (from memory, not checked against the paper).
 
-    They are not estimated: within a 3 s window s0 trades off against T (``s* = s0 + v T`` at
-    nearly constant v) and v0 against delta. Instead the window's uncertainty of T treats them
-    as nuisance parameters (:func:`~lc_predictor.estimation.identifiability.parameter_sd`), so
-    only windows where they cannot absorb T count. Effect of other defaults on T recovery:
+    A window does not estimate them: within a 3 s window s0 trades off against T (``s* = s0 +
+    v T`` at nearly constant v) and v0 against delta. Instead the window's uncertainty of T
+    treats them as nuisance parameters (:func:`~lc_predictor.estimation.identifiability.
+    parameter_sd`), so only windows where they cannot absorb T count. Over many windows they
+    are estimated per driver: the pooled joint fit (:mod:`lc_predictor.estimation.driver_pool`)
+    fits them beside T and a where the pooled speeds spread, and its T and a are published
+    there; these values are its prior centre. Effect of other defaults on T recovery:
     ``tools/verify_estimator_sumo.py --nuisance``.
 
     :param v0_mps: desired speed (m/s).
