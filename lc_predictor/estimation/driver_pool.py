@@ -94,6 +94,8 @@ class DriverPool:
         self.sd = np.tile(POOL_PRIOR_SD[:2], (slots, 1))  # sd of the pooled [T, a]
         self.speed_range = np.zeros(slots)  # max - min pooled speed at the last refit, m/s
         self.fitted = np.zeros(slots, dtype=bool)  # refitted since the last reset
+        # the last refit's T that was told, and its sd (NaN: none since the last reset)
+        self.told_time_headway = np.full((slots, 2), np.nan)
 
     def resize(self, slots: int) -> None:
         """Grow to ``slots`` slots."""
@@ -110,6 +112,7 @@ class DriverPool:
         self.sd = np.concatenate([self.sd, np.tile(POOL_PRIOR_SD[:2], (slots - old, 1))])
         self.speed_range = grow_rows(self.speed_range, slots)
         self.fitted = grow_rows(self.fitted, slots, False)
+        self.told_time_headway = grow_rows(self.told_time_headway, slots, np.nan)
 
     def reset(self, slots: np.ndarray) -> None:
         """Forget the given slots."""
@@ -121,6 +124,7 @@ class DriverPool:
         self.sd[slots] = POOL_PRIOR_SD[:2]
         self.speed_range[slots] = 0.0
         self.fitted[slots] = False
+        self.told_time_headway[slots] = np.nan
 
     def age(self, slots: np.ndarray) -> None:
         """Count one more cycle for the slots of this cycle."""
@@ -212,6 +216,23 @@ class DriverPool:
         residual = np.abs(windows.joint_residuals(self.fit[slots])[0])
         error = residual.sum(axis=1) / np.maximum(windows.count, 1)
         return ~(error <= ratio * window_error) | ~self.fitted[slots]
+
+    def tell(self, slots: np.ndarray, max_sd: tuple[float, float],
+             min_speed_range_mps: float) -> np.ndarray:
+        """
+        Judge the slots' last refit (:meth:`identified`) and keep its T where it tells T.
+
+        The kept T (:attr:`told_time_headway`, with its sd) stands until a later refit tells
+        T again or the slot is reset: a refit that does not tell T (the ring lost the steps
+        that spread its speeds) leaves it, so the published T does not flip between the
+        pooled fit and the memory of the window fits from one refit to the next.
+
+        :return: (N, 2) whether the refit tells T, resp. a (see :meth:`identified`).
+        """
+        told = self.identified(slots, max_sd, min_speed_range_mps)
+        keep = slots[told[:, 0]]
+        self.told_time_headway[keep] = np.stack([self.fit[keep, 0], self.sd[keep, 0]], axis=1)
+        return told
 
     def identified(self, slots: np.ndarray, max_sd: tuple[float, float],
                    min_speed_range_mps: float) -> np.ndarray:

@@ -665,8 +665,8 @@ class EstimatorBase:
                                        cfg.pool_refit_steps)
                 self._pool.refit(refit, cfg.pool_iterations, cfg.polish_noise_mps2,
                                  cfg.polish_robust_mps2 or None, cfg.noise_floor_mps2)
-                publish = refit[self._pool.identified(refit, told_by,
-                                                      cfg.pool_min_speed_range_mps)[:, 1]]
+                publish = refit[self._pool.tell(refit, told_by,
+                                                cfg.pool_min_speed_range_mps)[:, 1]]
                 self._memory.assign(publish, 1, self._pool.fit[publish, 1],
                                     self._pool.sd[publish, 1])
         params = self._params[slots]
@@ -674,9 +674,10 @@ class EstimatorBase:
         driver = np.where(remembered, self._memory.mean[slots], params[:, :2])
         driver_std = np.where(remembered, self._memory.std(slots), PRIOR_SD[:2])
         if pooled:  # T where the pooled fit tells it, which also estimates v0, s0 and b
-            told = self._pool.identified(slots, told_by, cfg.pool_min_speed_range_mps)[:, 0]
-            driver[told, 0] = self._pool.fit[slots[told], 0]
-            driver_std[told, 0] = self._pool.sd[slots[told], 0]
+            pooled_t = self._pool.told_time_headway[slots]
+            told = ~np.isnan(pooled_t[:, 0])
+            driver[told, 0] = pooled_t[told, 0]
+            driver_std[told, 0] = pooled_t[told, 1]
         window_sd = np.where(usable[:, None], self._window_sd[slots], PRIOR_SD[:2])
         self._held_valid[slots[due]] = usable[due]
         self._held_reason[slots[due]] = reason[due]
