@@ -188,3 +188,13 @@ def test_pooled_a_is_published_only_where_the_pooled_speeds_spread():
     assert identified[:, 1].tolist() == [False, True]
     assert pool.identified(slots, limits, 0.0)[:, 1].tolist() == [True, True]
     assert not identified[0].any()  # nor T, in the narrow band
+    # the told T stands through a refit that does not tell it, until a reset
+    assert pool.tell(slots, limits, config.pool_min_speed_range_mps)[:, 0].tolist() == [
+        False, True]
+    kept = pool.told_time_headway.copy()
+    assert np.isnan(kept[0]).all() and kept[1, 0] == pool.fit[1, 0]
+    assert kept[1, 1] == pool.sd[1, 0] <= config.max_time_headway_sd_s
+    assert not pool.tell(slots, limits, 1e3).any()
+    assert np.array_equal(pool.told_time_headway, kept, equal_nan=True)
+    pool.reset(slots[1:])
+    assert np.isnan(pool.told_time_headway).all()

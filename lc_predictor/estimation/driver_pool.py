@@ -24,7 +24,11 @@ sds of T and a are the joint posterior's at the residual scale of the fit (at le
 floor); the estimator publishes the pooled a where its sd is at most ``max_acceleration_sd``,
 the pooled T where its sd is at most ``max_time_headway_sd_s`` (the window rule's limit), each
 only where the pooled speeds span at least ``pool_min_speed_range_mps``
-(:meth:`DriverPool.identified`).
+(:meth:`DriverPool.identified`). Both stand until a later refit tells them again
+(:meth:`DriverPool.tell` keeps the T; the memory keeps the a) or the pool restarts, so the
+published T does not flip back to the memory of the window fits whenever a refit's ring has
+lost the steps that spread its speeds (I-80 dev pairs as recorded: within-pair sd of the
+published driver T 0.344 s, 0.353 with the flip, 0.31 with the memory alone).
 
 The driver's T (issue 11, the nuisance parameters). A window fit's T absorbs the driver's own
 s0 and b (``s* = s0 + v T + ...``: a driver with s0 3 m read with the fixed 2 m gets 1 m / v
