@@ -126,6 +126,10 @@ def test_a_change_of_driver_restarts_the_pool_and_the_new_t_follows():
     # 15 s after the change (a pool of both drivers' steps: about 1.76 s)
     assert np.abs(result.driver[1000:1050, 0, 0] - 2.2).max() < 0.05
     assert abs(result.driver[-1, 0, 0] - 2.2) < 0.05
+    # the old pooled a goes with the pool (the prior sd) until the new pool tells a
+    assert abs(result.driver[890, 0, 1] - 1.6) < 0.1
+    assert (result.driver_std[1000:1050, 0, 1] == PRIOR_SD[1]).all()
+    assert abs(result.driver[-1, 0, 1] - 1.0) < 0.05
 
 
 def test_a_memory_restart_the_pooled_fit_explains_keeps_the_pool():

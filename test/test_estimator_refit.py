@@ -49,7 +49,8 @@ def test_period_one_gives_the_results_of_the_estimator_before_the_refit_period(n
     results must record them anew. The pooled a's speed-range rule came later: it is off here
     (``pool_min_speed_range_mps`` 0), and with it on only the driver's a differs. The driver's
     T from the pooled fit came later still: the driver columns' sums are recorded anew there
-    (its a column is the same as before it).
+    (the a column differs from before it only by the pool's restarts at the square waves'
+    switches, which forget the old pooled a).
     """
     out = run_outputs(noisy_run, EstimatorConfig(seed=2, refit_period=1,
                                                  pool_min_speed_range_mps=0.0))
@@ -61,8 +62,8 @@ def test_period_one_gives_the_results_of_the_estimator_before_the_refit_period(n
         assert sum(np.sum(getattr(e, name)) for e in out) == pytest.approx(total, rel=1e-12)
     for name, total in ints.items():
         assert int(sum(np.sum(getattr(e, name)) for e in out)) == total, name
-    driver = {'driver': [1477.6309057548526, 1253.0171607585332],
-              'driver_std': [476.53805933052246, 1793.5367011248122]}
+    driver = {'driver': [1477.6309057548526, 1292.8272026855539],
+              'driver_std': [476.53805933052246, 1879.9522834729578]}
     for name, totals in driver.items():
         sums = np.sum([np.sum(getattr(e, name), axis=0) for e in out], axis=0)
         assert sums == pytest.approx(totals, rel=1e-12), name

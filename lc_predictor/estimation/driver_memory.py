@@ -109,12 +109,12 @@ class DriverMemory:
         self.windows = grow_rows(self.windows, capacity)
         self._outliers = grow_rows(self._outliers, capacity)
 
-    def reset(self, slots: np.ndarray) -> None:
-        """Forget the given slots."""
-        self.mean[slots] = 0.0
-        self.variance[slots] = 0.0
-        self.windows[slots] = 0
-        self._outliers[slots] = 0
+    def reset(self, slots: np.ndarray, column: int | slice = slice(None)) -> None:
+        """Forget the given slots (only parameter ``column`` of them, if given)."""
+        self.mean[slots, column] = 0.0
+        self.variance[slots, column] = 0.0
+        self.windows[slots, column] = 0
+        self._outliers[slots, column] = 0
 
     def known(self, slots: np.ndarray) -> np.ndarray:
         """Return (N, 2) whether each slot has a combined estimate of T, resp. a."""

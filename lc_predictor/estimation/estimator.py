@@ -575,19 +575,37 @@ class EstimatorBase:
         """Drop the state of the given vehicles (unknown ids are ignored)."""
         self._reset(self._slots.release(vehicle_ids))
 
+    def _driver(self, slots: np.ndarray, fallback: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Return the (N, 2) per-driver [T, a] and their sds.
+
+        The pooled fit's T where it told one (:meth:`~lc_predictor.estimation.driver_pool.
+        DriverPool.tell`), else the memory's T and a where it has them, else ``fallback`` with
+        the prior sd.
+        """
+        known = self._memory.known(slots)
+        mean = np.where(known, self._memory.mean[slots], fallback)
+        std = np.where(known, self._memory.std(slots), PRIOR_SD[:2])
+        pooled_t = self._pool.told_time_headway[slots]
+        told = ~np.isnan(pooled_t[:, 0])
+        mean[told, 0] = pooled_t[told, 0]
+        std[told, 0] = pooled_t[told, 1]
+        return mean, std
+
     def parameters(self, vehicle_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """
         Return the current [T, a, delta] (N, 3) and whether each vehicle has an estimate.
 
-        T and a are the per-driver memory where it exists, else the last window fit; vehicles
-        without any get :data:`~lc_predictor.estimation.idm.DEFAULT_PARAMETERS`.
+        T and a are the driver's (:meth:`_driver`, as published) where it has them, else the
+        last window fit; vehicles without any get
+        :data:`~lc_predictor.estimation.idm.DEFAULT_PARAMETERS`.
         """
         ids = np.asarray(vehicle_ids, dtype=np.int64)
         slots = self._slots.lookup(ids).reshape(-1)
         have = slots >= 0
         safe = np.maximum(slots, 0)
         own = self._params[safe].copy()
-        own[:, :2] = np.where(self._memory.known(safe), self._memory.mean[safe], own[:, :2])
+        own[:, :2] = self._driver(safe, own[:, :2])[0]
         params = np.where(have[:, None], own, DEFAULT_PARAMETERS)
         known = have & self._known[safe]
         return params.reshape(ids.shape + (3,)), known.reshape(ids.shape)
@@ -655,9 +673,10 @@ class EstimatorBase:
         if pooled:
             if changed.any():  # the memory saw a change of regime: pool anew if the fit fails
                 restart = slots[changed]
-                self._pool.reset(restart[self._pool.misfits(
-                    restart, windows.subset(changed[fit]), self._error[restart],
-                    CHANGE_ERROR_RATIO)])
+                restart = restart[self._pool.misfits(restart, windows.subset(changed[fit]),
+                                                     self._error[restart], CHANGE_ERROR_RATIO)]
+                self._pool.reset(restart)
+                self._memory.reset(restart, column=1)  # the pooled a went with the pool
             self._pool.age(slots)
             if windows is not None and remember.any():
                 self._pool.add(slots[remember], *windows.subset(remember[fit]).steps())
@@ -671,13 +690,7 @@ class EstimatorBase:
                                     self._pool.sd[publish, 1])
         params = self._params[slots]
         remembered = self._memory.known(slots)
-        driver = np.where(remembered, self._memory.mean[slots], params[:, :2])
-        driver_std = np.where(remembered, self._memory.std(slots), PRIOR_SD[:2])
-        if pooled:  # T where the pooled fit tells it, which also estimates v0, s0 and b
-            pooled_t = self._pool.told_time_headway[slots]
-            told = ~np.isnan(pooled_t[:, 0])
-            driver[told, 0] = pooled_t[told, 0]
-            driver_std[told, 0] = pooled_t[told, 1]
+        driver, driver_std = self._driver(slots, params[:, :2])
         window_sd = np.where(usable[:, None], self._window_sd[slots], PRIOR_SD[:2])
         self._held_valid[slots[due]] = usable[due]
         self._held_reason[slots[due]] = reason[due]
