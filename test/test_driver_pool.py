@@ -3,7 +3,7 @@
 from dataclasses import replace
 
 from lc_predictor.estimation.cost import IdmWindows
-from lc_predictor.estimation.driver_pool import DriverPool
+from lc_predictor.estimation.driver_pool import CHANGE_ERROR_RATIO, DriverPool
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
 from lc_predictor.estimation.identifiability import PRIOR_SD
 from lc_predictor.estimation.idm import IdmFixedParameters
@@ -123,8 +123,8 @@ def test_a_change_of_driver_restarts_the_pool_and_the_new_t_follows():
     result = replay(OnlineIdmEstimator(EstimatorConfig()), v, None, gap, v_lead,
                     np.ones_like(v, dtype=bool))
     assert abs(result.driver[890, 0, 0] - 1.3) < 0.05
-    # 15 s after the change (a pool of both drivers' steps: about 1.76 s)
-    assert np.abs(result.driver[1000:1050, 0, 0] - 2.2).max() < 0.05
+    # 5-15 s after the change (a pool of both drivers' steps: about 1.76 s)
+    assert np.abs(result.driver[950:1050, 0, 0] - 2.2).max() < 0.05
     assert abs(result.driver[-1, 0, 0] - 2.2) < 0.05
     # the old pooled a goes with the pool (the prior sd) until the new pool tells a
     assert abs(result.driver[890, 0, 1] - 1.6) < 0.1
@@ -132,8 +132,32 @@ def test_a_change_of_driver_restarts_the_pool_and_the_new_t_follows():
     assert abs(result.driver[-1, 0, 1] - 1.0) < 0.05
 
 
-def test_a_memory_restart_the_pooled_fit_explains_keeps_the_pool():
-    """The window memory restarts (its fits moved); the pooled fit still fits: kept."""
+def test_the_told_t_stands_while_the_pool_no_longer_tells_it():
+    """
+    Behind a steady leader the ring loses the steps that spread its speeds: T stays as told.
+
+    Without the keeping, the published T would fall back to the memory of the window fits
+    (about 0.1 s off for this driver) at the first refit that does not tell T.
+    """
+    steps = 1500
+    t = np.arange(steps) * 0.1
+    v_lead = 14.0 + 6.0 * np.sin(2 * np.pi * t / 40.0) + 2.0 * np.sin(2 * np.pi * t / 9.0)
+    v_lead[600:] = v_lead[600]
+    v, gap, lead = follow(1.6, delta=2.0, v0=28.0, s0=3.0, b=2.5, steps=steps, v_lead=v_lead)
+    result = replay(OnlineIdmEstimator(EstimatorConfig()), v, None, gap, lead,
+                    np.ones_like(v, dtype=bool))
+    assert (result.validity[900:, 0] == 0).mean() > 0.5  # OK windows keep coming
+    assert np.ptp(result.driver[900:, 0, 0]) == 0.0
+    assert abs(result.driver[-1, 0, 0] - 1.3) < 0.2
+
+
+def test_a_pooled_fit_that_explains_the_window_is_not_failed():
+    """
+    Where the memory restarts but the pooled fit still explains the window, the pool stays.
+
+    The memory's restart came from its window fits (biased by the fixed v0, s0 and b) moving
+    with the traffic; a window fit 0.01 m/s^2 closer than the pooled one (0.005) is no reason.
+    """
     config = EstimatorConfig()
     pool = DriverPool(2, config.pool_steps, FIXED)
     v, gap, v_lead = follow(1.6, delta=2.0, v0=28.0, s0=3.0, b=2.5, steps=400)
@@ -150,10 +174,12 @@ def test_a_memory_restart_the_pooled_fit_explains_keeps_the_pool():
                          np.ones((1, 30), dtype=bool), FIXED)
     both = windows.subset(np.zeros(2, dtype=int))
     own_error = np.full(2, 0.01)  # the window's own fit (fixed set) errs 0.01 m/s^2
-    assert pool.misfits(slots, both, own_error, 1.2).tolist() == [False, False]
-    assert pool.misfits(slots, both, np.full(2, 1e-5), 1.2).all()  # a much better own fit
+    ratio = CHANGE_ERROR_RATIO
+    assert pool.misfits(slots, both, own_error, ratio).tolist() == [False, False]
+    assert pool.misfits(slots, both, np.full(2, 1e-5), ratio).all()  # a much better own fit
     pool.reset(slots[:1])
-    assert pool.misfits(slots, both, own_error, 1.2).tolist() == [True, False]  # not fitted
+    pool.fit[0] = pool.fit[1]  # a fit that explains the window, but not refitted since reset
+    assert pool.misfits(slots, both, own_error, ratio).tolist() == [True, False]
 
 
 def test_pooled_a_is_published_only_where_the_pooled_speeds_spread():

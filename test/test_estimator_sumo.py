@@ -24,19 +24,25 @@ def characteristics():
     return nbh, sim.ground_truth, estimate_characteristics(nbh)
 
 
+def scored_drivers(nbh, ground_truth, ch, key: str, min_windows: int):
+    """Yield (true ``key``, the driver's rows in frame order) of drivers with enough OK windows."""
+    ids = nbh.ids[:, TARGET]
+    truth_of = dict(zip(ground_truth['vehicle_id'].tolist(), ground_truth[key].tolist()))
+    order = np.argsort(nbh.frame, kind='stable')
+    for vehicle in np.unique(ids):
+        rows = order[ids[order] == vehicle]
+        if (ch.validity[rows] == VALIDITY_OK).sum() >= min_windows:
+            yield truth_of[int(vehicle)], rows
+
+
 @pytest.fixture(scope='module')
 def per_vehicle_t(characteristics):
     """Return (true T, last published driver estimate) of drivers with enough OK windows."""
     nbh, ground_truth, ch = characteristics
-    ids = nbh.ids[:, TARGET]
-    truth_of = dict(zip(ground_truth['vehicle_id'].tolist(), ground_truth['T_s'].tolist()))
     truth, estimate = [], []
-    order = np.argsort(nbh.frame, kind='stable')
-    for vehicle in np.unique(ids):
-        rows = order[ids[order] == vehicle]
-        if (ch.validity[rows] == VALIDITY_OK).sum() >= MIN_WINDOWS:
-            truth.append(truth_of[int(vehicle)])
-            estimate.append(ch.time_headway[rows[ch.idm_valid[rows]][-1]])
+    for true_t, rows in scored_drivers(nbh, ground_truth, ch, 'T_s', MIN_WINDOWS):
+        truth.append(true_t)
+        estimate.append(ch.time_headway[rows[ch.idm_valid[rows]][-1]])
     return np.array(truth), np.array(estimate)
 
 
@@ -69,15 +75,11 @@ def congested_characteristics():
 def test_driver_a_beats_a_constant(congested_characteristics):
     """The published a (pooled fit) of drivers with a known a errs less than the median truth."""
     nbh, ground_truth, ch = congested_characteristics
-    ids = nbh.ids[:, TARGET]
-    truth_of = dict(zip(ground_truth['vehicle_id'].tolist(), ground_truth['a_mps2'].tolist()))
     known = ch.max_acceleration_std < 0.999 * PRIOR_SD[1]
-    order = np.argsort(nbh.frame, kind='stable')
     truth, estimate = [], []
-    for vehicle in np.unique(ids):
-        rows = order[ids[order] == vehicle]
-        if (ch.validity[rows] == VALIDITY_OK).sum() >= 10 and known[rows[-1]]:
-            truth.append(truth_of[int(vehicle)])
+    for true_a, rows in scored_drivers(nbh, ground_truth, ch, 'a_mps2', 10):
+        if known[rows[-1]]:
+            truth.append(true_a)
             estimate.append(ch.max_acceleration[rows[-1]])
     truth, estimate = np.array(truth), np.array(estimate)
     error = np.median(np.abs(estimate - truth))
@@ -98,16 +100,11 @@ def test_pooled_t_beats_the_memory_of_window_fits_in_congested_traffic(
     """
     nbh, ground_truth, ch = congested_characteristics
     memory_only = estimate_characteristics(nbh, replace(EstimatorConfig(), pool_steps=0))
-    ids = nbh.ids[:, TARGET]
-    truth_of = dict(zip(ground_truth['vehicle_id'].tolist(), ground_truth['T_s'].tolist()))
-    order = np.argsort(nbh.frame, kind='stable')
     truth, pooled, windows = [], [], []
-    for vehicle in np.unique(ids):
-        rows = order[ids[order] == vehicle]
-        if (ch.validity[rows] == VALIDITY_OK).sum() >= 10:
-            truth.append(truth_of[int(vehicle)])
-            pooled.append(ch.time_headway[rows[-1]])
-            windows.append(memory_only.time_headway[rows[-1]])
+    for true_t, rows in scored_drivers(nbh, ground_truth, ch, 'T_s', 10):
+        truth.append(true_t)
+        pooled.append(ch.time_headway[rows[-1]])
+        windows.append(memory_only.time_headway[rows[-1]])
     truth, pooled, windows = np.array(truth), np.array(pooled), np.array(windows)
     assert truth.size >= 40
     assert np.median(np.abs(pooled - truth)) < 0.7 * np.median(np.abs(windows - truth))

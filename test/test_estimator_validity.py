@@ -75,7 +75,7 @@ def test_uncertainty_shrinks_and_a_regime_change_is_followed():
                     run.v_lead, np.ones_like(run.v, bool))
     std = result.driver_std[..., 0]
     assert result.driver_valid[60:].all()
-    assert std[290, 0] < 0.5 * std[60, 0] and std[590, 0] < 0.5 * std[60, 0]
+    assert std[290:, 0].max() < 0.5 * std[60, 0]
     assert result.driver[290, :, 0] == pytest.approx([1.0, 1.0], abs=0.05)
     assert result.driver[-1, :, 0] == pytest.approx([1.0, 2.0], abs=0.1)
     assert (result.validity[60:] == VALIDITY_OK).mean() > 0.8

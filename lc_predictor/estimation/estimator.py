@@ -669,7 +669,6 @@ class EstimatorBase:
         ok_a = remember & (self._window_sd[slots, 1] <= cfg.max_acceleration_sd) & (not pooled)
         changed = self._memory.update(slots, self._params[slots, :2], self._window_sd[slots],
                                       np.stack([remember, ok_a], axis=1))
-        told_by = (cfg.max_time_headway_sd_s, cfg.max_acceleration_sd)
         if pooled:
             if changed.any():  # the memory saw a change of regime: pool anew if the fit fails
                 restart = slots[changed]
@@ -684,6 +683,7 @@ class EstimatorBase:
                                        cfg.pool_refit_steps)
                 self._pool.refit(refit, cfg.pool_iterations, cfg.polish_noise_mps2,
                                  cfg.polish_robust_mps2 or None, cfg.noise_floor_mps2)
+                told_by = (cfg.max_time_headway_sd_s, cfg.max_acceleration_sd)
                 publish = refit[self._pool.tell(refit, told_by,
                                                 cfg.pool_min_speed_range_mps)[:, 1]]
                 self._memory.assign(publish, 1, self._pool.fit[publish, 1],
