@@ -40,6 +40,8 @@ instead of the fixed set took congested T from 0.084 to 0.025 s (seeds 1-2), so 
 error was the fixed set. Publishing the pooled T where told: seeds 1-2 0.082 / 0.834 -> 0.048 /
 0.874 (congested 0.084 -> 0.038, free flow 0.076 -> 0.072); seeds 3-4 0.081-0.084 / 0.861 ->
 0.051 / 0.885; with the AR(1) noise of ``--noise`` (seeds 1-2) 0.122 / 0.819 -> 0.115 / 0.814.
+Held out, once on the final code (all scenarios): seeds 31-32 0.094 / 0.76 -> 0.069 / 0.78,
+21-22 0.084 / 0.76 -> 0.058 / 0.77, 11-12 0.101 / 0.81 -> 0.063 / 0.83.
 The thresholds are the window rule's and the a rule's, not tuned: sd(T) 0.1 and 1 m/s of
 speed range gave 0.048 / 0.872 exact and 0.115 / 0.825 noisy, 0.3 and none 0.042 / 0.873
 exact but 0.136 / 0.817 noisy.
