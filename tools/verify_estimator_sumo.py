@@ -8,7 +8,7 @@ into neighbourhoods and estimated as the node does it
 ``free`` (the default demand, near capacity to free flow) and ``congested`` (the lane-drop
 option ``exit_lanes = 4``: stop-and-go backs up through the observed area).
 
-Scored per driver is the published estimate (the pooled joint fit where it tells T or a,
+Scored per driver is the published estimate (the pooled joint fit where it has told T or a,
 :mod:`lc_predictor.estimation.driver_pool`, else the per-driver memory,
 :mod:`lc_predictor.estimation.driver_memory`) at the driver's last frame, over the drivers with
 at least ``--min-windows`` windows of validity OK. Printed per scenario and estimator variant:

@@ -44,9 +44,10 @@ class Characteristics:
     Per-row driving characteristics aligned with the Neighbourhoods rows; all finite.
 
     ``time_headway`` and ``max_acceleration`` are the driver's combined estimate over its
-    identifiable windows (the pooled joint fit where it tells them,
-    :mod:`lc_predictor.estimation.driver_pool`, else :mod:`lc_predictor.estimation.
-    driver_memory`) with standard deviations
+    identifiable windows (T: the pooled joint fit's where it has told T, :mod:`lc_predictor.
+    estimation.driver_pool`, else the memory of the window fits, :mod:`lc_predictor.
+    estimation.driver_memory`; a: the pooled fit's where it has told a) with standard
+    deviations
     ``time_headway_std`` and ``max_acceleration_std``; ``idm_valid`` says the driver has one
     (else the values are the last window fit or defaults, the std the prior's). ``validity`` is
     the reason code of this frame's window (:data:`~lc_predictor.estimation.identifiability.

@@ -38,8 +38,9 @@ Measured on SUMO drivers (``tools/verify_estimator_sumo.py``, exact input, T med
 over the drivers with 10 OK windows): replaying each vehicle with its own true v0, s0 and b
 instead of the fixed set took congested T from 0.084 to 0.025 s (seeds 1-2), so most of the
 error was the fixed set. Publishing the pooled T where told: seeds 1-2 0.082 / 0.834 -> 0.048 /
-0.874 (congested 0.084 -> 0.038, free flow 0.076 -> 0.072); seeds 3-4 0.081-0.084 / 0.861 ->
-0.051 / 0.885; with the AR(1) noise of ``--noise`` (seeds 1-2) 0.122 / 0.819 -> 0.115 / 0.814.
+0.873 (congested 0.084 -> 0.038, free flow 0.076 -> 0.072); seeds 3-4 0.081-0.084 / 0.861 ->
+0.051 / 0.885; with the AR(1) noise of ``--noise`` (seeds 1-2) 0.122 / 0.819 -> 0.115 / 0.814
+(these two and the thresholds below measured before the told T was kept, see :meth:`tell`).
 Held out, once on the final code (all scenarios): seeds 31-32 0.094 / 0.76 -> 0.069 / 0.78,
 21-22 0.084 / 0.76 -> 0.058 / 0.77, 11-12 0.101 / 0.81 -> 0.063 / 0.83.
 The thresholds are the window rule's and the a rule's, not tuned: sd(T) 0.1 and 1 m/s of
@@ -212,7 +213,9 @@ class DriverPool:
         and with 2 no SUMO driver's pool restarts (their T as without restarts), while on the
         square waves the driver's mean |dT| on clean cycles is 0.118 / 0.328 s (noiseless /
         noisy) at 1.2, as with a restart at every memory restart, against 0.118 / 0.418 at 2;
-        without a restart 0.606 / 0.663 (the pool mixes the regimes).
+        without a restart 0.606 / 0.663 (the pool mixes the regimes); all before the told T
+        was kept (:meth:`tell`), with it 0.120 / 0.335 at 1.2 (0.092 / 0.311 before the
+        pooled T).
 
         :param slots: (N,) slots.
         :param windows: their vehicles' current windows (N rows).

@@ -44,8 +44,9 @@ makes an output NaN; only wrong shapes or repeated ids raise ValueError.
 
 Identifiability and memory (issue 11). Every window also gets a reason code and the standard
 deviations of its T and a (:mod:`lc_predictor.estimation.identifiability`); the windows with
-reason OK feed a per-driver Kalman memory (:mod:`lc_predictor.estimation.driver_memory`), which
-is what :meth:`EstimatorBase.parameters` and the published characteristics use. The GA itself
+reason OK feed a per-driver Kalman memory (:mod:`lc_predictor.estimation.driver_memory`) and
+pool (below), which are what :meth:`EstimatorBase.parameters` and the published
+characteristics use. The GA itself
 runs on every usable window as before (Table I is unchanged). The driver's a is not the memory
 of the window fits' a, which a window cannot tell from the driver's own v0, s0, b and delta
 (it ran low, worse than a constant guess on SUMO drivers), but a joint fit of all six over the
@@ -55,7 +56,8 @@ speeds span at least ``pool_min_speed_range_mps`` (the sd alone is over-confiden
 free-flow pools, see there). The driver's T is that pooled fit's too where its sd(T) is at
 most ``max_time_headway_sd_s`` under the same speed-range rule (the pooled fit estimates the
 v0, s0 and b the window fits hold fixed; on SUMO drivers T medAE 0.082 -> 0.048 s, see
-there), else the memory of the window fits. A restart of the memory empties the pool where
+there), kept until a later refit tells T again or the pool restarts; else the memory of the
+window fits. A restart of the memory empties the pool where
 the pooled fit no longer explains the driver's current window (a change of regime).
 
 Polish (issues 11, 13 and 14). After the GA, ``polish_iterations`` Levenberg-Marquardt steps
@@ -97,8 +99,8 @@ seed and the frame. Successive fits share ``W - k`` steps: the memory's overlap 
 (``tools/bench_estimator.py``, median / p99 ms per cycle, median of 4 interleaved runs), on
 the SUMO drivers (``tools/verify_estimator_sumo.py --refit-periods 2,3,4``, seeds 11 and 12,
 exact input, all scenarios: T median absolute error, Pearson r, share of the followers valid;
-ranges over GA seeds 0-2, for period 2 over 0-1; measured with ``regime_steps`` 0 and before
-the one frame clock of replay and the tracker) and on the square waves
+ranges over GA seeds 0-2, for period 2 over 0-1; measured with ``regime_steps`` 0, before
+the one frame clock of replay and the tracker and before the pooled T) and on the square waves
 (``tools/verify_estimator_synthetic.py --refit-period k``: mean E with / without clustering)::
 
     period  ms/cycle      T medAE      r            valid      E noiseless    E noisy
@@ -132,7 +134,8 @@ clustering, share of the cycles valid), the I-80 development file
 (``tools/verify_estimator_ngsim.py``: mean E over the full windows rated valid, that share, OK
 cycles) and the SUMO drivers (``tools/verify_estimator_sumo.py --regime-steps 0``, exact
 input, all scenarios: T medAE, r, share of the followers valid; ranges over GA seeds 0-2 on
-SUMO seeds 1-2 and 3-4, then seeds 11-12 once, GA seed 0), all with the one frame clock::
+SUMO seeds 1-2 and 3-4, then seeds 11-12 once, GA seed 0), all with the one frame clock and
+before the pooled T (:mod:`lc_predictor.estimation.driver_pool` has its figures)::
 
     setting                 E noiseless       E noisy        I-80
     off (regime_steps 0)    0.0374/0.0372 1   0.3508/0.3507  0.1696 1.00 29.0 %
@@ -409,8 +412,10 @@ class IdmEstimate:
 
     ``time_headway``, ``max_acceleration``, ``exponent`` are the fit of this cycle's window (the
     last fit where ``valid`` is False); ``driver`` and ``driver_std`` the per-driver estimate
-    (the pooled fit where it tells a column, :mod:`lc_predictor.estimation.driver_pool`, else
-    the memory, :mod:`lc_predictor.estimation.driver_memory`), usable where ``driver_valid``.
+    (T: the pooled fit's where it has told one since the pool's last restart,
+    :mod:`lc_predictor.estimation.driver_pool`; else, and a: the memory,
+    :mod:`lc_predictor.estimation.driver_memory`, whose a the pooled fit sets where it tells
+    a), usable where ``driver_valid``.
     A vehicle not due for a fit this cycle (``refit_period``) repeats its last due cycle's
     parameters, error, ``valid``, ``validity``, ``window_sd`` and ``cluster_index``.
     """

@@ -1,9 +1,10 @@
 # Longitudinal (IDM) and lateral (MOBIL) driving characteristics of one vehicle. T and a are the
-# driver's estimate combined over the windows of its history that could tell them (validity OK);
-# values are finite; check the validity flags before use.
+# driver's estimate over the windows of its history that could tell them (validity OK): a joint
+# fit of their pooled steps, or a combination of their fits; values are finite; check the
+# validity flags before use.
 
 # validity: reason code of this frame's 3 s window (lc_predictor.estimation.identifiability)
-uint8 VALIDITY_OK = 0                # the window tells T: it updated the driver's estimate
+uint8 VALIDITY_OK = 0                # the window tells T: it feeds the driver's estimate
 uint8 VALIDITY_NO_DATA = 1           # no window fitted (no usable steps yet)
 uint8 VALIDITY_TOO_SHORT = 2         # too few samples of the vehicle in the window
 uint8 VALIDITY_NO_LEADER = 3         # too few steps with a leader ahead in the lane
@@ -16,7 +17,7 @@ uint32 vehicle_id
 float64 time_headway              # IDM T of the driver (s)
 float64 time_headway_std          # its standard deviation (s); prior spread if idm_valid false
 float64 max_acceleration          # IDM a of the driver (m/s^2)
-float64 max_acceleration_std      # its standard deviation (m/s^2); prior spread if never told
+float64 max_acceleration_std      # its standard deviation (m/s^2); prior spread if not told
 float64 acceleration_exponent     # IDM delta of the last window fit (1)
 float64 fitting_error             # mean absolute error of IDM vs measured acceleration (m/s^2)
 uint16 window_length              # usable steps of history in this frame's window
