@@ -200,7 +200,7 @@ class DriverPool:
         self.fitted[slots] = True
 
     def misfits(self, slots: np.ndarray, windows: IdmWindows, window_error: np.ndarray,
-                ratio: float) -> np.ndarray:
+                ratio: float = CHANGE_ERROR_RATIO) -> np.ndarray:
         """
         Return (N,) whether each slot's pooled fit fails its vehicle's current window.
 

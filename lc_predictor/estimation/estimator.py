@@ -173,7 +173,7 @@ from dataclasses import dataclass, field, replace
 from lc_predictor.estimation.cost import IdmWindows
 from lc_predictor.estimation.counter_rng import CounterRandom, mix64, problem_keys
 from lc_predictor.estimation.driver_memory import DriverMemory, MemorySettings
-from lc_predictor.estimation.driver_pool import CHANGE_ERROR_RATIO, DriverPool
+from lc_predictor.estimation.driver_pool import DriverPool
 from lc_predictor.estimation.ets_clustering import EtsClusters
 from lc_predictor.estimation.ga import (evolve, GaResult, GaSettings, random_population,
                                         ranked)
@@ -580,13 +580,16 @@ class EstimatorBase:
         """Drop the state of the given vehicles (unknown ids are ignored)."""
         self._reset(self._slots.release(vehicle_ids))
 
-    def _driver(self, slots: np.ndarray, fallback: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _driver(self, slots: np.ndarray, fallback: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """
-        Return the (N, 2) per-driver [T, a] and their sds.
+        Return the (N, 2) per-driver [T, a], their sds and whether the memory knows them.
 
         The pooled fit's T where it told one (:meth:`~lc_predictor.estimation.driver_pool.
         DriverPool.tell`), else the memory's T and a where it has them, else ``fallback`` with
-        the prior sd.
+        the prior sd. A told T's sd stays as told; the memory's (with it, a told a's, which
+        :meth:`~lc_predictor.estimation.driver_memory.DriverMemory.assign` keeps there) grows
+        by the memory's drift between updates.
         """
         known = self._memory.known(slots)
         mean = np.where(known, self._memory.mean[slots], fallback)
@@ -595,7 +598,7 @@ class EstimatorBase:
         told = ~np.isnan(pooled_t[:, 0])
         mean[told, 0] = pooled_t[told, 0]
         std[told, 0] = pooled_t[told, 1]
-        return mean, std
+        return mean, std, known
 
     def parameters(self, vehicle_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """
@@ -678,7 +681,7 @@ class EstimatorBase:
             if changed.any():  # the memory saw a change of regime: pool anew if the fit fails
                 restart = slots[changed]
                 restart = restart[self._pool.misfits(restart, windows.subset(changed[fit]),
-                                                     self._error[restart], CHANGE_ERROR_RATIO)]
+                                                     self._error[restart])]
                 self._pool.reset(restart)
                 self._memory.reset(restart, column=1)  # the pooled a went with the pool
             self._pool.age(slots)
@@ -694,8 +697,7 @@ class EstimatorBase:
                 self._memory.assign(publish, 1, self._pool.fit[publish, 1],
                                     self._pool.sd[publish, 1])
         params = self._params[slots]
-        remembered = self._memory.known(slots)
-        driver, driver_std = self._driver(slots, params[:, :2])
+        driver, driver_std, remembered = self._driver(slots, params[:, :2])
         window_sd = np.where(usable[:, None], self._window_sd[slots], PRIOR_SD[:2])
         self._held_valid[slots[due]] = usable[due]
         self._held_reason[slots[due]] = reason[due]

@@ -80,9 +80,10 @@ class WindowStreams:
         run = self.history.slot_runs(slots)
         begins = np.flatnonzero((run - 1) % self.restart_steps == 0)
         begun = ((run[begins] - 1) // self.restart_steps) % self.states
+        fresh, restarting = slots[started], slots[begins]
         for states in (self._h, self._c):  # slots are distinct: paired indices touch each once
-            states[slots[started]] = 0.0
-            states[slots[begins], begun] = 0.0
+            states[fresh] = 0.0
+            states[restarting, begun] = 0.0
         read = self._read_state(run, window_length(run, self.steps, self.restart_steps))
         rows = self.history.newest_rows(slots)
         self._advance(slots, read, rows)
