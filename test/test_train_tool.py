@@ -4,10 +4,9 @@ from dataclasses import dataclass, field, fields
 import importlib.util
 from pathlib import Path
 
+from conftest import write_tiny_checkpoint
 from lc_predictor.estimation.estimator import EstimatorConfig
-from lc_predictor.model.checkpoint import load_checkpoint, LoadedModel, save_checkpoint
-from lc_predictor.model.features import layout_features, Normalisation
-from lc_predictor.model.lstm import LaneChangeLSTM
+from lc_predictor.model.checkpoint import load_checkpoint
 from lc_predictor.model.sources import RECORDING_VEHICLE_ID_STRIDE
 import numpy as np
 import pytest
@@ -52,12 +51,10 @@ def test_a_comparable_model_is_a_bar(tool):
 
 def test_a_saved_model_of_the_node_settings_is_a_bar_once_loaded(tool, tmp_path):
     """The estimator entry compares equal after the checkpoint's JSON round trip (tuples)."""
-    names = layout_features('P_C')
-    norm = Normalisation(np.zeros(len(names), np.float32), np.ones(len(names), np.float32))
-    model = LoadedModel(LaneChangeLSTM(len(names)).eval(), norm, names, 'P_C', 3.0, 30,
-                        {'selection': 'P_C sim', 'estimator': tool.NODE_ESTIMATOR}, {})
-    save_checkpoint(tmp_path / 'model.pt', model)
-    assert tool.old_model_unfair(load_checkpoint(tmp_path / 'model.pt')) == ''
+    path = write_tiny_checkpoint(tmp_path / 'model.pt', 'P_C',
+                                 training={'selection': 'P_C sim',
+                                           'estimator': tool.NODE_ESTIMATOR})
+    assert tool.old_model_unfair(load_checkpoint(path)) == ''
     # every GA setting is in the key, not a hand-picked few
     assert set(tool.NODE_ESTIMATOR['config']) == {f.name for f in fields(EstimatorConfig)}
 
@@ -99,16 +96,15 @@ def test_characteristics_lines_say_what_the_interval_shows(tool):
     hurt = {'P_C vs P_D': {'difference': -0.04, 'ci95': [-0.07, -0.01]}}
     assert 'the characteristics hurt' in '\n'.join(tool.characteristics_lines(scores, hurt))
     assert not tool.characteristics_lines({'P_C tuned': scores['P_C tuned']}, {})
+    # --bootstrap 0 scores carry no intervals: the paragraph says the figures without them
+    bare = {name: {k: v for k, v in s.items() if k != 'ci95'} for name, s in scores.items()}
+    assert 'macro-F1 0.640  vs 0.600 ' in '\n'.join(tool.characteristics_lines(bare, {}))
 
 
 def test_reuse_keeps_only_checkpoints_of_this_split(tool, tmp_path):
-    names = layout_features('P_D')
-    norm = Normalisation(np.zeros(len(names), np.float32), np.ones(len(names), np.float32))
     split = {'train_vehicles': 3, 'test_windows': [1, 2, 3]}
     training = {'split': split, 'estimator': tool.NODE_ESTIMATOR, 'input_mode': 'tracker'}
-    path = tmp_path / 'model_P_D_s0.pt'
-    save_checkpoint(path, LoadedModel(LaneChangeLSTM(len(names)).eval(), norm, names, 'P_D',
-                                      3.0, 30, dict(training), {}))
+    path = write_tiny_checkpoint(tmp_path / 'model_P_D_s0.pt', 'P_D', training=training)
     assert tool.reuse_mismatch(path, training) == ''
     assert tool.reuse_mismatch(path, dict(training, split=dict(split, train_vehicles=4))) == \
         'other split'

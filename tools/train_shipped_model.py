@@ -767,8 +767,8 @@ def characteristics_lines(dev_scores: dict, comparisons: dict) -> list[str]:
             continue
         text = (f'**{with_} vs {without} on real data** (characteristics or not, both '
                 f'{shared}, tuned, out of fold): macro-F1 {_f(a["macro_f1"])} '
-                f'{_ci(a["ci95"]["macro_f1"])} vs {_f(b["macro_f1"])} '
-                f'{_ci(b["ci95"]["macro_f1"])}')
+                f'{_ci(a.get("ci95", {}).get("macro_f1"))} vs {_f(b["macro_f1"])} '
+                f'{_ci(b.get("ci95", {}).get("macro_f1"))}')
         gone = [n for n, sc in ((with_, a), (without, b)) if collapsed(sc)]
         diff = comparisons.get(f'{with_} vs {without}')
         if diff:
@@ -777,13 +777,13 @@ def characteristics_lines(dev_scores: dict, comparisons: dict) -> list[str]:
             if ci:
                 text += (f' {_ci(ci)} (paired cluster bootstrap over vehicles: both scored on '
                          'the same resamples)')
+                holds_zero = ci[0] <= 0 <= ci[1]
+                text += ': the interval holds 0' if holds_zero else ''
                 # a collapsed layout's difference says nothing of the characteristics (below)
-                if not (ci[0] > 0 or ci[1] < 0):
-                    text += ': the interval holds 0' + (
-                        '' if gone else ', no measurable effect of the characteristics')
-                elif not gone:
-                    text += (': the characteristics help' if ci[0] > 0 else
-                             ': the characteristics hurt')
+                if not gone:
+                    text += (', no measurable effect of the characteristics' if holds_zero
+                             else ': the characteristics help' if ci[0] > 0
+                             else ': the characteristics hurt')
         text += ('; AUC LCL/LCR/LK ' + '/'.join(_f(x) for x in a['auc']) + ' vs '
                  + '/'.join(_f(x) for x in b['auc']) + '.')
         if gone:
