@@ -27,20 +27,29 @@ def shared_path():
     return require_shared
 
 
-@pytest.fixture(scope='session')
-def tiny_model_path(tmp_path_factory) -> Path:
-    """Write a tiny untrained P_A checkpoint (the node's layout) and return its path."""
+def write_tiny_checkpoint(path: Path, layout: str, norm=None, training: dict | None = None,
+                          hidden_size: int = 16) -> Path:
+    """
+    Write a tiny untrained checkpoint of ``layout`` (seeded weights) and return its path.
+
+    :param norm: its Normalisation; None: zero mean, unit scale.
+    :param training: its training metadata (None: empty).
+    """
     import numpy as np
 
     from lc_predictor.model.checkpoint import LoadedModel, save_checkpoint
     from lc_predictor.model.features import layout_features, Normalisation
     from lc_predictor.model.lstm import LaneChangeLSTM, set_deterministic
     set_deterministic(0)
-    names = layout_features('P_A')
-    loaded = LoadedModel(LaneChangeLSTM(len(names), hidden_size=16).eval(),
-                         Normalisation(np.zeros(len(names), np.float32),
-                                       np.ones(len(names), np.float32)),
-                         names, 'P_A', 3.0, 30, {}, {})
-    path = tmp_path_factory.mktemp('model') / 'tiny.pt'
-    save_checkpoint(path, loaded)
+    names = layout_features(layout)
+    if norm is None:
+        norm = Normalisation(np.zeros(len(names), np.float32), np.ones(len(names), np.float32))
+    save_checkpoint(path, LoadedModel(LaneChangeLSTM(len(names), hidden_size=hidden_size).eval(),
+                                      norm, names, layout, 3.0, 30, dict(training or {}), {}))
     return path
+
+
+@pytest.fixture(scope='session')
+def tiny_model_path(tmp_path_factory) -> Path:
+    """Write a tiny untrained P_A checkpoint (the node's layout) and return its path."""
+    return write_tiny_checkpoint(tmp_path_factory.mktemp('model') / 'tiny.pt', 'P_A')

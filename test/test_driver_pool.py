@@ -3,9 +3,9 @@
 from dataclasses import replace
 
 from lc_predictor.estimation.cost import IdmWindows
-from lc_predictor.estimation.driver_pool import CHANGE_ERROR_RATIO, DriverPool
+from lc_predictor.estimation.driver_pool import DriverPool
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
-from lc_predictor.estimation.identifiability import PRIOR_SD
+from lc_predictor.estimation.identifiability import PRIOR_SD, VALIDITY_OK
 from lc_predictor.estimation.idm import IdmFixedParameters
 from lc_predictor.estimation.replay import replay
 import numpy as np
@@ -90,6 +90,25 @@ def follow(a_true: float, delta: float, v0: float, s0: float, b: float, steps: i
     return v[:, None], gap[:, None], v_lead[:, None]
 
 
+def fitted_pool(runs: list, config: EstimatorConfig, rows: slice = slice(100, 300)
+                ) -> tuple[DriverPool, np.ndarray]:
+    """
+    Return a pool of one slot per run of :func:`follow`, refitted 5 times, and its speeds.
+
+    Each slot holds its run's steps ``rows`` with the forward-difference acceleration.
+    """
+    v, gap, v_lead = (np.concatenate([run[i][rows].T for run in runs]) for i in range(3))
+    acc = np.concatenate([np.diff(run[0][rows.start:rows.stop + 1], axis=0).T / 0.1
+                          for run in runs])
+    pool = DriverPool(len(runs), config.pool_steps, FIXED)
+    slots = np.arange(len(runs))
+    pool.add(slots, v, acc, gap, v_lead, np.ones_like(v, dtype=bool))
+    for _ in range(5):
+        pool.refit(slots, config.pool_iterations, config.polish_noise_mps2,
+                   config.polish_robust_mps2, config.noise_floor_mps2)
+    return pool, v
+
+
 def test_pooled_fit_recovers_a_driver_whose_v0_s0_b_delta_differ_from_the_fixed_set():
     a_true, t_true = 1.6, 1.3
     v, gap, v_lead = follow(a_true, delta=2.0, v0=28.0, s0=3.0, b=2.5, time_headway=t_true)
@@ -98,7 +117,7 @@ def test_pooled_fit_recovers_a_driver_whose_v0_s0_b_delta_differ_from_the_fixed_
     pooled = replay(OnlineIdmEstimator(config), v, None, gap, v_lead, valid)
     old = replay(OnlineIdmEstimator(replace(config, pool_steps=0)), v, None, gap, v_lead,
                  valid)
-    assert (pooled.validity[:, 0] == 0).sum() > 100  # the windows tell T
+    assert (pooled.validity[:, 0] == VALIDITY_OK).sum() > 100  # the windows tell T
     assert pooled.driver_std[-1, 0, 1] < 0.3 < PRIOR_SD[1]  # a published, with a small sd
     assert abs(pooled.driver[-1, 0, 1] - a_true) < 0.1 * a_true
     # the window fits' a, with delta near 4 and the fixed set, is far off for this driver
@@ -146,7 +165,7 @@ def test_the_told_t_stands_while_the_pool_no_longer_tells_it():
     v, gap, lead = follow(1.6, delta=2.0, v0=28.0, s0=3.0, b=2.5, steps=steps, v_lead=v_lead)
     result = replay(OnlineIdmEstimator(EstimatorConfig()), v, None, gap, lead,
                     np.ones_like(v, dtype=bool))
-    assert (result.validity[900:, 0] == 0).mean() > 0.5  # OK windows keep coming
+    assert (result.validity[900:, 0] == VALIDITY_OK).mean() > 0.5  # OK windows keep coming
     assert np.ptp(result.driver[900:, 0, 0]) == 0.0
     assert abs(result.driver[-1, 0, 0] - 1.3) < 0.2
 
@@ -158,28 +177,21 @@ def test_a_pooled_fit_that_explains_the_window_is_not_failed():
     The memory's restart came from its window fits (biased by the fixed v0, s0 and b) moving
     with the traffic; a window fit 0.01 m/s^2 closer than the pooled one (0.005) is no reason.
     """
-    config = EstimatorConfig()
-    pool = DriverPool(2, config.pool_steps, FIXED)
-    v, gap, v_lead = follow(1.6, delta=2.0, v0=28.0, s0=3.0, b=2.5, steps=400)
-    acc = np.diff(v[:, 0]) / 0.1
-    slots = np.arange(2)
-    rows = slice(100, 300)
-    pool.add(slots, *(np.tile(x[rows].T if x.ndim == 2 else x[rows][None], (2, 1))
-                      for x in (v, acc, gap, v_lead)), np.ones((2, 200), dtype=bool))
-    for _ in range(5):
-        pool.refit(slots, config.pool_iterations, config.polish_noise_mps2,
-                   config.polish_robust_mps2, config.noise_floor_mps2)
+    run = follow(1.6, delta=2.0, v0=28.0, s0=3.0, b=2.5, steps=400)
+    pool, _ = fitted_pool([run, run], EstimatorConfig())
+    v, gap, v_lead = run
+    acc = np.diff(v, axis=0) / 0.1
     window = slice(330, 360)
-    windows = IdmWindows(v[window].T, acc[window][None], gap[window].T, v_lead[window].T,
+    windows = IdmWindows(v[window].T, acc[window].T, gap[window].T, v_lead[window].T,
                          np.ones((1, 30), dtype=bool), FIXED)
     both = windows.subset(np.zeros(2, dtype=int))
+    slots = np.arange(2)
     own_error = np.full(2, 0.01)  # the window's own fit (fixed set) errs 0.01 m/s^2
-    ratio = CHANGE_ERROR_RATIO
-    assert pool.misfits(slots, both, own_error, ratio).tolist() == [False, False]
-    assert pool.misfits(slots, both, np.full(2, 1e-5), ratio).all()  # a much better own fit
+    assert pool.misfits(slots, both, own_error).tolist() == [False, False]
+    assert pool.misfits(slots, both, np.full(2, 1e-5)).all()  # a much better own fit
     pool.reset(slots[:1])
     pool.fit[0] = pool.fit[1]  # a fit that explains the window, but not refitted since reset
-    assert pool.misfits(slots, both, own_error, ratio).tolist() == [True, False]
+    assert pool.misfits(slots, both, own_error).tolist() == [True, False]
 
 
 def test_pooled_a_is_published_only_where_the_pooled_speeds_spread():
@@ -197,16 +209,8 @@ def test_pooled_a_is_published_only_where_the_pooled_speeds_spread():
                     time_headway=1.6)
     varied = follow(a_true, delta=2.0, v0=28.0, s0=3.0, b=2.5, steps=400)
     config = EstimatorConfig()
-    pool = DriverPool(2, config.pool_steps, FIXED)
+    pool, v = fitted_pool([steady, varied], config)
     slots = np.arange(2)
-    steps = slice(100, 300)
-    v, gap, v_lead = (np.concatenate([run[i][steps].T for run in (steady, varied)])
-                      for i in range(3))
-    acc = np.concatenate([np.diff(run[0][100:301], axis=0).T / 0.1 for run in (steady, varied)])
-    pool.add(slots, v, acc, gap, v_lead, np.ones_like(v, dtype=bool))
-    for _ in range(5):
-        pool.refit(slots, config.pool_iterations, config.polish_noise_mps2,
-                   config.polish_robust_mps2, config.noise_floor_mps2)
     assert np.allclose(pool.speed_range, np.ptp(v[:, :-1], axis=1))
     assert pool.speed_range[0] < 1.0 < config.pool_min_speed_range_mps < pool.speed_range[1]
     # both fits look certain, but the steady one is far off

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 from lc_predictor.estimation.characteristics import estimate_characteristics
 from lc_predictor.estimation.estimator import EstimatorConfig
 from lc_predictor.estimation.identifiability import PRIOR_SD, VALIDITY_OK
@@ -99,7 +97,7 @@ def test_pooled_t_beats_the_memory_of_window_fits_in_congested_traffic(
     r 0.88 / 0.87 over 68 drivers.
     """
     nbh, ground_truth, ch = congested_characteristics
-    memory_only = estimate_characteristics(nbh, replace(EstimatorConfig(), pool_steps=0))
+    memory_only = estimate_characteristics(nbh, EstimatorConfig(pool_steps=0))
     truth, pooled, windows = [], [], []
     for true_t, rows in scored_drivers(nbh, ground_truth, ch, 'T_s', 10):
         truth.append(true_t)

@@ -245,17 +245,14 @@ def test_adapter_plug_ins_filter_then_resample_and_the_pipeline_follows(model):
 
 def test_a_p_d_model_predicts_from_neighbourhoods_alone(tmp_path):
     """P_D (no characteristics) loads, refuses P_C inputs, and the stage feeds it P_D rows."""
-    from lc_predictor.model.checkpoint import LoadedModel, ModelError, save_checkpoint
+    from conftest import write_tiny_checkpoint
+    from lc_predictor.model.checkpoint import ModelError
     from lc_predictor.model.features import layout_features, Normalisation, row_features
-    from lc_predictor.model.lstm import LaneChangeLSTM, set_deterministic
-    set_deterministic(0)
     names = layout_features('P_D')
     rng = np.random.default_rng(1)
     norm = Normalisation(rng.normal(size=len(names)).astype(np.float32),
                          rng.uniform(0.5, 2.0, len(names)).astype(np.float32))
-    path = tmp_path / 'p_d.pt'
-    save_checkpoint(path, LoadedModel(LaneChangeLSTM(len(names), hidden_size=16).eval(), norm,
-                                      names, 'P_D', 3.0, 30, {}, {}))
+    path = write_tiny_checkpoint(tmp_path / 'p_d.pt', 'P_D', norm)
     with pytest.raises(ModelError, match='P_D'):
         Predictor.from_checkpoint(path, layout_features('P_C'))
     model = Predictor.from_checkpoint(path, names)

@@ -69,19 +69,18 @@ def main(argv: list[str] | None = None) -> int:
           f'p99 {p99:.2f} ms ({p99 / BUDGET_MS:.3f} of budget), mean E {error:.4f} m/s^2')
     print(f'  target median <= 25 ms: {"met" if median <= 25 else "MISSED"}; '
           f'p99 < 100 ms: {"met" if p99 < 100 else "MISSED"}')
-    print(f'\n100 vehicles: refit_period -> median ms, p99 ms, mean E (m/s^2); default '
-          f'{base.refit_period}')
-    for period in (1, 2, 3, 4):
-        config = replace(base, refit_period=period)
-        median, p99, error = default if period == base.refit_period else time_cycles(
-            OnlineIdmEstimator(config), 100, args.cycles)
-        print(f'  {period:3d}: {median:7.2f} {p99:7.2f} {error:8.4f}')
-    print(f'\n100 vehicles: regime_steps -> median ms, p99 ms, mean E (m/s^2); default '
-          f'{base.regime_steps} (0: whole windows)')
-    for steps in sorted({0, base.regime_steps}):
-        median, p99, error = default if steps == base.regime_steps else time_cycles(
-            OnlineIdmEstimator(replace(base, regime_steps=steps)), 100, args.cycles)
-        print(f'  {steps:3d}: {median:7.2f} {p99:7.2f} {error:8.4f}')
+
+    def sweep(field: str, values, note: str = '') -> None:
+        """Print a row per value of one setting, the default's figures reused."""
+        print(f'\n100 vehicles: {field} -> median ms, p99 ms, mean E (m/s^2); default '
+              f'{getattr(base, field)}{note}')
+        for value in values:
+            median, p99, error = default if value == getattr(base, field) else time_cycles(
+                OnlineIdmEstimator(replace(base, **{field: value})), 100, args.cycles)
+            print(f'  {value:3d}: {median:7.2f} {p99:7.2f} {error:8.4f}')
+
+    sweep('refit_period', (1, 2, 3, 4))
+    sweep('regime_steps', sorted({0, base.regime_steps}), ' (0: whole windows)')
     if args.refit_only:
         return 0
     no_clustering = EstimatorConfig(use_clustering=False)

@@ -68,20 +68,18 @@ def bin_shares(errors: np.ndarray) -> list[float]:
     return list(counts / max(errors.size, 1))
 
 
-def run(path: Path, out: Path | None, config: EstimatorConfig) -> int:
+def run(path: Path, out: Path | None, config: EstimatorConfig, regime_steps: int) -> int:
     """
     Print Table I, parameter distributions and the estimator comparison for one file.
 
-    The first rows take ``config`` with whole windows; ``config.regime_steps`` (if any) adds
-    the GA variants with that detection.
+    The first rows take ``config`` (whole windows: its ``regime_steps`` 0); ``regime_steps``
+    (if not 0) adds the GA variants with that detection.
     """
-    regime_steps = config.regime_steps
     pairs = read_car_following_pairs(path)
     v, a, gap, v_lead, valid, present = time_major(pairs)
     print(f'{path.name}: {pairs.pair_count} pairs, {len(pairs)} rows, '
           f'{valid[present].mean():.3f} of their steps usable')
     w = config.window_steps
-    config = replace(config, regime_steps=0)  # the first rows' windows are whole: see below
     estimators = {
         'GA + eTS': OnlineIdmEstimator(config),
         'GA, no clustering': OnlineIdmEstimator(replace(config, use_clustering=False)),
@@ -129,13 +127,13 @@ def run(path: Path, out: Path | None, config: EstimatorConfig) -> int:
                   for j in range(pairs.pair_count) if mask[:, j].sum() > 1]
         print(f'{name:22s} {np.mean(spread):6.3f}')
     print('\nWindow reasons (share of the cycles of present pairs) and per-driver estimates')
+    last = np.array([np.flatnonzero(present[:, j])[-1] for j in range(pairs.pair_count)])
+    cols = np.arange(pairs.pair_count)
     for name in [n for n in results if n.startswith('GA')]:
         result = results[name]
         codes, counts = np.unique(result.validity[present], return_counts=True)
         print(f'{name:22s} ' + ', '.join(f'{VALIDITY_NAMES[int(c)]} {n / present.sum():.3f}'
                                          for c, n in zip(codes, counts)))
-        last = np.array([np.flatnonzero(present[:, j])[-1] for j in range(pairs.pair_count)])
-        cols = np.arange(pairs.pair_count)
         known = result.driver_valid[last, cols]
         final = result.driver[last, cols][known]
         std = result.driver_std[last, cols][known]
@@ -200,8 +198,8 @@ def main(argv: list[str] | None = None) -> int:
     if not path.exists():
         print(f'not found: {path}')
         return 1
-    return run(path, None if args.no_plots else args.out,
-               replace(EstimatorConfig(), regime_steps=args.regime_steps))
+    return run(path, None if args.no_plots else args.out, EstimatorConfig(regime_steps=0),
+               args.regime_steps)
 
 
 if __name__ == '__main__':

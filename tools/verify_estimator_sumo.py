@@ -134,7 +134,7 @@ def run_window_median(nbh, ground_truth, config, follow, fixed_of=None) -> Drive
     Replay per vehicle and take the median of its OK window fits (no memory).
 
     With ``fixed_of`` (vehicle id -> IdmFixedParameters) each vehicle is estimated with its own
-    fixed set and scored by its driver memory instead.
+    fixed set and scored by its published driver estimate (pooled fit and memory) instead.
     """
     gap, v_lead, valid = car_following_step(nbh)
     ids = nbh.ids[:, TARGET]

@@ -131,7 +131,6 @@ def main(argv: list[str] | None = None) -> int:
     config = EstimatorConfig(seed=args.seed, refit_period=args.refit_period,
                              regime_sigma=args.regime_sigma,
                              regime_floor_mps2=args.regime_floor)
-    other = args.regime_steps
     steps = int(round(args.duration_s / 0.1))
     truth = square_wave_parameters(steps, args.followers, seed=args.seed)
     clean_run = simulate(truth, config.fixed, seed=args.seed)
@@ -139,9 +138,10 @@ def main(argv: list[str] | None = None) -> int:
     print('paper (Fig. 3 case): fitting MAE 0.0015 with clustering, 0.0032 without; '
           f'refit_period {config.refit_period}, regime_sigma {config.regime_sigma}, '
           f'regime_floor_mps2 {config.regime_floor_mps2}')
-    noiseless = run_case('noiseless', clean_run, config, warmup, other)
+    noiseless = run_case('noiseless', clean_run, config, warmup, args.regime_steps)
     noisy = run_case('NGSIM-like noise (AR(1), sd gap 0.3 m, v 0.1 m/s, a 0.15 m/s^2)',
-                     add_measurement_noise(clean_run, seed=args.seed), config, warmup, other)
+                     add_measurement_noise(clean_run, seed=args.seed), config, warmup,
+                     args.regime_steps)
     if not args.no_plots:
         plot(noiseless, truth, args.out, 'synthetic_noiseless')
         plot(noisy, truth, args.out, 'synthetic_noisy')
