@@ -50,14 +50,18 @@ def test_period_one_gives_the_results_of_the_estimator_before_the_refit_period(n
     (``pool_min_speed_range_mps`` 0), and with it on only the driver's a differs. The driver's
     T from the pooled fit came later still: the driver columns' sums are recorded anew there
     (the a column differs from before it only by the pool's restarts at the square waves'
-    switches, which forget the old pooled a).
+    switches, which forget the old pooled a). The window's looser sd(T) limit came after: it
+    is set to the one limit of before here (``max_window_time_headway_sd_s`` 0.12), and then
+    only ``driver_valid`` differs (recorded anew: valid where the driver's sd(T) is at most
+    ``max_time_headway_sd_s``, not wherever the memory has a T).
     """
     out = run_outputs(noisy_run, EstimatorConfig(seed=2, refit_period=1,
-                                                 pool_min_speed_range_mps=0.0))
+                                                 pool_min_speed_range_mps=0.0,
+                                                 max_window_time_headway_sd_s=0.12))
     floats = {'time_headway': 1297.3727096189466, 'max_acceleration': 1458.0384527290166,
               'exponent': 3599.3952565254035, 'fitting_error': 264.46557391026914,
               'window_sd': 1179.0611643882055}
-    ints = {'validity': 4030, 'valid': 840, 'cluster_index': 113, 'driver_valid': 638}
+    ints = {'validity': 4030, 'valid': 840, 'cluster_index': 113, 'driver_valid': 266}
     for name, total in floats.items():
         assert sum(np.sum(getattr(e, name)) for e in out) == pytest.approx(total, rel=1e-12)
     for name, total in ints.items():
@@ -68,7 +72,8 @@ def test_period_one_gives_the_results_of_the_estimator_before_the_refit_period(n
         sums = np.sum([np.sum(getattr(e, name), axis=0) for e in out], axis=0)
         assert sums == pytest.approx(totals, rel=1e-12), name
     assert sum(int((e.validity == 0).sum()) for e in out) == 279  # the memory is exercised
-    ruled = run_outputs(noisy_run, EstimatorConfig(seed=2, refit_period=1))
+    ruled = run_outputs(noisy_run, EstimatorConfig(seed=2, refit_period=1,
+                                                   max_window_time_headway_sd_s=0.12))
     for before, after in zip(out, ruled):
         assert np.array_equal(before.time_headway, after.time_headway)
         assert np.array_equal(before.driver[:, 0], after.driver[:, 0])

@@ -16,26 +16,36 @@ MIN_WINDOWS = 5  # OK windows a driver needs to be scored
 
 @pytest.fixture(scope='module')
 def characteristics():
-    """Return the neighbourhoods, ground truth and characteristics of one SUMO run."""
-    sim = simulate(ScenarioConfig(minutes=1.5, seed=3))
+    """
+    Return the neighbourhoods, ground truth and characteristics of one SUMO run.
+
+    3 min of demand: 1.5 min leave about 20 drivers with a valid T, too few for the constant
+    guess to be a fair baseline (their true T happened to span little).
+    """
+    sim = simulate(ScenarioConfig(minutes=3.0, seed=3))
     nbh = build_neighbourhoods(sim.trajectories, 6)
     return nbh, sim.ground_truth, estimate_characteristics(nbh)
 
 
 def scored_drivers(nbh, ground_truth, ch, key: str, min_windows: int):
-    """Yield (true ``key``, the driver's rows in frame order) of drivers with enough OK windows."""
+    """
+    Yield (true ``key``, the driver's rows in frame order) of the drivers scored.
+
+    Scored as by ``tools/verify_estimator_sumo.py``: enough OK windows and a valid T
+    (``idm_valid``) at some frame.
+    """
     ids = nbh.ids[:, TARGET]
     truth_of = dict(zip(ground_truth['vehicle_id'].tolist(), ground_truth[key].tolist()))
     order = np.argsort(nbh.frame, kind='stable')
     for vehicle in np.unique(ids):
         rows = order[ids[order] == vehicle]
-        if (ch.validity[rows] == VALIDITY_OK).sum() >= min_windows:
+        if (ch.validity[rows] == VALIDITY_OK).sum() >= min_windows and ch.idm_valid[rows].any():
             yield truth_of[int(vehicle)], rows
 
 
 @pytest.fixture(scope='module')
 def per_vehicle_t(characteristics):
-    """Return (true T, last published driver estimate) of drivers with enough OK windows."""
+    """Return (true T, last valid published driver estimate) of the drivers scored."""
     nbh, ground_truth, ch = characteristics
     truth, estimate = [], []
     for true_t, rows in scored_drivers(nbh, ground_truth, ch, 'T_s', MIN_WINDOWS):

@@ -1,5 +1,7 @@
 """Validity reasons of constructed windows and the per-driver memory of the estimator."""
 
+from dataclasses import replace
+
 from lc_predictor.estimation.driver_memory import DriverMemory, MemorySettings
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
 from lc_predictor.estimation.history import VehicleHistory
@@ -27,20 +29,49 @@ def following_windows():
     return history.windows(np.array([0]))
 
 
-def reasons_of(windows, observed=None):
-    """Return the validity code of one window after a warm-up on the following windows."""
-    est = OnlineIdmEstimator(EstimatorConfig(seed=0))
+def reasons_of(windows, observed=None, config=EstimatorConfig(seed=0)):
+    """Return the validity code of one window and the estimate, from a new estimator."""
+    est = OnlineIdmEstimator(config)
     v, a, gap, v_lead, valid = windows
     out = est.update(np.array([7]), v, a, gap, v_lead, valid, observed)
     return int(out.validity[0]), out
 
 
 def test_identifiable_following_is_ok(following_windows):
-    """A follower reacting to an oscillating leader tells T: OK, sd(T) small, T recovered."""
-    reason, out = reasons_of(following_windows)
+    """
+    A follower reacting to an oscillating leader tells T: OK, sd(T) small, T recovered.
+
+    One window does not yet make the driver's T valid: the memory counts it as one of
+    ``window_steps / refit_period`` overlapping windows, so its sd is the window's times
+    the square root of that, above ``max_time_headway_sd_s``.
+    """
+    config = EstimatorConfig(seed=0)
+    reason, out = reasons_of(following_windows, config=config)
     assert VALIDITY_NAMES[reason] == 'ok'
-    assert out.window_sd[0, 0] < 0.15 and out.driver_valid[0]
+    assert out.window_sd[0, 0] < config.max_window_time_headway_sd_s
     assert out.driver[0, 0] == pytest.approx(1.4, abs=0.1)
+    overlap = config.window_steps / config.refit_period
+    assert out.driver_std[0, 0] == pytest.approx(out.window_sd[0, 0] * np.sqrt(overlap))
+    assert out.driver_std[0, 0] > config.max_time_headway_sd_s and not out.driver_valid[0]
+    looser = replace(config, max_time_headway_sd_s=out.driver_std[0, 0] + 1e-9)
+    assert reasons_of(following_windows, config=looser)[1].driver_valid[0]
+
+
+def test_a_driver_not_seen_in_an_ok_window_for_long_goes_stale(following_windows):
+    """The memory's sd grows by its drift each cycle; past the limit the T is no longer valid."""
+    config = EstimatorConfig(seed=0, max_time_headway_sd_s=0.4, memory_drift=(0.05, 0.004))
+    est = OnlineIdmEstimator(config)
+    v, a, gap, v_lead, valid = following_windows
+    ids = np.array([7])
+    assert est.update(ids, v, a, gap, v_lead, valid).driver_valid[0]
+    cruise = np.full_like(v, 25.0)
+    steady = (cruise, np.zeros_like(v), np.full_like(v, 75.0), cruise, valid)
+    history = [est.update(ids, *steady) for _ in range(60)]
+    assert all(out.validity[0] == VALIDITY_NOT_IDENTIFIABLE for out in history[1:])
+    valid_t = np.array([out.driver_valid[0] for out in history])
+    std = np.array([out.driver_std[0, 0] for out in history])
+    assert valid_t[0] and not valid_t[-1]
+    np.testing.assert_array_equal(valid_t, std <= config.max_time_headway_sd_s)
 
 
 def test_reasons_of_uninformative_windows(following_windows):
@@ -74,7 +105,9 @@ def test_uncertainty_shrinks_and_a_regime_change_is_followed():
     result = replay(OnlineIdmEstimator(EstimatorConfig(seed=1)), run.v, None, run.gap,
                     run.v_lead, np.ones_like(run.v, bool))
     std = result.driver_std[..., 0]
-    assert result.driver_valid[60:].all()
+    assert result.driver_valid[60:300].all()
+    # the restarted memory of the changed driver is not valid until its windows agree again
+    assert not result.driver_valid[300:400, 1].all() and result.driver_valid[450:].all()
     assert std[290:, 0].max() < 0.5 * std[60, 0]
     assert result.driver[290, :, 0] == pytest.approx([1.0, 1.0], abs=0.05)
     assert result.driver[-1, :, 0] == pytest.approx([1.0, 2.0], abs=0.1)

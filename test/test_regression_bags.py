@@ -118,4 +118,7 @@ def test_real_i80_pairs_adapter_and_estimator_processes_equal_the_stages(tmp_pat
                     offline += 1
                     valid += want[4]
     assert offline == len(online) > 0  # every frame of every vehicle answered
-    assert valid > offline // 10  # followers behind a leader get real estimates
+    # followers behind a leader get real estimates: a driver's T is valid once its OK windows
+    # agree (sd <= max_time_headway_sd_s), on these two pairs 9 % of the rows (27 % over ten
+    # pairs; 44 % when one OK window made it valid)
+    assert valid > offline // 20

@@ -138,7 +138,9 @@ def run(path: Path, out: Path | None, config: EstimatorConfig, regime_steps: int
         final = result.driver[last, cols][known]
         std = result.driver_std[last, cols][known]
         t_q, a_q = (np.percentile(final[:, j], (25, 50, 75)) for j in (0, 1))
-        print(f'{"":22s} {known.sum()} of {pairs.pair_count} drivers with a T; final T '
+        ever = result.driver_valid.any(axis=0).sum()
+        print(f'{"":22s} {known.sum()} of {pairs.pair_count} drivers with a valid T at their '
+              f'last frame ({ever} at some frame); final T '
               '25/50/75 %: ' + ' '.join(f'{x:.2f}' for x in t_q)
               + f' s, its std median {np.median(std[:, 0]):.3f} s; a 25/50/75 %: '
               + ' '.join(f'{x:.2f}' for x in a_q))

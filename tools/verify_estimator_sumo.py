@@ -10,8 +10,9 @@ option ``exit_lanes = 4``: stop-and-go backs up through the observed area).
 
 Scored per driver is the published estimate (the pooled joint fit where it has told T or a,
 :mod:`lc_predictor.estimation.driver_pool`, else the per-driver memory,
-:mod:`lc_predictor.estimation.driver_memory`) at the driver's last frame, over the drivers with
-at least ``--min-windows`` windows of validity OK. Printed per scenario and estimator variant:
+:mod:`lc_predictor.estimation.driver_memory`) at the driver's last frame with a valid T
+(``idm_valid``: its sd at most ``max_time_headway_sd_s``), over the drivers with one and at
+least ``--min-windows`` windows of validity OK. Printed per scenario and estimator variant:
 T and a median absolute error and Pearson r against the truth, next to the constant guess
 (every driver the median truth, an oracle constant); the share of the drivers that follow a
 leader closer than ``--follow-gap-m`` for at least ``--follow-s`` that get a valid estimate
@@ -60,7 +61,7 @@ TRUTH_KEYS = ('T_s', 'a_mps2', 'delta', 'b_mps2', 's0_m', 'v0_mps')
 
 @dataclass
 class Drivers:
-    """One row per driver of a run: truth, follow time, OK windows and final estimates."""
+    """One row per driver of a run: truth, follow time, OK windows and last valid estimates."""
 
     truth: dict[str, np.ndarray]
     follow_s: np.ndarray
@@ -68,6 +69,7 @@ class Drivers:
     time_headway: np.ndarray
     max_acceleration: np.ndarray
     a_known: np.ndarray
+    valid: np.ndarray  # the driver's published T was valid at some frame
 
     @staticmethod
     def concatenate(parts: list['Drivers']) -> 'Drivers':
@@ -75,7 +77,7 @@ class Drivers:
         return Drivers({k: np.concatenate([p.truth[k] for p in parts]) for k in TRUTH_KEYS},
                        *(np.concatenate([getattr(p, name) for p in parts]) for name in (
                            'follow_s', 'ok_windows', 'time_headway', 'max_acceleration',
-                           'a_known')))
+                           'a_known', 'valid')))
 
 
 def noisy(traj: Trajectories, seed: int, sd_m: float = 0.3, sd_mps: float = 0.1,
@@ -105,10 +107,17 @@ def follow_seconds(nbh: Neighbourhoods, follow_gap_m: float) -> dict[int, float]
 
 
 def drivers_of(nbh: Neighbourhoods, ground_truth: dict[str, np.ndarray], time_headway,
-               max_acceleration, a_known, validity, follow: dict[int, float]) -> Drivers:
-    """Reduce per-row results to one row per driver (the estimate at its last frame)."""
+               max_acceleration, a_known, validity, follow: dict[int, float],
+               driver_valid) -> Drivers:
+    """
+    Reduce per-row results to one row per driver.
+
+    The estimate of a driver is the one at its last frame with a valid T (``driver_valid``,
+    the published ``idm_valid``), or at its last frame if it never had one.
+    """
     ids = nbh.ids[:, TARGET]
-    order = np.lexsort((nbh.frame, ids))
+    driver_valid = np.asarray(driver_valid, dtype=bool)
+    order = np.lexsort((nbh.frame, driver_valid, ids))  # per driver: invalid rows first
     ids_sorted = ids[order]
     last = order[np.r_[ids_sorted[1:] != ids_sorted[:-1], True]]
     vehicles = ids[last]
@@ -118,7 +127,7 @@ def drivers_of(nbh: Neighbourhoods, ground_truth: dict[str, np.ndarray], time_he
     return Drivers({k: np.asarray(ground_truth[k], dtype=float)[index] for k in TRUTH_KEYS},
                    np.array([follow[int(v)] for v in vehicles]), ok.astype(int),
                    np.asarray(time_headway)[last], np.asarray(max_acceleration)[last],
-                   np.asarray(a_known)[last])
+                   np.asarray(a_known)[last], driver_valid[last])
 
 
 def run_tracker(nbh, ground_truth, config, follow) -> tuple[Drivers, np.ndarray]:
@@ -126,7 +135,7 @@ def run_tracker(nbh, ground_truth, config, follow) -> tuple[Drivers, np.ndarray]
     ch = estimate_characteristics(nbh, config)
     a_known = ch.max_acceleration_std < 0.999 * PRIOR_SD[1]
     return drivers_of(nbh, ground_truth, ch.time_headway, ch.max_acceleration, a_known,
-                      ch.validity, follow), ch.validity
+                      ch.validity, follow, ch.idm_valid), ch.validity
 
 
 def run_window_median(nbh, ground_truth, config, follow, fixed_of=None) -> Drivers:
@@ -142,6 +151,7 @@ def run_window_median(nbh, ground_truth, config, follow, fixed_of=None) -> Drive
     t = np.zeros(len(nbh))
     a = np.zeros(len(nbh))
     a_known = np.zeros(len(nbh), dtype=bool)
+    t_valid = np.zeros(len(nbh), dtype=bool)
     validity = np.zeros(len(nbh), dtype=np.int64)
     per_vehicle = fixed_of is not None
     groups = [np.flatnonzero(ids == v) for v in np.unique(ids)] if per_vehicle else [
@@ -166,6 +176,7 @@ def run_window_median(nbh, ground_truth, config, follow, fixed_of=None) -> Drive
             t[rows] = result.driver[k, j, 0]
             a[rows] = result.driver[k, j, 1]
             a_known[rows] = result.driver_std[k, j, 1] < 0.999 * PRIOR_SD[1]
+            t_valid[rows] = result.driver_valid[k, j]
             continue
         ok = result.validity == VALIDITY_OK
         with np.errstate(all='ignore'):
@@ -174,7 +185,8 @@ def run_window_median(nbh, ground_truth, config, follow, fixed_of=None) -> Drive
         t[rows] = np.nan_to_num(t_med)[j]
         a[rows] = np.nan_to_num(a_med)[j]
         a_known[rows] = ok.any(axis=0)[j]
-    return drivers_of(nbh, ground_truth, t, a, a_known, validity, follow)
+        t_valid[rows] = ok.any(axis=0)[j]
+    return drivers_of(nbh, ground_truth, t, a, a_known, validity, follow, t_valid)
 
 
 def figures(estimate: np.ndarray, truth: np.ndarray) -> tuple[float, float, float]:
@@ -188,7 +200,7 @@ def figures(estimate: np.ndarray, truth: np.ndarray) -> tuple[float, float, floa
 
 def table_row(name: str, d: Drivers, min_windows: int, follow_s: float) -> str:
     """Format one row: drivers scored, T and a figures, valid shares of the followers."""
-    scored = d.ok_windows >= min_windows
+    scored = (d.ok_windows >= min_windows) & d.valid
     t_fig = figures(d.time_headway[scored], d.truth['T_s'][scored])
     a_sel = scored & d.a_known
     a_fig = figures(d.max_acceleration[a_sel], d.truth['a_mps2'][a_sel])
@@ -211,7 +223,7 @@ def plot(d: Drivers, min_windows: int, out: Path, name: str) -> None:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     out.mkdir(parents=True, exist_ok=True)
-    scored = d.ok_windows >= min_windows
+    scored = (d.ok_windows >= min_windows) & d.valid
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
     for ax, key, est, sel in ((axes[0], 'T_s', d.time_headway, scored),
                               (axes[1], 'a_mps2', d.max_acceleration, scored & d.a_known)):
@@ -299,9 +311,9 @@ def main(argv: list[str] | None = None) -> int:
 
                 runs.setdefault('true v0/s0/b per vehicle', []).append(
                     run_window_median(nbh, gt, base, follow, fixed_of))
-    print(f'\nPer driver: estimate at its last frame, drivers with >= {args.min_windows} OK '
-          f'windows; followers: >= {args.follow_s:g} s behind a leader < '
-          f'{args.follow_gap_m:g} m, share with any / enough OK windows; '
+    print(f'\nPer driver: estimate at its last frame with a valid T (idm_valid), drivers with '
+          f'one and >= {args.min_windows} OK windows; followers: >= {args.follow_s:g} s '
+          f'behind a leader < {args.follow_gap_m:g} m, share with any OK window / scored; '
           f'input {"with AR(1) noise" if args.noise else "exact SUMO speeds and positions"}; '
           f'default refit_period {base.refit_period}')
     everything: dict[str, list[Drivers]] = {}

@@ -48,8 +48,9 @@ class Characteristics:
     estimation.driver_pool`, else the memory of the window fits, :mod:`lc_predictor.
     estimation.driver_memory`; a: the pooled fit's where it has told a) with standard
     deviations
-    ``time_headway_std`` and ``max_acceleration_std``; ``idm_valid`` says the driver has one
-    (else the values are the last window fit or defaults, the std the prior's). ``validity`` is
+    ``time_headway_std`` and ``max_acceleration_std``; ``idm_valid`` says the driver's T is
+    valid: it has one and its sd is at most ``max_time_headway_sd_s`` (without one the values
+    are the last window fit or defaults, the std the prior's). ``validity`` is
     the reason code of this frame's window (:data:`~lc_predictor.estimation.identifiability.
     VALIDITY_NAMES`); ``exponent`` and ``fitting_error`` belong to the last window fit.
     """

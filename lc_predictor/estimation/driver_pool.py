@@ -22,7 +22,7 @@ warm-started from its last pooled fit: a Gaussian prior centred on the defaults 
 set (sds of :mod:`lc_predictor.estimation.identifiability`), the polish's robust loss. The
 sds of T and a are the joint posterior's at the residual scale of the fit (at least the noise
 floor); the estimator publishes the pooled a where its sd is at most ``max_acceleration_sd``,
-the pooled T where its sd is at most ``max_time_headway_sd_s`` (the window rule's limit), each
+the pooled T where its sd is at most ``max_time_headway_sd_s`` (a valid driver T's limit), each
 only where the pooled speeds span at least ``pool_min_speed_range_mps``
 (:meth:`DriverPool.identified`). Both stand until a later refit tells them again
 (:meth:`DriverPool.tell` keeps the T; the memory keeps the a) or the pool restarts, so the
@@ -43,7 +43,7 @@ error was the fixed set. Publishing the pooled T where told: seeds 1-2 0.082 / 0
 (these two and the thresholds below measured before the told T was kept, see :meth:`tell`).
 Held out, once on the final code (all scenarios): seeds 31-32 0.094 / 0.76 -> 0.069 / 0.78,
 21-22 0.084 / 0.76 -> 0.058 / 0.77, 11-12 0.101 / 0.81 -> 0.063 / 0.83.
-The thresholds are the window rule's and the a rule's, not tuned: sd(T) 0.1 and 1 m/s of
+The thresholds are the (then) window rule's and the a rule's, not tuned: sd(T) 0.1 and 1 m/s of
 speed range gave 0.048 / 0.872 exact and 0.115 / 0.825 noisy, 0.3 and none 0.042 / 0.873
 exact but 0.136 / 0.817 noisy.
 

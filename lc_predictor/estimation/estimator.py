@@ -60,6 +60,26 @@ there), kept until a later refit tells T again or the pool restarts; else the me
 window fits. A restart of the memory empties the pool where
 the pooled fit no longer explains the driver's current window (a change of regime).
 
+Two limits on sd(T). A window is OK (it feeds the memory) where its sd(T) is at most
+``max_window_time_headway_sd_s`` (0.14 s); the driver's T is valid (``driver_valid``, the
+published ``idm_valid``) where the driver's sd(T) is at most ``max_time_headway_sd_s``
+(0.12 s), the limit that the pool's told T and the windows the pool takes meet too (the pool
+weighs every step alike, the memory weighs each window by its sd). The memory counts a window
+as one of ``window_steps / refit_period`` overlapping ones, so a driver becomes valid after a
+few seconds of OK windows that agree, not on one, and goes stale when none come for long (its
+sd grows by ``memory_drift``). Measured on SUMO drivers (``tools/verify_estimator_sumo.py``,
+exact input, all scenarios, drivers scored where valid with 10 OK windows; T medAE / r /
+share of the followers scored), one limit of 0.12 s for both and drivers scored by OK windows
+alone (the previous release) against 0.14 / 0.12:
+seeds 1-2 0.048 / 0.873 / 55 % -> 0.052 / 0.920 / 60 %;
+seeds 31-32 0.069 / 0.776 / 48 % -> 0.069 / 0.806 / 54 %;
+seeds 21-22 0.058 / 0.768 / 58 % -> 0.053 / 0.847 / 60 %; seeds 3-4 0.051 / 0.925 / 60 %.
+A window limit of 0.16 s (the pool then taking every OK window) took 31-32 to 0.076 / 0.782 /
+64 %; one limit of 0.12 with the drivers scored by their sd at their last frame, to 0.060 /
+0.789 / 41 %. These pairs chose 0.14; seeds 41-42, never run before, were run once on this
+code: 0.055 / 0.912 / 67 % (free flow 0.075 / 0.842 / 51 %, congested 0.045 / 0.926 / 75 %;
+constant guess 0.214 s).
+
 Polish (issues 11, 13 and 14). After the GA, ``polish_iterations`` Levenberg-Marquardt steps
 refine each vehicle's best (:mod:`lc_predictor.estimation.levenberg_marquardt`): a pseudo-Huber
 loss of scale ``polish_robust_mps2`` (quadratic below it, absolute above, like the GA's mean
@@ -216,8 +236,10 @@ class EstimatorConfig:
     :param lm_iterations: Levenberg-Marquardt iterations per cycle (least-squares estimator).
     :param max_time_gap_s: median time gap above which a window is free road.
     :param max_fitting_error_mps2: mean fitting error above which a window is a poor fit.
-    :param max_time_headway_sd_s: sd(T) of a window above which T is not identifiable; of the
-        pooled fit, above which its T is not published.
+    :param max_window_time_headway_sd_s: sd(T) of a window above which T is not identifiable
+        there (reason ``NOT_IDENTIFIABLE``): an OK window feeds the driver's estimate.
+    :param max_time_headway_sd_s: sd(T) of the driver's estimate above which it is not valid
+        (``driver_valid``); of the pooled fit, above which its T is not published.
     :param max_acceleration_sd: sd(a) of the pooled fit (with ``pool_steps`` 0: of an OK
         window) above which it does not update the driver's a (m/s^2).
     :param noise_floor_mps2: smallest residual scale of the window uncertainty.
@@ -286,7 +308,8 @@ class EstimatorConfig:
     lm_iterations: int = 8
     max_time_gap_s: float = IdentifiabilitySettings.max_time_gap_s
     max_fitting_error_mps2: float = IdentifiabilitySettings.max_fitting_error_mps2
-    max_time_headway_sd_s: float = IdentifiabilitySettings.max_time_headway_sd_s
+    max_window_time_headway_sd_s: float = IdentifiabilitySettings.max_time_headway_sd_s
+    max_time_headway_sd_s: float = 0.12
     max_acceleration_sd: float = 0.3
     noise_floor_mps2: float = IdentifiabilitySettings.noise_floor_mps2
     memory_kind: str = MemorySettings.kind
@@ -343,6 +366,9 @@ class EstimatorConfig:
             (self.max_time_gap_s > 0.0, f'max_time_gap_s must be > 0, got {self.max_time_gap_s}'),
             (self.max_fitting_error_mps2 > 0.0,
              f'max_fitting_error_mps2 must be > 0, got {self.max_fitting_error_mps2}'),
+            (self.max_window_time_headway_sd_s > 0.0,
+             'max_window_time_headway_sd_s must be > 0, got '
+             f'{self.max_window_time_headway_sd_s}'),
             (self.max_time_headway_sd_s > 0.0,
              f'max_time_headway_sd_s must be > 0, got {self.max_time_headway_sd_s}'),
             (self.noise_floor_mps2 > 0.0,
@@ -386,7 +412,7 @@ class EstimatorConfig:
             min_valid_steps=self.min_valid_steps, min_speed_mps=self.min_speed_mps,
             max_time_gap_s=self.max_time_gap_s,
             max_fitting_error_mps2=self.max_fitting_error_mps2,
-            max_time_headway_sd_s=self.max_time_headway_sd_s,
+            max_time_headway_sd_s=self.max_window_time_headway_sd_s,
             noise_floor_mps2=self.noise_floor_mps2)
 
     def memory_settings(self) -> MemorySettings:
@@ -433,7 +459,7 @@ class IdmEstimate:
     window_sd: np.ndarray  # (N, 2) sd of this window's [T, a] (prior sd if not fitted)
     driver: np.ndarray  # (N, 2) per-driver [T, a] (this window's fit if no memory yet)
     driver_std: np.ndarray  # (N, 2) its sd (prior sd if no memory yet)
-    driver_valid: np.ndarray  # (N,) bool, the driver has a T from OK windows (a: see std)
+    driver_valid: np.ndarray  # (N,) bool, the driver's T has sd <= max_time_headway_sd_s
 
     def parameters(self) -> np.ndarray:
         """Return the (N, 3) [T, a, delta] array."""
@@ -583,13 +609,16 @@ class EstimatorBase:
     def _driver(self, slots: np.ndarray, fallback: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """
-        Return the (N, 2) per-driver [T, a], their sds and whether the memory knows them.
+        Return the (N, 2) per-driver [T, a], their sds and (N,) whether the driver's T is valid.
 
         The pooled fit's T where it told one (:meth:`~lc_predictor.estimation.driver_pool.
         DriverPool.tell`), else the memory's T and a where it has them, else ``fallback`` with
         the prior sd. A told T's sd stays as told; the memory's (with it, a told a's, which
         :meth:`~lc_predictor.estimation.driver_memory.DriverMemory.assign` keeps there) grows
-        by the memory's drift between updates.
+        by the memory's drift between updates. The T is valid where it exists and its sd is
+        at most ``max_time_headway_sd_s``: OK windows feed the memory up to the looser
+        ``max_window_time_headway_sd_s``, so a driver seen in one such window is not valid
+        until more agree, and one not seen for long goes stale.
         """
         known = self._memory.known(slots)
         mean = np.where(known, self._memory.mean[slots], fallback)
@@ -598,7 +627,8 @@ class EstimatorBase:
         told = ~np.isnan(pooled_t[:, 0])
         mean[told, 0] = pooled_t[told, 0]
         std[told, 0] = pooled_t[told, 1]
-        return mean, std, known
+        valid = (known[:, 0] | told) & (std[:, 0] <= self.config.max_time_headway_sd_s)
+        return mean, std, valid
 
     def parameters(self, vehicle_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """
@@ -685,10 +715,11 @@ class EstimatorBase:
                 self._pool.reset(restart)
                 self._memory.reset(restart, column=1)  # the pooled a went with the pool
             self._pool.age(slots)
-            if windows is not None and remember.any():
-                self._pool.add(slots[remember], *windows.subset(remember[fit]).steps())
-                refit = self._pool.due(slots[remember], cfg.pool_min_steps,
-                                       cfg.pool_refit_steps)
+            # the pool weighs every step alike, so it takes only windows as sure as a valid T
+            take = remember & (self._window_sd[slots, 0] <= cfg.max_time_headway_sd_s)
+            if windows is not None and take.any():
+                self._pool.add(slots[take], *windows.subset(take[fit]).steps())
+                refit = self._pool.due(slots[take], cfg.pool_min_steps, cfg.pool_refit_steps)
                 self._pool.refit(refit, cfg.pool_iterations, cfg.polish_noise_mps2,
                                  cfg.polish_robust_mps2 or None, cfg.noise_floor_mps2)
                 told_by = (cfg.max_time_headway_sd_s, cfg.max_acceleration_sd)
@@ -697,7 +728,7 @@ class EstimatorBase:
                 self._memory.assign(publish, 1, self._pool.fit[publish, 1],
                                     self._pool.sd[publish, 1])
         params = self._params[slots]
-        driver, driver_std, remembered = self._driver(slots, params[:, :2])
+        driver, driver_std, valid = self._driver(slots, params[:, :2])
         window_sd = np.where(usable[:, None], self._window_sd[slots], PRIOR_SD[:2])
         self._held_valid[slots[due]] = usable[due]
         self._held_reason[slots[due]] = reason[due]
@@ -708,7 +739,7 @@ class EstimatorBase:
             fitting_error=self._error[slots].copy(), window_length=count.astype(np.int64),
             valid=usable, cluster_index=cluster_index, cluster_count=cluster_count,
             validity=reason, window_sd=window_sd, driver=driver, driver_std=driver_std,
-            driver_valid=remembered[:, 0])
+            driver_valid=valid)
 
 
 class OnlineIdmEstimator(EstimatorBase):

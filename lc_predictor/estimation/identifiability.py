@@ -70,7 +70,9 @@ class IdentifiabilitySettings:
     :param min_speed_mps: slower steps are standstill.
     :param max_time_gap_s: median time gap above which the window is free road.
     :param max_fitting_error_mps2: mean absolute fitting error above which the fit is poor.
-    :param max_time_headway_sd_s: sd(T) above which T is not identifiable.
+    :param max_time_headway_sd_s: sd(T) above which T is not identifiable in the window
+        (looser than a valid driver T's limit: OK windows are combined, see
+        :mod:`lc_predictor.estimation.estimator`).
     :param noise_floor_mps2: smallest residual scale used for the uncertainty.
     """
 
@@ -78,7 +80,7 @@ class IdentifiabilitySettings:
     min_speed_mps: float = 0.5
     max_time_gap_s: float = 4.0
     max_fitting_error_mps2: float = 0.5
-    max_time_headway_sd_s: float = 0.12
+    max_time_headway_sd_s: float = 0.14
     noise_floor_mps2: float = 0.05
 
 

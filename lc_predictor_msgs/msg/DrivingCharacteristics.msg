@@ -15,13 +15,14 @@ uint8 VALIDITY_NOT_IDENTIFIABLE = 7  # T barely changes the fit, or trades off a
 
 uint32 vehicle_id
 float64 time_headway              # IDM T of the driver (s)
-float64 time_headway_std          # its standard deviation (s); prior spread if idm_valid false
+float64 time_headway_std          # its standard deviation (s); prior spread if none yet
 float64 max_acceleration          # IDM a of the driver (m/s^2)
 float64 max_acceleration_std      # its standard deviation (m/s^2); prior spread if not told
 float64 acceleration_exponent     # IDM delta of the last window fit (1)
 float64 fitting_error             # mean absolute error of IDM vs measured acceleration (m/s^2)
 uint16 window_length              # usable steps of history in this frame's window
-bool idm_valid                    # true: T (and a, see its std) usable; false: defaults/last fit
+bool idm_valid                    # true: T usable, its std <= 0.12 s (a: see its std); false:
+                                  # defaults/last fit, too few OK windows yet, or stale
 uint8 validity                    # reason code of this frame's window (VALIDITY_*)
 float64 incentive_left            # MOBIL incentive I_lcl (m/s^2); 0 when no left lane
 float64 incentive_right           # MOBIL incentive I_lcr (m/s^2); 0 when no right lane
