@@ -24,7 +24,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimator
-from lc_predictor.estimation.identifiability import VALIDITY_NAMES
+from lc_predictor.estimation.identifiability import PRIOR_SD, VALIDITY_NAMES
 from lc_predictor.estimation.least_squares import LeastSquaresIdmEstimator
 from lc_predictor.estimation.replay import replay, ReplayResult
 from lc_predictor.shared_data import shared_file
@@ -146,7 +146,9 @@ def run(path: Path, out: Path | None, config: EstimatorConfig, regime_steps: int
               + ' '.join(f'{x:.2f}' for x in a_q))
         spread = [np.std(result.driver[result.driver_valid[:, j], j, 0])
                   for j in range(pairs.pair_count) if result.driver_valid[:, j].sum() > 1]
-        print(f'{"":22s} within-pair sd of the published driver T: {np.mean(spread):.3f} s')
+        told_a = result.driver_std[last, cols, 1] < 0.999 * PRIOR_SD[1]
+        print(f'{"":22s} within-pair sd of the published driver T: {np.mean(spread):.3f} s; '
+              f'{told_a.sum()} drivers with a told a at their last frame')
     print('\nPublished references:')
     for source, values in REFERENCES:
         print(f'  {source}: {values}')

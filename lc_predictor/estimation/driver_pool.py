@@ -100,6 +100,7 @@ class DriverPool:
         self.fit = np.tile(self.prior_mean, (slots, 1))
         self.sd = np.tile(POOL_PRIOR_SD[:2], (slots, 1))  # sd of the pooled [T, a]
         self.speed_range = np.zeros(slots)  # max - min pooled speed at the last refit, m/s
+        self.residual_rms = np.zeros(slots)  # root mean square residual of the last refit, m/s^2
         self.fitted = np.zeros(slots, dtype=bool)  # refitted since the last reset
         # the last refit's T that was told, and its sd (NaN: none since the last reset)
         self.told_time_headway = np.full((slots, 2), np.nan)
@@ -118,6 +119,7 @@ class DriverPool:
         self.fit = np.concatenate([self.fit, np.tile(self.prior_mean, (slots - old, 1))])
         self.sd = np.concatenate([self.sd, np.tile(POOL_PRIOR_SD[:2], (slots - old, 1))])
         self.speed_range = grow_rows(self.speed_range, slots)
+        self.residual_rms = grow_rows(self.residual_rms, slots)
         self.fitted = grow_rows(self.fitted, slots, False)
         self.told_time_headway = grow_rows(self.told_time_headway, slots, np.nan)
 
@@ -130,6 +132,7 @@ class DriverPool:
         self.fit[slots] = self.prior_mean
         self.sd[slots] = POOL_PRIOR_SD[:2]
         self.speed_range[slots] = 0.0
+        self.residual_rms[slots] = 0.0
         self.fitted[slots] = False
         self.told_time_headway[slots] = np.nan
 
@@ -194,6 +197,8 @@ class DriverPool:
         self.fit[slots] = fit
         self.pending[slots] = 0
         self.sd[slots] = sd[:, :2]
+        self.residual_rms[slots] = np.sqrt((residual * residual).sum(axis=1)
+                                           / np.maximum(windows.count, 1))
         v = self.data['v'][slots]  # the pooled speeds as stored
         self.speed_range[slots] = (np.where(mask, v, -np.inf).max(axis=1)
                                    - np.where(mask, v, np.inf).min(axis=1))

@@ -53,7 +53,17 @@ of the window fits' a, which a window cannot tell from the driver's own v0, s0, 
 pooled steps of the driver's OK windows (:mod:`lc_predictor.estimation.driver_pool`,
 ``pool_steps``), published where its sd(a) is at most ``max_acceleration_sd`` and the pooled
 speeds span at least ``pool_min_speed_range_mps`` (the sd alone is over-confident on steady
-free-flow pools, see there). The driver's T is that pooled fit's too where its sd(T) is at
+free-flow pools, see there) and its residuals' root mean square is at most
+``pool_max_residual_mps2`` (0.25 m/s^2). That last rule is for noisy input: with the AR(1)
+tracker-like noise of ``tools/verify_estimator_sumo.py --noise`` the pooled fits' residuals
+are 0.41-0.48 m/s^2 (10-90 %; exact SUMO input: 90 % below 0.13), and the a they told was no
+better than a constant guess (median error 0.238 against 0.254 m/s^2 on seeds 1-2, 0.225
+against 0.196 on 31-32, 0.307 against 0.202 on 41-42): the noise on the speeds enters both the
+forward-difference acceleration and the model's input, a bias the sd does not hold. With it,
+noisy input tells no a (its std stays the prior's); on exact input 157 instead of 161 drivers
+of seeds 1-2 get an a, error 0.018 m/s^2 unchanged; on the real I-80 dev pairs as recorded
+(``tools/verify_estimator_ngsim.py``) 34 instead of 46 of the 100 drivers have a told a at
+their last frame. The limit is chosen between the two residual distributions, not tuned. The driver's T is that pooled fit's too where its sd(T) is at
 most ``max_time_headway_sd_s`` under the same speed-range rule (the pooled fit estimates the
 v0, s0 and b the window fits hold fixed; on SUMO drivers T medAE 0.082 -> 0.048 s, see
 there), kept until a later refit tells T again or the pool restarts; else the memory of the
@@ -269,6 +279,9 @@ class EstimatorConfig:
     :param pool_min_speed_range_mps: smallest spread (max - min, m/s) of the pooled speeds
         for the pooled T and a to be published
         (:meth:`~lc_predictor.estimation.driver_pool.DriverPool.identified`).
+    :param pool_max_residual_mps2: largest root mean square residual of the pooled fit for its
+        a to be published: above it the measured accelerations are mostly noise, and so are
+        the speeds the fit reads them against (see the module docstring).
     :param refit_period: cycles between a vehicle's fits (GA, polish, window sd, driver memory,
         eTS, pool); in the cycles between, it repeats its last estimate. 1 = every cycle.
         The GA estimator's; the least-squares one fits every cycle.
@@ -328,6 +341,7 @@ class EstimatorConfig:
     pool_iterations: int = 4
     pool_refit_steps: int = 20
     pool_min_speed_range_mps: float = 3.0
+    pool_max_residual_mps2: float = 0.25
     refit_period: int = 2
     regime_steps: int = 3
     regime_sigma: float = 6.0
@@ -391,6 +405,8 @@ class EstimatorConfig:
              f'pool_refit_steps must be >= 1, got {self.pool_refit_steps}'),
             (self.pool_min_speed_range_mps >= 0.0,
              f'pool_min_speed_range_mps must be >= 0, got {self.pool_min_speed_range_mps}'),
+            (self.pool_max_residual_mps2 > 0.0,
+             f'pool_max_residual_mps2 must be > 0, got {self.pool_max_residual_mps2}'),
             (1 <= self.refit_period < self.window_steps,
              f'refit_period must be in [1, window_steps - 1], got {self.refit_period}'),
             (0 <= self.regime_steps <= self.window_steps - self.min_valid_steps - 1,
@@ -723,8 +739,9 @@ class EstimatorBase:
                 self._pool.refit(refit, cfg.pool_iterations, cfg.polish_noise_mps2,
                                  cfg.polish_robust_mps2 or None, cfg.noise_floor_mps2)
                 told_by = (cfg.max_time_headway_sd_s, cfg.max_acceleration_sd)
-                publish = refit[self._pool.tell(refit, told_by,
-                                                cfg.pool_min_speed_range_mps)[:, 1]]
+                told_a = self._pool.tell(refit, told_by, cfg.pool_min_speed_range_mps)[:, 1]
+                publish = refit[told_a & (self._pool.residual_rms[refit]
+                                          <= cfg.pool_max_residual_mps2)]
                 self._memory.assign(publish, 1, self._pool.fit[publish, 1],
                                     self._pool.sd[publish, 1])
         params = self._params[slots]
