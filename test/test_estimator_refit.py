@@ -53,11 +53,14 @@ def test_period_one_gives_the_results_of_the_estimator_before_the_refit_period(n
     switches, which forget the old pooled a). The window's looser sd(T) limit came after: it
     is set to the one limit of before here (``max_window_time_headway_sd_s`` 0.12), and then
     only ``driver_valid`` differs (recorded anew: valid where the driver's sd(T) is at most
-    ``max_time_headway_sd_s``, not wherever the memory has a T).
+    ``max_time_headway_sd_s``, not wherever the memory has a T). The pooled a's residual rule
+    came last: it is off here too (``pool_max_residual_mps2`` inf; the run is noisy, and with
+    it on no pooled a is told).
     """
     out = run_outputs(noisy_run, EstimatorConfig(seed=2, refit_period=1,
                                                  pool_min_speed_range_mps=0.0,
-                                                 max_window_time_headway_sd_s=0.12))
+                                                 max_window_time_headway_sd_s=0.12,
+                                                 pool_max_residual_mps2=np.inf))
     floats = {'time_headway': 1297.3727096189466, 'max_acceleration': 1458.0384527290166,
               'exponent': 3599.3952565254035, 'fitting_error': 264.46557391026914,
               'window_sd': 1179.0611643882055}
@@ -73,7 +76,8 @@ def test_period_one_gives_the_results_of_the_estimator_before_the_refit_period(n
         assert sums == pytest.approx(totals, rel=1e-12), name
     assert sum(int((e.validity == 0).sum()) for e in out) == 279  # the memory is exercised
     ruled = run_outputs(noisy_run, EstimatorConfig(seed=2, refit_period=1,
-                                                   max_window_time_headway_sd_s=0.12))
+                                                   max_window_time_headway_sd_s=0.12,
+                                                   pool_max_residual_mps2=np.inf))
     for before, after in zip(out, ruled):
         assert np.array_equal(before.time_headway, after.time_headway)
         assert np.array_equal(before.driver[:, 0], after.driver[:, 0])

@@ -63,8 +63,9 @@ forward-difference acceleration and the model's input, a bias the sd does not ho
 noisy input tells no a (its std stays the prior's); on exact input 157 instead of 161 drivers
 of seeds 1-2 get an a, error 0.018 m/s^2 unchanged; on the real I-80 dev pairs as recorded
 (``tools/verify_estimator_ngsim.py``) 34 instead of 46 of the 100 drivers have a told a at
-their last frame. The limit is chosen between the two residual distributions, not tuned. The driver's T is that pooled fit's too where its sd(T) is at
-most ``max_time_headway_sd_s`` under the same speed-range rule (the pooled fit estimates the
+their last frame. The limit is chosen between the two residual distributions, not tuned.
+The driver's T is that pooled fit's too where its sd(T) is at most ``max_time_headway_sd_s``
+under the same speed-range rule (the pooled fit estimates the
 v0, s0 and b the window fits hold fixed; on SUMO drivers T medAE 0.082 -> 0.048 s, see
 there), kept until a later refit tells T again or the pool restarts; else the memory of the
 window fits. A restart of the memory empties the pool where
