@@ -9,11 +9,12 @@ term and desired gap. On SUMO drivers with delta 2-6 and v0, s0, b of their own 
 median 0.6 of the truth in free flow, even in windows fitted to 0.01 m/s^2), and the a-validity
 rule picked exactly those windows; the published a was worse than a constant guess. Fitting v0,
 s0, b and delta per window does not help (the window has no information on them), so
-the steps of a driver's windows with reason OK are pooled: over many windows the speed, gap and
+the steps of a driver's windows with reason OK (and sd(T) at most ``max_time_headway_sd_s``,
+see :mod:`lc_predictor.estimation.estimator`) are pooled: over many windows the speed, gap and
 approach rate vary enough to tell a from the nuisances.
 
 What. Each vehicle slot keeps the last ``capacity`` usable steps (v, measured acceleration,
-gap, leader speed) of its OK windows, each step once (a ring buffer, so a slow change of style
+gap, leader speed) of those windows, each step once (a ring buffer, so a slow change of style
 is followed). Once ``refit_steps`` new steps have come in since its last fit (the pool holds
 many more, so a fit barely moves in fewer), a vehicle's ``[T, a, delta, v0, s0, b]`` is refitted
 to its pool by a few Levenberg-Marquardt iterations
@@ -21,7 +22,8 @@ to its pool by a few Levenberg-Marquardt iterations
 warm-started from its last pooled fit: a Gaussian prior centred on the defaults and the fixed
 set (sds of :mod:`lc_predictor.estimation.identifiability`), the polish's robust loss. The
 sds of T and a are the joint posterior's at the residual scale of the fit (at least the noise
-floor); the estimator publishes the pooled a where its sd is at most ``max_acceleration_sd``,
+floor); the estimator publishes the pooled a where its sd is at most ``max_acceleration_sd``
+and the fit's residuals' root mean square at most ``pool_max_residual_mps2`` (noisy input),
 the pooled T where its sd is at most ``max_time_headway_sd_s`` (a valid driver T's limit), each
 only where the pooled speeds span at least ``pool_min_speed_range_mps``
 (:meth:`DriverPool.identified`). Both stand until a later refit tells them again
@@ -41,8 +43,9 @@ error was the fixed set. Publishing the pooled T where told: seeds 1-2 0.082 / 0
 0.873 (congested 0.084 -> 0.038, free flow 0.076 -> 0.072); seeds 3-4 0.081-0.084 / 0.861 ->
 0.051 / 0.885; with the AR(1) noise of ``--noise`` (seeds 1-2) 0.122 / 0.819 -> 0.115 / 0.814
 (these two and the thresholds below measured before the told T was kept, see :meth:`tell`).
-Held out, once on the final code (all scenarios): seeds 31-32 0.094 / 0.76 -> 0.069 / 0.78,
-21-22 0.084 / 0.76 -> 0.058 / 0.77, 11-12 0.101 / 0.81 -> 0.063 / 0.83.
+Held out then, once on that release (all scenarios): seeds 31-32 0.094 / 0.76 -> 0.069 /
+0.78, 21-22 0.084 / 0.76 -> 0.058 / 0.77, 11-12 0.101 / 0.81 -> 0.063 / 0.83 (31-32 and 21-22
+have since chosen the window limit, see the estimator).
 The thresholds are the (then) window rule's and the a rule's, not tuned: sd(T) 0.1 and 1 m/s of
 speed range gave 0.048 / 0.872 exact and 0.115 / 0.825 noisy, 0.3 and none 0.042 / 0.873
 exact but 0.136 / 0.817 noisy.
@@ -231,8 +234,8 @@ class DriverPool:
         error = residual.sum(axis=1) / np.maximum(windows.count, 1)
         return ~(error <= ratio * window_error) | ~self.fitted[slots]
 
-    def tell(self, slots: np.ndarray, max_sd: tuple[float, float],
-             min_speed_range_mps: float) -> np.ndarray:
+    def tell(self, slots: np.ndarray, max_sd: tuple[float, float], min_speed_range_mps: float,
+             max_residual_mps2: float = np.inf) -> np.ndarray:
         """
         Judge the slots' last refit (:meth:`identified`) and keep its T where it tells T.
 
@@ -243,13 +246,14 @@ class DriverPool:
 
         :return: (N, 2) whether the refit tells T, resp. a (see :meth:`identified`).
         """
-        told = self.identified(slots, max_sd, min_speed_range_mps)
+        told = self.identified(slots, max_sd, min_speed_range_mps, max_residual_mps2)
         keep = slots[told[:, 0]]
         self.told_time_headway[keep] = np.stack([self.fit[keep, 0], self.sd[keep, 0]], axis=1)
         return told
 
     def identified(self, slots: np.ndarray, max_sd: tuple[float, float],
-                   min_speed_range_mps: float) -> np.ndarray:
+                   min_speed_range_mps: float, max_residual_mps2: float = np.inf
+                   ) -> np.ndarray:
         """
         Return (N, 2) whether each slot's last pooled fit tells T, resp. a.
 
@@ -259,11 +263,17 @@ class DriverPool:
         (s* / s)^2)`` is one number a small a with a large bracket fits as well as the
         driver's own; the Gauss-Newton sd, taken at such a point, can be small too
         (over-confident). A spread of the pooled speeds makes ``v T`` and the bracket vary
-        against ``s0`` and ``a``, which is what tells them apart.
+        against ``s0`` and ``a``, which is what tells them apart. The a is told only where the
+        fit's residuals' root mean square is at most ``max_residual_mps2`` too: above it the
+        input is noisy, and its noise biases a in a way the sd does not hold (see
+        ``pool_max_residual_mps2`` in :mod:`lc_predictor.estimation.estimator`).
 
         :param slots: (N,) slots just refitted.
         :param max_sd: largest sd of [T (s), a (m/s^2)].
         :param min_speed_range_mps: smallest max - min of the pooled speeds (m/s).
+        :param max_residual_mps2: largest root mean square residual for a (m/s^2).
         """
         spread = self.speed_range[slots] >= min_speed_range_mps
-        return (self.sd[slots] <= np.asarray(max_sd)[None, :]) & spread[:, None]
+        told = (self.sd[slots] <= np.asarray(max_sd)[None, :]) & spread[:, None]
+        told[:, 1] &= self.residual_rms[slots] <= max_residual_mps2
+        return told

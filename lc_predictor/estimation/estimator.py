@@ -75,10 +75,13 @@ Two limits on sd(T). A window is OK (it feeds the memory) where its sd(T) is at 
 ``max_window_time_headway_sd_s`` (0.14 s); the driver's T is valid (``driver_valid``, the
 published ``idm_valid``) where the driver's sd(T) is at most ``max_time_headway_sd_s``
 (0.12 s), the limit that the pool's told T and the windows the pool takes meet too (the pool
-weighs every step alike, the memory weighs each window by its sd). The memory counts a window
-as one of ``window_steps / refit_period`` overlapping ones, so a driver becomes valid after a
-few seconds of OK windows that agree, not on one, and goes stale when none come for long (its
-sd grows by ``memory_drift``). Measured on SUMO drivers (``tools/verify_estimator_sumo.py``,
+weighs every step alike, the memory weighs each window by its sd). The Kalman memory counts a
+window as one of ``window_steps / refit_period`` overlapping ones (15 for the GA estimator's
+default, 30 for the least-squares one), so a driver whose T comes from the memory becomes valid
+after enough OK windows (n >= overlap sd^2 / 0.12^2: about 4 s of windows at sd 0.14 s; one
+alone only below 0.031 s) and goes stale when none come for minutes (its sd grows by
+``memory_drift``); a T the pool told keeps its sd and stays valid until the pool restarts.
+Measured on SUMO drivers (``tools/verify_estimator_sumo.py``,
 exact input, all scenarios, drivers scored where valid with 10 OK windows; T medAE / r /
 share of the followers scored), one limit of 0.12 s for both and drivers scored by OK windows
 alone (the previous release) against 0.14 / 0.12:
@@ -250,7 +253,8 @@ class EstimatorConfig:
     :param max_window_time_headway_sd_s: sd(T) of a window above which T is not identifiable
         there (reason ``NOT_IDENTIFIABLE``): an OK window feeds the driver's estimate.
     :param max_time_headway_sd_s: sd(T) of the driver's estimate above which it is not valid
-        (``driver_valid``); of the pooled fit, above which its T is not published.
+        (``driver_valid``); of the pooled fit, above which its T is not published; of a
+        window, above which the pool does not take its steps.
     :param max_acceleration_sd: sd(a) of the pooled fit (with ``pool_steps`` 0: of an OK
         window) above which it does not update the driver's a (m/s^2).
     :param noise_floor_mps2: smallest residual scale of the window uncertainty.
@@ -322,7 +326,7 @@ class EstimatorConfig:
     lm_iterations: int = 8
     max_time_gap_s: float = IdentifiabilitySettings.max_time_gap_s
     max_fitting_error_mps2: float = IdentifiabilitySettings.max_fitting_error_mps2
-    max_window_time_headway_sd_s: float = IdentifiabilitySettings.max_time_headway_sd_s
+    max_window_time_headway_sd_s: float = IdentifiabilitySettings.max_window_time_headway_sd_s
     max_time_headway_sd_s: float = 0.12
     max_acceleration_sd: float = 0.3
     noise_floor_mps2: float = IdentifiabilitySettings.noise_floor_mps2
@@ -429,7 +433,7 @@ class EstimatorConfig:
             min_valid_steps=self.min_valid_steps, min_speed_mps=self.min_speed_mps,
             max_time_gap_s=self.max_time_gap_s,
             max_fitting_error_mps2=self.max_fitting_error_mps2,
-            max_time_headway_sd_s=self.max_window_time_headway_sd_s,
+            max_window_time_headway_sd_s=self.max_window_time_headway_sd_s,
             noise_floor_mps2=self.noise_floor_mps2)
 
     def memory_settings(self) -> MemorySettings:
@@ -458,7 +462,7 @@ class IdmEstimate:
     (T: the pooled fit's where it has told one since the pool's last restart,
     :mod:`lc_predictor.estimation.driver_pool`; else, and a: the memory,
     :mod:`lc_predictor.estimation.driver_memory`, whose a the pooled fit sets where it tells
-    a), usable where ``driver_valid``.
+    a), T usable where ``driver_valid`` (a: see its sd).
     A vehicle not due for a fit this cycle (``refit_period``) repeats its last due cycle's
     parameters, error, ``valid``, ``validity``, ``window_sd`` and ``cluster_index``.
     """
@@ -634,8 +638,8 @@ class EstimatorBase:
         :meth:`~lc_predictor.estimation.driver_memory.DriverMemory.assign` keeps there) grows
         by the memory's drift between updates. The T is valid where it exists and its sd is
         at most ``max_time_headway_sd_s``: OK windows feed the memory up to the looser
-        ``max_window_time_headway_sd_s``, so a driver seen in one such window is not valid
-        until more agree, and one not seen for long goes stale.
+        ``max_window_time_headway_sd_s``, so a memory T is valid only after enough of them,
+        and goes stale when none come for long; a told T stays valid until the pool restarts.
         """
         known = self._memory.known(slots)
         mean = np.where(known, self._memory.mean[slots], fallback)
@@ -740,9 +744,8 @@ class EstimatorBase:
                 self._pool.refit(refit, cfg.pool_iterations, cfg.polish_noise_mps2,
                                  cfg.polish_robust_mps2 or None, cfg.noise_floor_mps2)
                 told_by = (cfg.max_time_headway_sd_s, cfg.max_acceleration_sd)
-                told_a = self._pool.tell(refit, told_by, cfg.pool_min_speed_range_mps)[:, 1]
-                publish = refit[told_a & (self._pool.residual_rms[refit]
-                                          <= cfg.pool_max_residual_mps2)]
+                publish = refit[self._pool.tell(refit, told_by, cfg.pool_min_speed_range_mps,
+                                                cfg.pool_max_residual_mps2)[:, 1]]
                 self._memory.assign(publish, 1, self._pool.fit[publish, 1],
                                     self._pool.sd[publish, 1])
         params = self._params[slots]

@@ -16,7 +16,7 @@ this order:
 5. ``POOR_FIT``: the fitted IDM misses the measured acceleration by more than
    ``max_fitting_error_mps2`` on average (lane changes, another leader, not car-following).
 6. ``NOT_IDENTIFIABLE``: the standard deviation of T from the curvature of the fit is above
-   ``max_time_headway_sd_s``.
+   ``max_window_time_headway_sd_s``.
 7. ``OK`` otherwise.
 
 Uncertainty. Around the fit ``theta = [T, a, delta]`` the sum of squared residuals is locally
@@ -70,7 +70,7 @@ class IdentifiabilitySettings:
     :param min_speed_mps: slower steps are standstill.
     :param max_time_gap_s: median time gap above which the window is free road.
     :param max_fitting_error_mps2: mean absolute fitting error above which the fit is poor.
-    :param max_time_headway_sd_s: sd(T) above which T is not identifiable in the window
+    :param max_window_time_headway_sd_s: sd(T) above which T is not identifiable in the window
         (looser than a valid driver T's limit: OK windows are combined, see
         :mod:`lc_predictor.estimation.estimator`).
     :param noise_floor_mps2: smallest residual scale used for the uncertainty.
@@ -80,7 +80,7 @@ class IdentifiabilitySettings:
     min_speed_mps: float = 0.5
     max_time_gap_s: float = 4.0
     max_fitting_error_mps2: float = 0.5
-    max_time_headway_sd_s: float = 0.14
+    max_window_time_headway_sd_s: float = 0.14
     noise_floor_mps2: float = 0.05
 
 
@@ -178,6 +178,6 @@ def fit_reasons(reason: np.ndarray, fitting_error: np.ndarray, sd: np.ndarray,
     """Return the reasons after the fit (steps 5-6) for windows the data left OK."""
     out = reason.copy()
     ok = out == VALIDITY_OK
-    out[ok & (sd[:, 0] > settings.max_time_headway_sd_s)] = VALIDITY_NOT_IDENTIFIABLE
+    out[ok & (sd[:, 0] > settings.max_window_time_headway_sd_s)] = VALIDITY_NOT_IDENTIFIABLE
     out[ok & (fitting_error > settings.max_fitting_error_mps2)] = VALIDITY_POOR_FIT
     return out
