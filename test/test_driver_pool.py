@@ -8,6 +8,7 @@ from lc_predictor.estimation.estimator import EstimatorConfig, OnlineIdmEstimato
 from lc_predictor.estimation.identifiability import PRIOR_SD, VALIDITY_OK
 from lc_predictor.estimation.idm import IdmFixedParameters
 from lc_predictor.estimation.replay import replay
+from lc_predictor.estimation.synthetic import add_measurement_noise, CarFollowingRun
 import numpy as np
 import pytest
 
@@ -132,27 +133,23 @@ def test_the_pooled_a_of_noisy_input_is_not_told():
     """
     Under tracker-like noise the pooled fit's residuals are mostly noise and its a is not told.
 
-    AR(1) noise of 0.3 m on the gap and 0.1 m/s on the speed, 1 s correlation (as
+    AR(1) noise of 0.3 m on the gap and 0.1 m/s on the speeds, 1 s correlation
+    (:func:`~lc_predictor.estimation.synthetic.add_measurement_noise`, as
     ``tools/verify_estimator_sumo.py --noise``): the residuals' root mean square is about
     0.45 m/s^2, above ``pool_max_residual_mps2``; without the rule the a would be told.
     """
     v, gap, v_lead = follow(1.6, delta=4.0, v0=33.3, s0=2.0, b=1.5)
-    rng = np.random.default_rng(0)
-    rho = np.exp(-0.1)
-    noise = np.zeros((v.shape[0], 2))
-    sd = np.array([0.1, 0.3])
-    noise[0] = rng.normal(0.0, sd)
-    for k in range(1, v.shape[0]):
-        noise[k] = rho * noise[k - 1] + rng.normal(0.0, np.sqrt(1 - rho * rho) * sd)
-    noisy = (v + noise[:, :1], gap + noise[:, 1:])
+    exact = CarFollowingRun(s=np.zeros_like(v), s_lead_rear=gap, v=v, a=np.zeros_like(v),
+                            gap=gap, v_lead=v_lead, true_parameters=np.zeros(v.shape + (3,)))
+    noisy = add_measurement_noise(exact, acc_sd_mps2=0.0)
     valid = np.ones_like(v, dtype=bool)
     config = EstimatorConfig()
     told = {}
-    for name, cfg, (speed, distance) in (
-            ('exact', config, (v, gap)), ('noisy', config, noisy),
-            ('noisy, no rule', replace(config, pool_max_residual_mps2=np.inf), noisy)):
-        out = replay(OnlineIdmEstimator(cfg), speed, None, distance, v_lead, valid)
-        told[name] = bool(out.driver_std[-1, 0, 1] < 0.3)
+    for name, cfg, run in (('exact', config, exact), ('noisy', config, noisy),
+                           ('noisy, no rule', replace(config, pool_max_residual_mps2=np.inf),
+                            noisy)):
+        out = replay(OnlineIdmEstimator(cfg), run.v, None, run.gap, run.v_lead, valid)
+        told[name] = bool(out.driver_std[-1, 0, 1] < 0.999 * PRIOR_SD[1])
     assert told == {'exact': True, 'noisy': False, 'noisy, no rule': True}
 
 

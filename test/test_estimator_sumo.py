@@ -31,8 +31,8 @@ def scored_drivers(nbh, ground_truth, ch, key: str, min_windows: int):
     """
     Yield (true ``key``, the driver's rows in frame order) of the drivers scored.
 
-    Scored as by ``tools/verify_estimator_sumo.py``: enough OK windows and a valid T
-    (``idm_valid``) at some frame.
+    Selected as ``tools/verify_estimator_sumo.py`` selects them: enough OK windows and a valid T
+    (``idm_valid``) at some frame; each test names the row it scores.
     """
     ids = nbh.ids[:, TARGET]
     truth_of = dict(zip(ground_truth['vehicle_id'].tolist(), ground_truth[key].tolist()))
@@ -103,8 +103,8 @@ def test_pooled_t_beats_the_memory_of_window_fits_in_congested_traffic(
     The pooled fit's T (it estimates each driver's v0, s0, b) errs less than the window fits'.
 
     The window fits hold v0, s0 and b fixed, and their T absorbs a driver's own s0 (1 m / v
-    more or less); measured on this run: median |dT| 0.043 s with the pool, 0.080 s without,
-    r 0.88 / 0.87 over 68 drivers.
+    more or less); measured on this run at the drivers' last frames: median |dT| 0.043 s with
+    the pool, 0.080 s without, r 0.87 / 0.86 over 65 drivers.
     """
     nbh, ground_truth, ch = congested_characteristics
     memory_only = estimate_characteristics(nbh, EstimatorConfig(pool_steps=0))

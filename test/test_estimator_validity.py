@@ -106,8 +106,8 @@ def test_uncertainty_shrinks_and_a_regime_change_is_followed():
                     run.v_lead, np.ones_like(run.v, bool))
     std = result.driver_std[..., 0]
     assert result.driver_valid[60:300].all()
-    # the restarted memory of the changed driver is not valid until its windows agree again
-    assert not result.driver_valid[300:400, 1].all() and result.driver_valid[450:].all()
+    # the restarted memory of the changed driver is not valid until enough windows came in
+    assert (~result.driver_valid[300:400, 1]).sum() >= 10 and result.driver_valid[450:].all()
     assert std[290:, 0].max() < 0.5 * std[60, 0]
     assert result.driver[290, :, 0] == pytest.approx([1.0, 1.0], abs=0.05)
     assert result.driver[-1, :, 0] == pytest.approx([1.0, 2.0], abs=0.1)

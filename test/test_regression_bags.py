@@ -118,7 +118,7 @@ def test_real_i80_pairs_adapter_and_estimator_processes_equal_the_stages(tmp_pat
                     offline += 1
                     valid += want[4]
     assert offline == len(online) > 0  # every frame of every vehicle answered
-    # followers behind a leader get real estimates: a driver's T is valid once its OK windows
-    # agree (sd <= max_time_headway_sd_s), on these two pairs 9 % of the rows (27 % over ten
-    # pairs; 44 % when one OK window made it valid)
+    # followers behind a leader get real estimates: a driver's T is valid once enough OK
+    # windows combine to sd <= max_time_headway_sd_s, on these two pairs 9 % of the rows (27 %
+    # over ten pairs; 44 % when one OK window made it valid)
     assert valid > offline // 20

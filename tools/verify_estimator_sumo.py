@@ -16,7 +16,7 @@ least ``--min-windows`` windows of validity OK. Printed per scenario and estimat
 T and a median absolute error and Pearson r against the truth, next to the constant guess
 (every driver the median truth, an oracle constant); the share of the drivers that follow a
 leader closer than ``--follow-gap-m`` for at least ``--follow-s`` that get a valid estimate
-(any OK window, and enough for scoring); and the window reasons. ``a`` is scored over the
+(any OK window, and scored); and the window reasons. ``a`` is scored over the
 drivers whose a was updated at least once (its std below the prior's).
 
 Variants: the default (GA + eTS, pooled fit and Kalman memory), GA without clustering, GA +
@@ -70,6 +70,10 @@ class Drivers:
     max_acceleration: np.ndarray
     a_known: np.ndarray
     valid: np.ndarray  # the driver's published T was valid at some frame
+
+    def scored(self, min_windows: int) -> np.ndarray:
+        """Return which drivers are scored: a valid T and ``min_windows`` OK windows."""
+        return (self.ok_windows >= min_windows) & self.valid
 
     @staticmethod
     def concatenate(parts: list['Drivers']) -> 'Drivers':
@@ -184,8 +188,7 @@ def run_window_median(nbh, ground_truth, config, follow, fixed_of=None) -> Drive
             a_med = np.nanmedian(np.where(ok, result.parameters[..., 1], np.nan), axis=0)
         t[rows] = np.nan_to_num(t_med)[j]
         a[rows] = np.nan_to_num(a_med)[j]
-        a_known[rows] = ok.any(axis=0)[j]
-        t_valid[rows] = ok.any(axis=0)[j]
+        a_known[rows] = t_valid[rows] = ok.any(axis=0)[j]
     return drivers_of(nbh, ground_truth, t, a, a_known, validity, follow, t_valid)
 
 
@@ -200,21 +203,21 @@ def figures(estimate: np.ndarray, truth: np.ndarray) -> tuple[float, float, floa
 
 def table_row(name: str, d: Drivers, min_windows: int, follow_s: float) -> str:
     """Format one row: drivers scored, T and a figures, valid shares of the followers."""
-    scored = (d.ok_windows >= min_windows) & d.valid
+    scored = d.scored(min_windows)
     t_fig = figures(d.time_headway[scored], d.truth['T_s'][scored])
     a_sel = scored & d.a_known
     a_fig = figures(d.max_acceleration[a_sel], d.truth['a_mps2'][a_sel])
     followers = d.follow_s >= follow_s
     any_ok = (d.ok_windows[followers] > 0).mean() if followers.any() else np.nan
-    enough = scored[followers].mean() if followers.any() else np.nan
+    share = scored[followers].mean() if followers.any() else np.nan
     return (f'{name:30s} {scored.sum():4d} | {t_fig[0]:6.3f} {t_fig[1]:6.3f} {t_fig[2]:6.3f} | '
             f'{a_sel.sum():4d} {a_fig[0]:6.3f} {a_fig[1]:6.3f} {a_fig[2]:6.3f} | '
-            f'{followers.sum():5d} {any_ok:5.2f} {enough:5.2f}')
+            f'{followers.sum():5d} {any_ok:5.2f} {share:6.2f}')
 
 
 HEADER = (f'{"variant":30s} {"drv":>4s} | {"T medAE":>6s} {"r":>6s} {"const":>6s} | '
           f'{"drv":>4s} {"a medAE":>6s} {"r":>6s} {"const":>6s} | {"foll.":>5s} {"any":>5s} '
-          f'{"enough":>5s}')
+          f'{"scored":>6s}')
 
 
 def plot(d: Drivers, min_windows: int, out: Path, name: str) -> None:
@@ -223,7 +226,7 @@ def plot(d: Drivers, min_windows: int, out: Path, name: str) -> None:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     out.mkdir(parents=True, exist_ok=True)
-    scored = (d.ok_windows >= min_windows) & d.valid
+    scored = d.scored(min_windows)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
     for ax, key, est, sel in ((axes[0], 'T_s', d.time_headway, scored),
                               (axes[1], 'a_mps2', d.max_acceleration, scored & d.a_known)):
