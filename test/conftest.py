@@ -27,8 +27,8 @@ def shared_path():
     return require_shared
 
 
-def write_tiny_checkpoint(path: Path, layout: str, norm=None, training: dict | None = None,
-                          hidden_size: int = 16) -> Path:
+def write_tiny_checkpoint(path: Path, layout: str, norm=None, training: dict | None = None
+                          ) -> Path:
     """
     Write a tiny untrained checkpoint of ``layout`` (seeded weights) and return its path.
 
@@ -44,7 +44,7 @@ def write_tiny_checkpoint(path: Path, layout: str, norm=None, training: dict | N
     names = layout_features(layout)
     if norm is None:
         norm = Normalisation(np.zeros(len(names), np.float32), np.ones(len(names), np.float32))
-    save_checkpoint(path, LoadedModel(LaneChangeLSTM(len(names), hidden_size=hidden_size).eval(),
+    save_checkpoint(path, LoadedModel(LaneChangeLSTM(len(names), hidden_size=16).eval(),
                                       norm, names, layout, 3.0, 30, dict(training or {}), {}))
     return path
 

@@ -93,12 +93,17 @@ def test_characteristics_lines_say_what_the_interval_shows(tool):
     assert '+0.040 [0.010, 0.070]' in p_c and 'the characteristics help' in p_c
     assert 'collapse' not in p_c
     assert 'holds 0' in p_a and 'P_A and P_B collapse to lane keeping' in p_a
+    assert 'no measurable effect' not in p_a  # a collapsed pair says nothing of the effect
+    for ci in ([-0.01, 0.01], [float('nan'), float('nan')]):  # no finite resample: holds 0
+        even = '\n'.join(tool.characteristics_lines(
+            scores, {'P_C vs P_D': {'difference': 0.0, 'ci95': ci}}))
+        assert 'holds 0, no measurable effect of the characteristics' in even, ci
     hurt = {'P_C vs P_D': {'difference': -0.04, 'ci95': [-0.07, -0.01]}}
     assert 'the characteristics hurt' in '\n'.join(tool.characteristics_lines(scores, hurt))
     assert not tool.characteristics_lines({'P_C tuned': scores['P_C tuned']}, {})
     # --bootstrap 0 scores carry no intervals: the paragraph says the figures without them
     bare = {name: {k: v for k, v in s.items() if k != 'ci95'} for name, s in scores.items()}
-    assert 'macro-F1 0.640  vs 0.600 ' in '\n'.join(tool.characteristics_lines(bare, {}))
+    assert 'macro-F1 0.640 vs 0.600; AUC' in '\n'.join(tool.characteristics_lines(bare, {}))
 
 
 def test_reuse_keeps_only_checkpoints_of_this_split(tool, tmp_path):

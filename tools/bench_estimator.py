@@ -87,11 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     median, p99, error = time_cycles(OnlineIdmEstimator(no_clustering), 100, args.cycles)
     print(f'100 vehicles, no clustering: median {median:.2f} ms, p99 {p99:.2f} ms, '
           f'mean E {error:.4f} m/s^2')
-    for steps in (4, 8):
-        median, p99, error = time_cycles(
-            OnlineIdmEstimator(EstimatorConfig(settle_steps=steps)), 100, args.cycles)
-        print(f'100 vehicles, settle_steps {steps}: median {median:.2f} ms, p99 {p99:.2f} ms, '
-              f'mean E {error:.4f} m/s^2')
+    sweep('settle_steps', (4, 8))
     print('\nvehicles   median ms   p99 ms   ratio(median)')
     for n in (10, 50, 100, 200):
         median, p99, _ = time_cycles(OnlineIdmEstimator(base), n, args.cycles // 2)

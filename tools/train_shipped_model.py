@@ -169,6 +169,12 @@ def _ci(pair: Sequence[float] | None, digits: int = 3) -> str:
     return '' if pair is None else f'[{_f(pair[0], digits)}, {_f(pair[1], digits)}]'
 
 
+def _f_ci(scores: dict) -> str:
+    """Return a candidate's macro-F1 with its 95 % interval, if it was bootstrapped."""
+    ci = scores.get('ci95', {}).get('macro_f1')
+    return _f(scores['macro_f1']) + (f' {_ci(ci)}' if ci else '')
+
+
 def _cpu_s() -> float:
     """Return the CPU seconds of this process and its finished children (SUMO runs)."""
     children = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -661,13 +667,11 @@ def real_table(scores: dict, counts: str) -> list[str]:
              '| 2-3 s | FA/veh-h | ECE | Brier | TTLC RMSE (s) | recall at the rule FA |',
              '|---' * 12 + '|']
     for name, s in scores.items():
-        ci = s.get('ci95', {}).get('macro_f1')
         bins = s['by_time_to_lane_change']
         ttlc = s.get('ttlc')
         at = s.get('at_rule_fa')
         lines.append(
-            f'| {name} | {_f(s["macro_f1"])}' + (f' {_ci(ci)}' if ci else '')
-            + f' | {_f(s["recall"][0])} | {_f(s["recall"][1])} | '
+            f'| {name} | {_f_ci(s)} | {_f(s["recall"][0])} | {_f(s["recall"][1])} | '
             + ' | '.join(_f(b['recall']) for b in bins)
             + f' | {_f(s["false_alarms"]["per_hour"], 1)} '
             f'| {_f(s["reliability_lane_change"]["ece"])} | {_f(s["brier"])} '
@@ -766,9 +770,7 @@ def characteristics_lines(dev_scores: dict, comparisons: dict) -> list[str]:
         if not (a and b):
             continue
         text = (f'**{with_} vs {without} on real data** (characteristics or not, both '
-                f'{shared}, tuned, out of fold): macro-F1 {_f(a["macro_f1"])} '
-                f'{_ci(a.get("ci95", {}).get("macro_f1"))} vs {_f(b["macro_f1"])} '
-                f'{_ci(b.get("ci95", {}).get("macro_f1"))}')
+                f'{shared}, tuned, out of fold): macro-F1 {_f_ci(a)} vs {_f_ci(b)}')
         gone = [n for n, sc in ((with_, a), (without, b)) if collapsed(sc)]
         diff = comparisons.get(f'{with_} vs {without}')
         if diff:
@@ -777,12 +779,14 @@ def characteristics_lines(dev_scores: dict, comparisons: dict) -> list[str]:
             if ci:
                 text += (f' {_ci(ci)} (paired cluster bootstrap over vehicles: both scored on '
                          'the same resamples)')
-                holds_zero = ci[0] <= 0 <= ci[1]
-                text += ': the interval holds 0' if holds_zero else ''
+                # an interval of no finite resample (NaN bounds) holds 0 too
+                holds_zero = not (ci[0] > 0 or ci[1] < 0)
                 # a collapsed layout's difference says nothing of the characteristics (below)
-                if not gone:
-                    text += (', no measurable effect of the characteristics' if holds_zero
-                             else ': the characteristics help' if ci[0] > 0
+                if holds_zero:
+                    text += ': the interval holds 0' + (
+                        '' if gone else ', no measurable effect of the characteristics')
+                elif not gone:
+                    text += (': the characteristics help' if ci[0] > 0
                              else ': the characteristics hurt')
         text += ('; AUC LCL/LCR/LK ' + '/'.join(_f(x) for x in a['auc']) + ' vs '
                  + '/'.join(_f(x) for x in b['auc']) + '.')
