@@ -22,9 +22,9 @@ _SAFE_V = 10.0  # m/s, placed in masked steps so that no NaN or inf reaches the 
 _SAFE_GAP = 20.0  # m
 
 
-def _idm_acceleration(a: np.ndarray, s_ratio: np.ndarray, free: np.ndarray) -> np.ndarray:
-    """Return IDM's acceleration a (1 - (v / v0)^delta - (s* / s)^2) from its terms."""
-    return a * (1.0 - free - s_ratio * s_ratio)
+def _bracket(s_ratio: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """Return IDM's bracket 1 - (v / v0)^delta - (s* / s)^2 (the acceleration over a)."""
+    return 1.0 - free - s_ratio * s_ratio
 
 
 class IdmWindows:
@@ -90,27 +90,24 @@ class IdmWindows:
     def errors(self, params: np.ndarray) -> np.ndarray:
         """Return the fitting error E (m/s^2) of (N, P, 3) parameter sets as (N, P)."""
         _, a, _, _, _, s_ratio, free = self._terms(params, 1)
-        predicted = _idm_acceleration(a, s_ratio, free)
-        residual = np.abs(predicted - self._a_meas[:, None, :])
+        residual = np.abs(a * _bracket(s_ratio, free) - self._a_meas[:, None, :])
         return np.einsum('npw,nw->np', residual, self._weight)
 
     def absolute_residuals(self, params: np.ndarray) -> np.ndarray:
         """Return the masked (N, W) |a_IDM - a_meas| (0 where masked) for (N, 3) params."""
         _, a, _, _, _, s_ratio, free = self._terms(params, 0)
-        predicted = _idm_acceleration(a, s_ratio, free)
-        return np.where(self.mask, np.abs(predicted - self._a_meas), 0.0)
+        return np.where(self.mask, np.abs(a * _bracket(s_ratio, free) - self._a_meas), 0.0)
 
     def residuals(self, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return the masked (N, W) residual and its (N, W, 3) Jacobian for (N, 3) params."""
         t, a, delta, inv_sqrt_a, positive, s_ratio, free = self._terms(params, 0)
-        predicted = _idm_acceleration(a, s_ratio, free)
+        bracket = _bracket(s_ratio, free)
         m = self.mask
-        residual = np.where(m, predicted - self._a_meas, 0.0)
+        residual = np.where(m, a * bracket - self._a_meas, 0.0)
         d_interaction = -2.0 * a * s_ratio * self._inv_gap * positive  # d acc / d s*
         jac = np.empty(residual.shape + (3,))
         jac[..., 0] = d_interaction * self._v
-        jac[..., 1] = (1.0 - free - s_ratio * s_ratio
-                       + d_interaction * self._approach * (-0.5) * inv_sqrt_a / a)
+        jac[..., 1] = bracket + d_interaction * self._approach * (-0.5) * inv_sqrt_a / a
         jac[..., 2] = -a * free * self._log_x
         jac *= m[..., None]
         return residual, jac
@@ -149,14 +146,14 @@ class IdmWindows:
         positive = dynamic > 0.0
         s_ratio = (s0 + np.where(positive, dynamic, 0.0)) * self._inv_gap
         free = np.exp(delta * log_x)
-        predicted = _idm_acceleration(a, s_ratio, free)
+        bracket = _bracket(s_ratio, free)
         m = self.mask
-        residual = np.where(m, predicted - self._a_meas, 0.0)
+        residual = np.where(m, a * bracket - self._a_meas, 0.0)
         d_s_star = -2.0 * a * s_ratio * self._inv_gap  # d acc / d s*
         d_dynamic = d_s_star * positive
         jac = np.empty(residual.shape + (6,))
         jac[..., 0] = d_dynamic * v
-        jac[..., 1] = 1.0 - free - s_ratio * s_ratio - 0.5 * d_dynamic * approach / a
+        jac[..., 1] = bracket - 0.5 * d_dynamic * approach / a
         jac[..., 2] = -a * free * log_x
         jac[..., 3] = a * delta * free / v0
         jac[..., 4] = d_s_star

@@ -159,7 +159,7 @@ class DriverMemory:
                 var = np.where(restart, r, np.where(change, var, (1.0 - gain) * var))
                 self._outliers[take, j] = np.where(restart, 0, outliers)
                 if j == 0:
-                    changed[np.flatnonzero(ok[:, 0])[restart & ~first]] = True
+                    changed[ok[:, 0]] = restart & ~first
             else:
                 lam = cfg.fit_rate()
                 delta = x - mean

@@ -60,8 +60,9 @@ class SlotMap:
         return np.asarray(freed, dtype=np.int64)
 
 
-def grow_rows(array: np.ndarray, capacity: int, fill: float | int | bool = 0) -> np.ndarray:
-    """Return ``array`` with its first axis extended to ``capacity`` rows of ``fill``."""
+def grow_rows(array: np.ndarray, capacity: int,
+              fill: float | int | bool | np.ndarray = 0) -> np.ndarray:
+    """Return ``array`` with its first axis extended to ``capacity`` rows of ``fill`` (a row)."""
     if array.shape[0] >= capacity:
         return array
     extra = np.full((capacity - array.shape[0],) + array.shape[1:], fill, dtype=array.dtype)

@@ -22,8 +22,9 @@ float64 acceleration_exponent     # IDM delta of the last window fit (1)
 float64 fitting_error             # mean absolute error of IDM vs measured acceleration (m/s^2)
 uint16 window_length              # usable steps of history in this frame's window
 bool idm_valid                    # true: T usable, its std <= max_time_headway_sd_s (0.12 s;
-                                  # a: see its std); false: defaults/last fit, too few OK
-                                  # windows yet, or not fed by one for minutes
+                                  # a: see its std); false: not yet (too few OK windows, a
+                                  # restart) or no longer (no OK window for minutes, Kalman
+                                  # memory); defaults/last fit where it has none at all
 uint8 validity                    # reason code of this frame's window (VALIDITY_*)
 float64 incentive_left            # MOBIL incentive I_lcl (m/s^2); 0 when no left lane
 float64 incentive_right           # MOBIL incentive I_lcr (m/s^2); 0 when no right lane
