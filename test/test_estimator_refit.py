@@ -47,10 +47,11 @@ def test_period_one_gives_the_results_of_the_estimator_before_the_refit_period(n
 
     Recorded from the commit before it (0b2faad); a deliberate change of the estimator's
     results must record them anew. The pooled a's speed-range rule came later: it is off here
-    (``pool_min_speed_range_mps`` 0), and with it on only the driver's a differs. The driver's
-    T from the pooled fit came later still: the driver columns' sums are recorded anew there
-    (the a column differs from before it only by the pool's restarts at the square waves'
-    switches, which forget the old pooled a). The window's looser sd(T) limit came after: it
+    (``pool_min_speed_range_mps`` 0), and with it on only the driver's a differs on this run
+    (every pool that tells T spans more than 3 m/s; the rule holds for the pooled T too). The
+    driver's T from the pooled fit came later still: the driver columns' sums are recorded
+    anew there (the a column differs from before it only by the pool's restarts at the square
+    waves' switches, which forget the old pooled a). The window's looser sd(T) limit came after: it
     is set to the one limit of before here (``max_window_time_headway_sd_s`` 0.12), and then
     only ``driver_valid`` differs (recorded anew: valid where the driver's sd(T) is at most
     ``max_time_headway_sd_s``, not wherever the memory has a T). The pooled a's residual rule

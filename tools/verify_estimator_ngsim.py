@@ -72,9 +72,10 @@ def run(path: Path, out: Path | None, config: EstimatorConfig, regime_steps: int
     """
     Print Table I, parameter distributions and the estimator comparison for one file.
 
-    The first rows take ``config`` (whole windows: its ``regime_steps`` 0); ``regime_steps``
-    (if not 0) adds the GA variants with that detection.
+    The first rows take ``config`` with whole windows (its ``regime_steps`` set to 0);
+    ``regime_steps`` (if not 0) adds the GA variants with that detection.
     """
+    config = replace(config, regime_steps=0)
     pairs = read_car_following_pairs(path)
     v, a, gap, v_lead, valid, present = time_major(pairs)
     print(f'{path.name}: {pairs.pair_count} pairs, {len(pairs)} rows, '
@@ -202,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
     if not path.exists():
         print(f'not found: {path}')
         return 1
-    return run(path, None if args.no_plots else args.out, EstimatorConfig(regime_steps=0),
+    return run(path, None if args.no_plots else args.out, EstimatorConfig(),
                args.regime_steps)
 
 

@@ -17,7 +17,7 @@ T and a median absolute error and Pearson r against the truth, next to the const
 (every driver the median truth, an oracle constant); the share of the drivers that follow a
 leader closer than ``--follow-gap-m`` for at least ``--follow-s`` that get a valid estimate
 (any OK window, and scored); and the window reasons. ``a`` is scored over the
-drivers whose a was updated at least once (its std below the prior's).
+drivers whose a is told at the scored frame (its std below the prior's).
 
 Variants: the default (GA + eTS, pooled fit and Kalman memory), GA without clustering, GA +
 eTS with the EWMA memory, without the pool (T and a from the memory of the window fits) and
