@@ -79,10 +79,12 @@ total                     about 8
 Other jobs on the machine stretch every stage by about (load / 2) once the load passes 2: the
 small runs above took 2.5-4.5 times their CPU time at load 5-10 (``--minutes 3 --sim-seeds 0
 1``: 13.5 min at load 9). ``--seeds 0`` cuts the pre-training by about 40 %, ``--minutes 5``
-the data by about 40 %; the 30-minute budget holds up to a load of about 7.
+the data by about 40 %; for this three-layout estimate the 30-minute budget held up to a load
+of about 7.
 
 P_D (a default layout since) and ``--learning-curve 0.25 0.5 1``, measured in the shipped run
-(``--acceptance --ship --learning-curve 0.25 0.5 1``, load under 1): 13.8 min, data 105 s,
+(``--acceptance --ship --learning-curve 0.25 0.5 1``, load under 1): 13.8 min, so the budget
+now holds up to a load of about 4 (13.8 x load / 2 <= 30), data 105 s,
 pre-training of the four layouts 457 s, simulation scoring 43 s, cross-validation with the
 curve 141 s, dev scoring 62 s, final fine-tuning 9 s, acceptance 10 s. A curve fit draws the
 same windows per epoch whatever its share of the recordings, so a small share is not much
